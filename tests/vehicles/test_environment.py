@@ -1,0 +1,38 @@
+import math
+
+import numpy as np
+import pytest
+
+from vehicles.environment import Current, ProximityForce
+
+
+def test_current_direction_is_where_the_water_goes():
+    v, g = Current(speed=0.2, direction_deg=90.0).at(10.0)
+    assert np.allclose(v, [0.0, 0.2, 0.0], atol=1e-12) and np.allclose(g, 0.0)
+
+
+def test_current_profile_scales_with_depth():
+    c = Current(speed=1.0, direction_deg=0.0, profile=((0.0, 1.0), (100.0, 0.0)))
+    v, g = c.at(50.0)
+    assert v[0] == pytest.approx(0.5) and g[0] == pytest.approx(-0.01)
+
+
+def test_proximity_force_grows_as_distance_shrinks_and_is_capped():
+    prox = ProximityForce(max_force=2.0, cutoff=6.0, saturation=1.5)
+    values = [prox.magnitude(d) for d in (7.0, 6.0, 4.0, 3.0, 2.0, 1.5, 1.0, 0.1)]
+    assert values[0] == 0.0 and values[1] == 0.0
+    assert all(b >= a for a, b in zip(values, values[1:]))
+    assert max(values) == pytest.approx(2.0)
+
+
+def test_proximity_pushes_vehicles_apart_along_sway():
+    prox = ProximityForce(max_force=1.0, cutoff=6.0, saturation=1.5)
+    forces = prox.body_forces([np.array([0, 0, 0, 0, 0, 0.0]), np.array([0, 3.0, 0, 0, 0, 0.0])])
+    assert forces[0, 1] < 0 < forces[1, 1]  # the left one pushed to port, the right one to starboard
+    assert np.allclose(forces[:, [0, 2, 3, 4, 5]], 0.0)
+
+
+@pytest.mark.parametrize("kwargs", [{"speed": -1.0}, {"speed": math.nan}, {"profile": ((5.0, 1.0), (1.0, 0.5))}])
+def test_bad_current_is_rejected(kwargs):
+    with pytest.raises(ValueError):
+        Current(**kwargs)

@@ -1,0 +1,52 @@
+import math
+
+import numpy as np
+import pytest
+
+from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours
+
+
+def schedule(**kw):
+    return FormationSchedule((Phase(0.0, {"a": (0, 10, 0), "b": (0, -10, 0)}),
+                              Phase(100.0, {"a": (0, -10, 0), "b": (0, 10, 0)})), **kw)
+
+
+def test_instant_and_smooth_transitions():
+    assert np.allclose(schedule().offset("a", 100.0), [0, -10, 0])
+    smooth = schedule(transition="smooth", blend_time=50.0)
+    assert np.allclose(smooth.offset("a", 100.0), [0, 10, 0])
+    assert np.allclose(smooth.offset("a", 125.0), [0, 0, 0])
+    assert np.allclose(smooth.offset("a", 150.0), [0, -10, 0])
+    values = [smooth.offset("a", t)[1] for t in np.linspace(100, 150, 51)]
+    assert all(b <= a + 1e-12 for a, b in zip(values, values[1:]))
+
+
+def test_desired_position_uses_the_leader_heading():
+    eta = np.array([100.0, 50.0, 20.0, 0, 0, math.pi / 2])  # heading east
+    slot = schedule().desired_position("a", 0.0, eta)  # 10 m to starboard = south
+    assert np.allclose(slot, [90.0, 50.0, 20.0])
+    assert np.allclose(level_frame_error(slot + [0, 1, 0], slot, math.pi / 2), [1, 0, 0])
+
+
+@pytest.mark.parametrize("phases,match", [
+    ((), "at least one phase"),
+    ((Phase(0.0, {"a": (0, 1, 0)}), Phase(0.0, {"a": (0, 2, 0)})), "must increase"),
+    ((Phase(0.0, {"a": (0, 1, 0)}), Phase(5.0, {"b": (0, 2, 0)})), "same followers"),
+    ((Phase(0.0, {"a": (0, float("nan"), 0)}),), "finite"),
+    ((Phase(float("inf"), {"a": (0, 1, 0)}),), "non-finite start"),
+])
+def test_bad_schedules_are_rejected(phases, match):
+    with pytest.raises(ScheduleError, match=match):
+        FormationSchedule(phases)
+
+
+def test_round_trip_and_malformed_dict():
+    s = schedule(transition="smooth", blend_time=30.0)
+    assert FormationSchedule.from_dict(s.to_dict()) == s
+    with pytest.raises(ScheduleError, match="malformed"):
+        FormationSchedule.from_dict({"phases": [{"offsets": {}}]})
+
+
+def test_neighbours_are_bounded_and_nearest_first():
+    phases = (Phase(0.0, {f"f{i}": (0, 5.0 * i, 0) for i in range(10)}),)
+    assert neighbours(FormationSchedule(phases), "f0", count=3) == ["f1", "f2", "f3"]

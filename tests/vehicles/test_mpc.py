@@ -1,0 +1,78 @@
+"""The follower MPC: safe on bad input, and every hard constraint holds in closed loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from vehicles.cases import case1
+from vehicles.control.mpc import MpcConfig, MpcFollower
+from vehicles.control.reference import Plan
+from vehicles.formation import FormationSchedule, Phase
+from vehicles.models import get_model
+from vehicles.sim import Simulation
+
+
+@pytest.fixture(scope="module")
+def remus():
+    return get_model("remus100")
+
+
+def make_follower(remus):
+    schedule = FormationSchedule((Phase(0.0, {"auv1": (-10.0, 10.0, 0.0)}),))
+    follower = MpcFollower(remus, "auv1", schedule, MpcConfig())
+    follower.reset(np.array([896.0, 0.0, 0.0]))
+    leader = Plan.from_state(0.0, np.array([0, 0, 20, 0, 0, 0.0]), np.array([1.5, 0, 0, 0, 0, 0.0]), 40.0, 1.0)
+    return follower, leader
+
+
+def within_bounds(model, u):
+    return np.all(np.isfinite(u)) and np.all(u >= model.input_lower - 1e-9) and np.all(u <= model.input_upper + 1e-9)
+
+
+def test_nan_state_gives_the_safe_command(remus):
+    follower, leader = make_follower(remus)
+    x = remus.initial_state(eta=[-10, 10, 20, 0, 0, 0], nu=[1.5, 0, 0, 0, 0, 0], actuators=[896, 0, 0])
+    x[7] = math.nan
+    out = follower.step(0.0, x, leader)
+    assert out.mode == "fallback" and out.status == "invalid_input"
+    assert within_bounds(remus, out.u)
+
+
+def test_wrong_state_size_and_infinite_time_give_the_safe_command(remus):
+    follower, leader = make_follower(remus)
+    assert follower.step(0.0, np.zeros(3), leader).mode == "fallback"
+    x = remus.initial_state(nu=[1.5, 0, 0, 0, 0, 0])
+    assert follower.step(math.inf, x, leader).mode == "fallback"
+
+
+def test_non_finite_reference_is_rejected():
+    with pytest.raises(ValueError, match="non-finite"):
+        Plan(np.array([0.0, 1.0]), np.full((2, 6), math.nan), np.zeros((2, 6)))
+
+
+def test_solved_step_reports_timing_and_stays_in_bounds(remus):
+    follower, leader = make_follower(remus)
+    x = remus.initial_state(eta=[0, 20, 20, 0, 0, 0], nu=[1.5, 0, 0, 0, 0, 0], actuators=[896, 0, 0])
+    out = follower.step(0.0, x, leader)
+    assert out.status == "solved" and out.mode == "mpc"
+    assert within_bounds(remus, out.u) and out.solve_ms > 0 and out.qp_ms > 0
+    assert out.plan.shape == (41, 6) and np.all(np.isfinite(out.plan))
+
+
+def test_unknown_follower_is_an_error(remus):
+    schedule = FormationSchedule((Phase(0.0, {"auv1": (-10.0, 10.0, 0.0)}),))
+    with pytest.raises(ValueError, match="not in the formation schedule"):
+        MpcFollower(remus, "auv9", schedule)
+
+
+def test_hard_constraints_hold_at_every_step_in_closed_loop():
+    sim = Simulation(case1(1.5, duration=200.0))
+    log = sim.run()
+    for vid in ("auv1", "auv2"):
+        model = sim.scenario.vehicle(vid).model
+        commands = np.array(log.vehicles[vid].commands)
+        assert all(within_bounds(model, u) for u in commands)
+        steps = np.abs(np.diff(np.vstack([sim.scenario.vehicle(vid).x0[12:15], commands]), axis=0))
+        assert np.all(steps <= model.input_rate * sim.scenario.ts + 1e-6)
+        assert set(log.vehicles[vid].status) == {"solved"}

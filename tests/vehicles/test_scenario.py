@@ -1,0 +1,27 @@
+import pytest
+
+from vehicles.cases import case1
+from vehicles.scenario import ScenarioError, load_scenario
+
+
+def test_case1_loads():
+    sc = load_scenario(case1(), "case1")
+    assert sc.leader.id == "auv0" and [f.id for f in sc.followers] == ["auv1", "auv2"]
+
+
+@pytest.mark.parametrize("mutate,match", [
+    (lambda d: d.update(duration="long"), r"scenario\.duration: expected a finite number"),
+    (lambda d: d.update(colour="red"), r"unknown field\(s\) \['colour'\]"),
+    (lambda d: d["vehicles"][1].update(role="boss"), r"vehicles\[1\]\.role: expected one of"),
+    (lambda d: d["vehicles"][1]["mpc"].update(n_p="forty"), r"vehicles\[1\]\.mpc\.n_p: expected an integer"),
+    (lambda d: d["vehicles"][0]["program"][0].update(rpm=float("nan")), r"program\[0\]\.rpm: expected a finite"),
+    (lambda d: d["formation"].update(phases=[]), r"formation\.phases: expected a non-empty list"),
+    (lambda d: d["vehicles"].pop(), r"schedule names followers"),
+    (lambda d: d["vehicles"][1].update(eta=[0, 0]), r"vehicles\[1\]\.eta: expected a list of 6"),
+])
+def test_errors_name_the_file_and_the_field(mutate, match):
+    data = case1()
+    mutate(data)
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(data, "bad.toml")
+    assert str(info.value).startswith("bad.toml")

@@ -1,0 +1,1 @@
+"""Vehicle physics, environment, formation geometry and controllers: pure numerics, no I/O."""

@@ -1,0 +1,76 @@
+"""One vehicle's work in one tick, the same in the in-process simulation and in a vehicle's own OS process.
+
+Timing rule (what makes a distributed lockstep run equal to the in-process one): at tick k every vehicle uses
+its own state at t_k and the plans the others published after tick k-1; it computes its command, the plant
+advances to t_{k+1}, and it publishes its new state and plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from vehicles.control.leader import LeaderController
+from vehicles.control.mpc import ControlOutput, MpcFollower
+from vehicles.control.pid import PidFollower
+from vehicles.control.reference import Plan
+from vehicles.formation import FormationSchedule, neighbours
+from vehicles.scenario import Scenario, VehicleSpec
+
+PLAN_HORIZON = 40
+
+
+@dataclass
+class TickResult:
+    command: np.ndarray
+    output: ControlOutput
+
+
+class VehicleAgent:
+    def __init__(self, spec: VehicleSpec, scenario: Scenario) -> None:
+        self.spec = spec
+        self.id = spec.id
+        self.ts = scenario.ts
+        self.schedule = scenario.schedule
+        self.neighbour_ids: list[str] = [] if spec.role == "leader" else neighbours(scenario.schedule, spec.id)
+        x0_act = spec.x0[spec.model.actuator_slice]
+        if spec.role == "leader":
+            self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON)
+        elif spec.controller == "mpc":
+            self.controller = MpcFollower(spec.model, spec.id, scenario.schedule, spec.mpc)
+            self.controller.reset(x0_act)
+        else:
+            self.controller = PidFollower(spec.model, spec.id, scenario.schedule, spec.pid)
+            self.controller.reset(x0_act)
+        self._last_output: ControlOutput | None = None
+
+    @property
+    def is_leader(self) -> bool:
+        return self.spec.role == "leader"
+
+    def set_schedule(self, schedule: FormationSchedule) -> None:
+        """A new formation schedule (validated by its constructor) takes effect from the next tick."""
+        self.schedule = schedule
+        if not self.is_leader:
+            self.controller.schedule = schedule
+
+    def tick(self, t: float, x: np.ndarray, leader_plan: Plan | None, neighbour_plans: Sequence[Plan]) -> TickResult:
+        if self.is_leader:
+            out = self.controller.step(t, x)
+        else:
+            plan = leader_plan
+            out = self.controller.step(t, x, plan, neighbour_plans)
+        self._last_output = out
+        return TickResult(out.u, out)
+
+    def plan(self, t: float, x: np.ndarray) -> Plan:
+        """The plan to publish for time t and state x (after the plant has advanced to t)."""
+        if self.is_leader:
+            return self.controller.plan(t, x)
+        out = self._last_output
+        if out is not None and out.plan is not None and np.all(np.isfinite(out.plan)):
+            times = (t - self.ts) + self.ts * np.arange(out.plan.shape[0])
+            return Plan(times, out.plan.copy(), np.tile(x[6:12], (out.plan.shape[0], 1)))
+        return Plan.from_state(t, x[0:6], x[6:12], PLAN_HORIZON * self.ts, self.ts)

@@ -1,0 +1,61 @@
+"""Offset-free tracking: estimate the ocean current from the vehicle's own one-step prediction errors.
+
+A constant current acts on the follower like a ramp on position, which an output-offset correction cannot remove
+(shared/notes/control.md). Each period the estimator predicts the measured state from the previous state and
+command with its current estimate, and moves the estimate by a Gauss-Newton step on the error of the predicted
+position and velocity. It converges to the true current when the model is right, and otherwise absorbs any
+constant disturbance as an equivalent current.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vehicles.models import VehicleModel, make_env
+from vehicles.models.dynamics import advance
+
+_ROWS = np.r_[0:3, 6:9]  # position and linear velocity
+
+
+class CurrentEstimator:
+    def __init__(self, model: VehicleModel, period: float, gain: float = 0.5, max_speed: float = 2.0,
+                 step: float = 0.1) -> None:
+        self.model = model
+        self.period = period
+        self.gain = gain
+        self.max_speed = max_speed
+        self.step = step
+        self.estimate = np.zeros(3)
+        self.updates = 0
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        self.estimate = np.zeros(3)
+        self._previous = None
+
+    def _predict(self, x: np.ndarray, u: np.ndarray, current: np.ndarray) -> np.ndarray:
+        return advance(self.model.model_id, x, u, make_env(current), self.model.params, self.period, self.step)
+
+    def update(self, x: np.ndarray) -> np.ndarray:
+        """Take the newly measured state; returns the current estimate (NED, m/s)."""
+        if self._previous is not None:
+            x_prev, u_prev = self._previous
+            base = self._predict(x_prev, u_prev, self.estimate)[_ROWS]
+            sens = np.empty((len(_ROWS), 3))
+            for i in range(3):
+                probe = self.estimate.copy()
+                probe[i] += 0.01
+                sens[:, i] = (self._predict(x_prev, u_prev, probe)[_ROWS] - base) / 0.01
+            residual = x[_ROWS] - base
+            delta, *_ = np.linalg.lstsq(sens, residual, rcond=1e-6)
+            if np.all(np.isfinite(delta)):
+                self.estimate = self.estimate + self.gain * delta
+                speed = float(np.linalg.norm(self.estimate))
+                if speed > self.max_speed:
+                    self.estimate *= self.max_speed / speed
+                self.updates += 1
+        return self.estimate.copy()
+
+    def commit(self, x: np.ndarray, u: np.ndarray) -> None:
+        """Remember the state and the command applied from it, for the next update."""
+        self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))

@@ -1,0 +1,82 @@
+"""The leader: driven, as in the paper, by piecewise-constant control inputs through its own dynamics.
+
+It does not follow a predefined path. Because its future inputs are known, it predicts its own trajectory over the
+horizon (with its own estimate of the current) and publishes that plan for the followers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicles.control.estimator import CurrentEstimator
+from vehicles.control.mpc import ControlOutput, safe_command
+from vehicles.control.reference import Plan
+from vehicles.models import VehicleModel, make_env
+from vehicles.models.dynamics import rollout
+
+
+@dataclass(frozen=True)
+class LeaderProgram:
+    """Segments ``(start_s, inputs)``: each input vector holds from its start until the next segment's start."""
+
+    starts: tuple[float, ...]
+    inputs: tuple[tuple[float, ...], ...]
+
+    def __post_init__(self) -> None:
+        if not self.starts or len(self.starts) != len(self.inputs):
+            raise ValueError("leader program: need one input vector per segment, and at least one segment")
+        if any(not math.isfinite(s) for s in self.starts) or any(b <= a for a, b in zip(self.starts, self.starts[1:])):
+            raise ValueError("leader program: segment start times must be finite and increase")
+        if any(not all(math.isfinite(v) for v in u) for u in self.inputs):
+            raise ValueError("leader program: inputs must be finite numbers")
+        if len({len(u) for u in self.inputs}) != 1:
+            raise ValueError("leader program: every segment needs the same number of inputs")
+
+    def at(self, t: float) -> np.ndarray:
+        index = 0
+        for i, start in enumerate(self.starts):
+            if t >= start:
+                index = i
+        return np.array(self.inputs[index], dtype=float)
+
+
+class LeaderController:
+    def __init__(self, model: VehicleModel, program: LeaderProgram, ts: float = 1.0, n_p: int = 40,
+                 estimate_current: bool = True, plan_step: float = 0.25) -> None:
+        if len(program.inputs[0]) != model.n_input:
+            raise ValueError(f"leader program: {model.name} takes {model.n_input} inputs "
+                             f"({[s.name for s in model.inputs]}), the program gives {len(program.inputs[0])}")
+        self.model = model
+        self.program = program
+        self.ts = ts
+        self.n_p = n_p
+        self.plan_step = plan_step
+        self.estimator = CurrentEstimator(model, ts) if estimate_current else None
+        self.u_prev = model.clip_input(program.at(0.0))
+
+    def step(self, t: float, x: np.ndarray, *_: object) -> ControlOutput:
+        """The programmed command at time t (bounded); the state feeds the current estimate."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.model.n_state,) or not np.all(np.isfinite(x)):
+            u = safe_command(self.model, self.u_prev, self.ts)
+            self.u_prev = u
+            return ControlOutput(u, "invalid_input", "fallback")
+        current = self.estimator.update(x) if self.estimator else np.zeros(3)
+        u = self.model.clip_input(self.program.at(t))
+        if self.estimator:
+            self.estimator.commit(x, u)
+        self.u_prev = u
+        return ControlOutput(u, "solved", "program", current_estimate=current)
+
+    def plan(self, t: float, x: np.ndarray) -> Plan:
+        """The predicted trajectory from state x at time t over the horizon, under the programmed inputs."""
+        times = t + self.ts * np.arange(self.n_p + 1)
+        inputs = np.array([self.model.clip_input(self.program.at(tk)) for tk in times[:-1]])
+        current = self.estimator.estimate if self.estimator else np.zeros(3)
+        envs = np.tile(make_env(current), (self.n_p, 1))
+        states = rollout(self.model.model_id, np.asarray(x, dtype=float), inputs, envs, self.model.params,
+                         self.ts, self.plan_step)
+        return Plan(times, states[:, 0:6].copy(), states[:, 6:12].copy())

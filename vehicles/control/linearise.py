@@ -1,0 +1,146 @@
+"""The follower's prediction over the horizon, linear in the decision variables.
+
+The MPC decides input increments dU = [du_0, ..., du_{Nc-1}]; the input applied over prediction interval k is
+u_prev + du_0 + ... + du_min(k, Nc-1) (held after the control horizon). Every predicted state is written as
+
+    x_k(dU) ~= x_k_free + S_k dU,
+
+where x_k_free is the *nonlinear* free response (dU = 0: the last command held, with the current estimate) and
+S_k its sensitivity. How S is built (see docs/mpc.md):
+
+* the body states (roll, pitch, yaw, nu, actuators) obey dynamics that do not depend on position; they are
+  linearised once, at the current state, and discretised exactly (zero-order hold, matrix exponential) on a
+  sub-step h = Ts / n_sub;
+* the position is the integral of R(Theta) nu; its sensitivity is integrated along the nonlinear free response with
+  the rotation evaluated on that trajectory, so turning, where heading changes by radians over the horizon,
+  is predicted correctly. Linearising the kinematics at one point is what broke the single-linearisation MPC in
+  turns (shared/notes/control.md).
+
+Everything here is compiled: it is the hot path of every follower step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from vehicles.models.dynamics import jacobians, rk4
+
+N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
+
+
+@nb.njit(cache=True)
+def expm_taylor(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with a degree-12 Taylor polynomial (small dense matrices)."""
+    n = a.shape[0]
+    norm = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(a[i, j])
+        norm = max(norm, row)
+    squarings = 0
+    if norm > 0.5:
+        squarings = int(math.ceil(math.log2(norm / 0.5)))
+    scaled = a / (2.0 ** squarings)
+    result = np.eye(n)
+    term = np.eye(n)
+    for k in range(1, 13):
+        term = term @ scaled / k
+        result += term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+@nb.njit(cache=True)
+def _rotation_and_derivatives(phi: float, theta: float, psi: float, nu_lin: np.ndarray):
+    """R(Theta) and d(R nu)/d(phi, theta, psi) as a 3x3 matrix (columns: phi, theta, psi)."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    r = np.empty((3, 3))
+    r[0, 0] = cpsi * cth
+    r[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    r[0, 2] = spsi * sphi + cpsi * cphi * sth
+    r[1, 0] = spsi * cth
+    r[1, 1] = cpsi * cphi + sphi * sth * spsi
+    r[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    r[2, 0] = -sth
+    r[2, 1] = cth * sphi
+    r[2, 2] = cth * cphi
+    u, v, w = nu_lin[0], nu_lin[1], nu_lin[2]
+    d = np.empty((3, 3))
+    # d/dphi
+    d[0, 0] = (spsi * sphi + cpsi * sth * cphi) * v + (spsi * cphi - cpsi * sphi * sth) * w
+    d[1, 0] = (-cpsi * sphi + sth * spsi * cphi) * v + (-cpsi * cphi - sth * spsi * sphi) * w
+    d[2, 0] = cth * cphi * v - cth * sphi * w
+    # d/dtheta
+    d[0, 1] = -cpsi * sth * u + cpsi * cth * sphi * v + cpsi * cphi * cth * w
+    d[1, 1] = -spsi * sth * u + sphi * cth * spsi * v + cth * spsi * cphi * w
+    d[2, 1] = -cth * u - sth * sphi * v - sth * cphi * w
+    # d/dpsi
+    d[0, 2] = -(r[1, 0] * u + r[1, 1] * v + r[1, 2] * w)
+    d[1, 2] = r[0, 0] * u + r[0, 1] * v + r[0, 2] * w
+    d[2, 2] = 0.0
+    return r, d
+
+
+@nb.njit(cache=True)
+def _body_discretisation(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray,
+                         eps_x: np.ndarray, eps_u: np.ndarray, h: float):
+    """Body block linearised at (x, u) and discretised exactly (zero-order hold) on a step h."""
+    nx, nu = x.shape[0], u.shape[0]
+    nb_ = nx - N_BODY_OFFSET
+    _, a, b = jacobians(model_id, x, u, env, p, eps_x, eps_u)
+    aug = np.zeros((nb_ + nu, nb_ + nu))
+    aug[:nb_, :nb_] = a[N_BODY_OFFSET:, N_BODY_OFFSET:] * h
+    aug[:nb_, nb_:] = b[N_BODY_OFFSET:, :] * h
+    phi_gam = expm_taylor(aug)
+    return np.ascontiguousarray(phi_gam[:nb_, :nb_]), np.ascontiguousarray(phi_gam[:nb_, nb_:])
+
+
+@nb.njit(cache=True)
+def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.ndarray, p: np.ndarray,
+                   ts: float, n_sub: int, n_p: int, n_c: int, eps_x: np.ndarray, eps_u: np.ndarray,
+                   relinearise_every: int):
+    """Free response (n_p + 1, nx) and sensitivities (n_p + 1, nx, n_c * nu) at the sampling instants.
+
+    The body block is re-linearised on the free response every ``relinearise_every`` periods (0: only once)."""
+    nx, nu = x0.shape[0], u_prev.shape[0]
+    nb_ = nx - N_BODY_OFFSET
+    n_dec = n_c * nu
+    h = ts / n_sub
+
+    phi_bb, gam_b = _body_discretisation(model_id, x0, u_prev, env, p, eps_x, eps_u, h)
+
+    free = np.empty((n_p + 1, nx))
+    sens = np.zeros((n_p + 1, nx, n_dec))
+    free[0] = x0
+    x = x0.copy()
+    s_body = np.zeros((nb_, n_dec))
+    s_pos = np.zeros((3, n_dec))
+    e_k = np.zeros((nu, n_dec))
+    r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
+    vel_sens = np.zeros((3, n_dec))
+    for k in range(n_p):
+        if relinearise_every > 0 and k > 0 and k % relinearise_every == 0:
+            phi_bb, gam_b = _body_discretisation(model_id, x, u_prev, env, p, eps_x, eps_u, h)
+        if k < n_c:
+            for j in range(nu):
+                e_k[j, k * nu + j] = 1.0
+        gam_e = gam_b @ e_k
+        for _ in range(n_sub):
+            x = rk4(model_id, x, u_prev, env, p, h)
+            s_body = phi_bb @ s_body + gam_e
+            r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
+            vel_sens_next = r_rot @ np.ascontiguousarray(s_body[3:6, :]) + d_rot @ np.ascontiguousarray(
+                s_body[0:3, :])
+            s_pos += 0.5 * h * (vel_sens + vel_sens_next)
+            vel_sens = vel_sens_next
+        free[k + 1] = x
+        sens[k + 1, 0:3, :] = s_pos
+        sens[k + 1, N_BODY_OFFSET:, :] = s_body
+    return free, sens

@@ -1,0 +1,347 @@
+"""The follower's model predictive controller: one QP per period, every constraint of the paper in it.
+
+Data flow of one step (see docs/mpc.md):
+measured state -> current estimate -> nonlinear free response and its sensitivities (linearise.py) ->
+reference over the horizon from the leader's plan and the schedule (reference.py) -> QP (qp.py) -> command.
+
+Decision variables: input increments over the control horizon (scaled by each input's range) and three slacks
+(dynamic limits, sensor cone, separation). Hard: actuator bounds and rates. Soft, with an exact (linear) penalty so
+they hold whenever they can: yaw-rate bound from the minimum turning radius, pitch bound, sensor cone and
+separation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from vehicles.control.estimator import CurrentEstimator
+from vehicles.control.linearise import predict_affine
+from vehicles.control.qp import DenseQp
+from vehicles.control.reference import Plan, Reference, follower_reference
+from vehicles.formation import FormationSchedule
+from vehicles.frames import wrap
+from vehicles.models import VehicleModel, make_env
+
+CONE_MODES = ("when_consistent", "always", "off")
+INF = np.inf
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Tuning and constraints. Defaults are the paper's (Ts 1 s, Np 40, Nc 2, increment weight 0.1)."""
+
+    ts: float = 1.0
+    n_p: int = 40
+    n_c: int = 2
+    n_sub: int = 4  # sub-steps of the prediction per period
+    relinearise_every: int = 0  # re-linearise the body dynamics on the free response every so many periods
+    increment_weight: float = 1000.0  # on increments normalised by each input's range (see docs/mpc.md)
+    position_weight: tuple[float, float, float] = (1.0, 1.0, 1.0)  # per metre, north/east/down
+    heading_weight: float = 3.0  # per radian
+    pitch_weight: float = 3.0  # per radian
+    surge_weight: float = 2.0  # per m/s
+    min_turn_radius: float = 8.0  # m, becomes |r| <= U / R_min over the horizon
+    max_pitch_deg: float = 30.0
+    sensor_cone_deg: float = 60.0
+    cone_mode: str = "when_consistent"
+    min_separation: float = 3.0  # m, to the leader and to neighbours' predicted trajectories
+    separation_horizon: float = 12.0  # m: a neighbour farther than min_separation + this is left out of the QP
+    slack_linear: float = 2e3
+    slack_quadratic: float = 2e3
+    min_input: tuple[float, ...] | None = None  # raise input lower bounds (e.g. a minimum rpm)
+    preview: bool = True  # leader plan and schedule over the horizon (False: the paper's fixed reference)
+    estimate_current: bool = True
+
+    def __post_init__(self) -> None:
+        if self.cone_mode not in CONE_MODES:
+            raise ValueError(f"mpc: cone_mode must be one of {CONE_MODES}, not {self.cone_mode!r}")
+        if not (self.ts > 0 and self.n_p >= 1 and 1 <= self.n_c <= self.n_p and self.n_sub >= 1):
+            raise ValueError("mpc: need ts > 0, n_p >= 1, 1 <= n_c <= n_p, n_sub >= 1")
+        numbers = [self.ts, self.increment_weight, self.heading_weight, self.pitch_weight, self.surge_weight,
+                   self.min_turn_radius, self.max_pitch_deg, self.sensor_cone_deg, self.min_separation,
+                   *self.position_weight]
+        if not all(math.isfinite(v) and v >= 0 for v in numbers):
+            raise ValueError("mpc: weights and limits must be finite and >= 0")
+
+
+@dataclass
+class ControlOutput:
+    """A command and what the controller says about it."""
+
+    u: np.ndarray
+    status: str
+    mode: str
+    solve_ms: float = 0.0
+    qp_ms: float = 0.0
+    iterations: int = 0
+    slack: dict[str, float] = field(default_factory=dict)
+    plan: np.ndarray | None = None  # own predicted eta (n_p + 1, 6)
+    breakdown: dict[str, float] = field(default_factory=dict)
+    current_estimate: np.ndarray | None = None
+
+
+def safe_command(model: VehicleModel, u_prev: np.ndarray, ts: float) -> np.ndarray:
+    """Hold the last command (propeller), move the fins toward neutral at their rate, within bounds: finite always."""
+    u = np.where(np.isfinite(u_prev), u_prev, model.neutral_input)
+    u = model.clip_input(u)
+    step = model.input_rate * ts
+    neutral = model.neutral_input
+    fins = slice(1, model.n_input)
+    u[fins] = u[fins] + np.clip(neutral[fins] - u[fins], -step[fins], step[fins])
+    return model.clip_input(u)
+
+
+class MpcFollower:
+    """Decentralised MPC of one follower: it needs only the leader's plan, the schedule and neighbours' plans."""
+
+    def __init__(self, model: VehicleModel, follower_id: str, schedule: FormationSchedule,
+                 config: MpcConfig | None = None) -> None:
+        self.model = model
+        self.id = follower_id
+        self.schedule = schedule
+        self.config = config or MpcConfig()
+        cfg = self.config
+        if follower_id not in schedule.followers:
+            raise ValueError(f"mpc: follower {follower_id!r} is not in the formation schedule")
+        self.lower = model.input_lower.copy()
+        if cfg.min_input is not None:
+            if len(cfg.min_input) != model.n_input:
+                raise ValueError(f"mpc: min_input needs {model.n_input} values")
+            self.lower = np.maximum(self.lower, np.asarray(cfg.min_input, dtype=float))
+        self.upper = model.input_upper
+        self.scale = self.upper - model.input_lower
+        self.rate_step = model.input_rate * cfg.ts
+        self.u_prev = model.clip_input(model.neutral_input.copy())
+        self.estimator = CurrentEstimator(model, cfg.ts)
+        self.qp = DenseQp()
+        n_state = model.n_state
+        self._eps_x = np.full(n_state, 1e-6)
+        self._eps_x[model.actuator_slice] = 1e-4
+        self._eps_u = np.maximum(np.abs(self.scale) * 1e-6, 1e-8)
+        self.steps = 0
+
+    def reset(self, u0: np.ndarray | None = None) -> None:
+        self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
+        self.estimator.reset()
+
+    # ------------------------------------------------------------------------------------------------------------
+    def step(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan] = ()) -> ControlOutput:
+        """One control period: the command to apply from time t, given the measured state x.
+
+        ``neighbours``: other vehicles' plans, for separation (the leader's is always used). Never raises on bad numbers: a non-finite state or plan gives the safe command.
+        """
+        start = time.perf_counter()
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.model.n_state,) or not np.all(np.isfinite(x)) or not math.isfinite(t):
+            return self._fallback("invalid_input", start)
+        try:
+            return self._solve(t, x, leader, neighbours, start)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            return self._fallback(f"error:{type(exc).__name__}", start)
+
+    def _fallback(self, reason: str, start: float) -> ControlOutput:
+        u = safe_command(self.model, self.u_prev, self.config.ts)
+        self.u_prev = u
+        return ControlOutput(u, reason, "fallback", solve_ms=(time.perf_counter() - start) * 1e3)
+
+    def _solve(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan],
+               start: float) -> ControlOutput:
+        cfg, model = self.config, self.model
+        marks = {}
+        current = self.estimator.update(x) if cfg.estimate_current else np.zeros(3)
+        marks["estimate"] = time.perf_counter()
+        env = make_env(current)
+        free, sens = predict_affine(model.model_id, x, self.u_prev, env, model.params, cfg.ts, cfg.n_sub,
+                                    cfg.n_p, cfg.n_c, self._eps_x, self._eps_u, cfg.relinearise_every)
+        marks["predict"] = time.perf_counter()
+        if not (np.all(np.isfinite(free)) and np.all(np.isfinite(sens))):
+            return self._fallback("prediction_not_finite", start)
+        n_u, n_c, n_p = model.n_input, cfg.n_c, cfg.n_p
+        n_dec = n_u * n_c
+        dscale = np.tile(self.scale, n_c)
+        sens = sens * dscale[None, None, :]  # sensitivities to normalised increments
+
+        ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview)
+        marks["reference"] = time.perf_counter()
+
+        p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)
+        rows, lo, hi = self._constraints(t, free, sens, ref, neighbours, n_dec)
+        n_z = n_dec + 3
+        z_lo = np.zeros(n_z)
+        z_hi = np.full(n_z, INF)
+        du0_lo = np.maximum(self.lower - self.u_prev, -self.rate_step) / self.scale
+        du0_hi = np.minimum(self.upper - self.u_prev, self.rate_step) / self.scale
+        z_lo[:n_u], z_hi[:n_u] = np.minimum(du0_lo, 0.0), np.maximum(du0_hi, 0.0)
+        for i in range(1, n_c):
+            z_lo[i * n_u:(i + 1) * n_u] = -self.rate_step / self.scale
+            z_hi[i * n_u:(i + 1) * n_u] = self.rate_step / self.scale
+        marks["build"] = time.perf_counter()
+        result = self.qp.solve(p_mat, c_vec, rows, lo, hi, z_lo, z_hi)
+        marks["qp"] = time.perf_counter()
+        if not result.ok:
+            out = self._fallback(f"qp_{result.status}", start)
+            out.qp_ms = result.solve_ms
+            return out
+        z = result.z
+        du = z[:n_dec] * dscale
+        u = self.u_prev + du[:n_u]
+        u = np.minimum(np.maximum(u, self.lower), self.upper)  # guard against solver tolerance
+        plan = (free + sens @ z[:n_dec])[:, 0:6]
+        self.estimator.commit(x, u)
+        self.u_prev = u
+        self.steps += 1
+        end = time.perf_counter()
+        breakdown = {}
+        previous = start
+        for name in ("estimate", "predict", "reference", "build", "qp"):
+            breakdown[name] = (marks[name] - previous) * 1e3
+            previous = marks[name]
+        breakdown["finish"] = (end - previous) * 1e3
+        return ControlOutput(u, "solved", "mpc", solve_ms=(end - start) * 1e3, qp_ms=result.solve_ms,
+                             iterations=result.iterations,
+                             slack={"dynamic": float(z[n_dec]), "cone": float(z[n_dec + 1]),
+                                    "separation": float(z[n_dec + 2])},
+                             plan=plan, breakdown=breakdown, current_estimate=current)
+
+    # ------------------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _water_outputs(free: np.ndarray, sens: np.ndarray, current: np.ndarray):
+        """Course, speed and flight-path angle through the water along the free response, with sensitivities.
+
+        Tracking these (rather than heading, surge and pitch) makes the references independent of the vehicle's
+        own sideslip and angle of attack: holding the slot and holding these references agree in steady state,
+        and no reference depends on the previous commands (which would feed back through the reference)."""
+        psi, theta = free[:, 5], free[:, 4]
+        c, s = np.cos(psi), np.sin(psi)
+        u_r = free[:, 6] - (c * current[0] + s * current[1])
+        v_r = free[:, 7] - (-s * current[0] + c * current[1])
+        w_r = free[:, 8] - current[2]
+        horiz2 = np.maximum(u_r**2 + v_r**2, 1e-6)
+        vert2 = np.maximum(u_r**2 + w_r**2, 1e-6)
+        course = psi + np.arctan2(v_r, u_r)
+        speed = np.sqrt(horiz2)
+        path = theta - np.arctan2(w_r, u_r)
+        s_u, s_v, s_w = sens[:, 6, :], sens[:, 7, :], sens[:, 8, :]
+        d_course = sens[:, 5, :] + (u_r[:, None] * s_v - v_r[:, None] * s_u) / horiz2[:, None]
+        d_speed = (u_r[:, None] * s_u + v_r[:, None] * s_v) / speed[:, None]
+        d_path = sens[:, 4, :] - (u_r[:, None] * s_w - w_r[:, None] * s_u) / vert2[:, None]
+        return (course, d_course), (speed, d_speed), (path, d_path)
+
+    def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
+        cfg = self.config
+        k = slice(1, cfg.n_p + 1)
+        w_pos = np.asarray(cfg.position_weight)
+        (course, d_course), (speed, d_speed), (path, d_path) = self._water_outputs(free[k], sens[k], current)
+        heading_w = cfg.heading_weight * ref.heading_valid[k]
+        blocks = [
+            (sens[k, 0:3, :] * w_pos[None, :, None], (free[k, 0:3] - ref.position[k]) * w_pos[None, :]),
+            (d_course * heading_w[:, None], wrap(course - ref.heading[k]) * heading_w),
+            (d_path * cfg.pitch_weight, (path - ref.pitch[k]) * cfg.pitch_weight),
+            (d_speed * cfg.surge_weight, (speed - ref.surge[k]) * cfg.surge_weight),
+        ]
+        a_mat = np.concatenate([b[0].reshape(-1, n_dec) for b in blocks])
+        e_vec = np.concatenate([b[1].reshape(-1) for b in blocks])
+        n_z = n_dec + 3
+        p_mat = np.zeros((n_z, n_z))
+        c_vec = np.zeros(n_z)
+        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * cfg.increment_weight * np.eye(n_dec)
+        c_vec[:n_dec] = 2.0 * (a_mat.T @ e_vec)
+        for i in range(3):
+            p_mat[n_dec + i, n_dec + i] = 2.0 * cfg.slack_quadratic
+            c_vec[n_dec + i] = cfg.slack_linear
+        return p_mat, c_vec
+
+    def _constraints(self, t: float, free: np.ndarray, sens: np.ndarray, ref: Reference,
+                     neighbours: Sequence[Plan], n_dec: int):
+        cfg, n_u, n_c = self.config, self.model.n_input, self.config.n_c
+        n_z = n_dec + 3
+        rows: list[np.ndarray] = []
+        lows: list[np.ndarray] = []
+        highs: list[np.ndarray] = []
+
+        def add(g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+            rows.append(g)
+            lows.append(lo)
+            highs.append(hi)
+
+        # cumulative input bounds beyond the first increment (hard)
+        for i in range(1, n_c):
+            g = np.zeros((n_u, n_z))
+            for j in range(i + 1):
+                g[:, j * n_u:(j + 1) * n_u] = np.diag(self.scale)
+            add(g, self.lower - self.u_prev, self.upper - self.u_prev)
+
+        k = slice(1, cfg.n_p + 1)
+        # yaw rate from the minimum turning radius, and pitch (soft, slack 0)
+        speed = np.maximum(np.hypot(free[k, 6], free[k, 7]), 0.3)
+        r_max = speed / max(cfg.min_turn_radius, 1e-3)
+        theta_max = math.radians(cfg.max_pitch_deg)
+        for index, limit in ((11, r_max), (4, np.full(cfg.n_p, theta_max))):
+            g_base = np.zeros((cfg.n_p, n_z))
+            g_base[:, :n_dec] = sens[k, index, :]
+            nominal = free[k, index]
+            g_up = g_base.copy()
+            g_up[:, n_dec] = -1.0
+            add(g_up, np.full(cfg.n_p, -INF), limit - nominal)
+            g_dn = g_base.copy()
+            g_dn[:, n_dec] = 1.0
+            add(g_dn, -limit - nominal, np.full(cfg.n_p, INF))
+
+        # sensor cone: bearing to the leader relative to own heading within +-cone (slack 1)
+        if cfg.cone_mode != "off":
+            self._cone_rows(free, sens, ref, n_dec, add)
+
+        # separation from the leader and neighbours (slack 2), linearised about the free response
+        times = t + cfg.ts * np.arange(cfg.n_p + 1)
+        others = [ref.leader_position] + [plan.sample(times)[:, 0:3] for plan in neighbours]
+        for q in others:
+            if q.shape != (cfg.n_p + 1, 3) or not np.all(np.isfinite(q)):
+                continue
+            delta = free[k, 0:3] - q[k]
+            dist = np.linalg.norm(delta, axis=1)
+            near = dist < cfg.min_separation + cfg.separation_horizon
+            if not np.any(near):
+                continue
+            normal = delta[near] / np.maximum(dist[near], 1e-6)[:, None]
+            g = np.zeros((int(near.sum()), n_z))
+            g[:, :n_dec] = np.einsum("ij,ijk->ik", normal, sens[k, 0:3, :][near])
+            g[:, n_dec + 2] = 1.0
+            add(g, cfg.min_separation - dist[near], np.full(int(near.sum()), INF))
+
+        return np.vstack(rows), np.concatenate(lows), np.concatenate(highs)
+
+    def _cone_rows(self, free: np.ndarray, sens: np.ndarray, ref: Reference, n_dec: int, add) -> None:
+        cfg = self.config
+        n_z = n_dec + 3
+        k = slice(1, cfg.n_p + 1)
+        cone = math.radians(cfg.sensor_cone_deg)
+        rel = ref.leader_position[k, 0:2] - free[k, 0:2]
+        dist2 = np.sum(rel**2, axis=1)
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        angle = wrap(bearing - free[k, 5])
+        use = dist2 > 1.0
+        if cfg.cone_mode == "when_consistent":
+            slot_rel = ref.leader_position[k, 0:2] - ref.position[k, 0:2]
+            slot_angle = wrap(np.arctan2(slot_rel[:, 1], slot_rel[:, 0]) - ref.heading[k])
+            use &= np.abs(slot_angle) <= cone
+        if not np.any(use):
+            return
+        # d(angle)/d(own north, east, yaw)
+        d_north = rel[use, 1] / dist2[use]
+        d_east = -rel[use, 0] / dist2[use]
+        s = sens[k][use]
+        grad = d_north[:, None] * s[:, 0, :] + d_east[:, None] * s[:, 1, :] - s[:, 5, :]
+        n_rows = int(use.sum())
+        g_up = np.zeros((n_rows, n_z))
+        g_up[:, :n_dec] = grad
+        g_up[:, n_dec + 1] = -1.0
+        add(g_up, np.full(n_rows, -INF), cone - angle[use])
+        g_dn = np.zeros((n_rows, n_z))
+        g_dn[:, :n_dec] = grad
+        g_dn[:, n_dec + 1] = 1.0
+        add(g_dn, -cone - angle[use], np.full(n_rows, INF))

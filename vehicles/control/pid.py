@@ -1,0 +1,91 @@
+"""The baseline of the paper's case 3: guidance toward the slot plus speed, heading and depth PID loops.
+
+Guidance: along-track error sets the speed (slot speed plus a proportional correction), cross-track error sets the
+heading by line-of-sight with a look-ahead distance, the slot depth sets a pitch command. Inner loops: surge speed
+to rpm (feed-forward from the steady speed map plus PI), heading to rudder (PID with yaw-rate damping), pitch to
+stern plane (PD). The same actuator bounds and rates as the MPC are enforced on every command.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicles.control.mpc import ControlOutput, safe_command
+from vehicles.control.reference import Plan
+from vehicles.formation import FormationSchedule, level_frame_error
+from vehicles.frames import wrap
+
+
+@dataclass(frozen=True)
+class PidConfig:
+    ts: float = 1.0
+    lookahead: float = 12.0  # m, line-of-sight guidance
+    k_along: float = 0.08  # (m/s) per m of along-track error
+    max_speed_delta: float = 0.8  # m/s around the slot speed
+    k_speed_p: float = 300.0  # rpm per m/s
+    k_speed_i: float = 30.0  # rpm per m/s s
+    rpm_per_speed: float = 1525.0 / 2.554  # steady map of the REMUS 100 (rpm per m/s)
+    k_heading_p: float = 1.2  # rad rudder per rad
+    k_heading_i: float = 0.02
+    k_yaw_rate: float = 1.5  # rad rudder per rad/s
+    k_depth: float = 0.08  # rad pitch per m
+    max_pitch_deg: float = 20.0
+    k_pitch_p: float = 2.0
+    k_pitch_rate: float = 2.0
+
+
+class PidFollower:
+    def __init__(self, model, follower_id: str, schedule: FormationSchedule, config: PidConfig | None = None) -> None:
+        if follower_id not in schedule.followers:
+            raise ValueError(f"pid: follower {follower_id!r} is not in the formation schedule")
+        if model.n_input != 3:
+            raise ValueError("pid: written for a finned vehicle with rpm, rudder and stern-plane inputs")
+        self.model = model
+        self.id = follower_id
+        self.schedule = schedule
+        self.config = config or PidConfig()
+        self.u_prev = model.clip_input(model.neutral_input.copy())
+        self._speed_integral = 0.0
+        self._heading_integral = 0.0
+
+    def reset(self, u0: np.ndarray | None = None) -> None:
+        self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
+        self._speed_integral = self._heading_integral = 0.0
+
+    def step(self, t: float, x: np.ndarray, leader: Plan, *_: object) -> ControlOutput:
+        cfg, model = self.config, self.model
+        x = np.asarray(x, dtype=float)
+        if x.shape != (model.n_state,) or not np.all(np.isfinite(x)) or not math.isfinite(t):
+            self.u_prev = safe_command(model, self.u_prev, cfg.ts)
+            return ControlOutput(self.u_prev, "invalid_input", "fallback")
+        lead_now, lead_next = leader.sample(np.array([t, t + cfg.ts]))
+        slot = self.schedule.desired_position(self.id, t, lead_now)
+        slot_next = self.schedule.desired_position(self.id, t + cfg.ts, lead_next)
+        slot_vel = (slot_next - slot) / cfg.ts
+        slot_speed = math.hypot(slot_vel[0], slot_vel[1])
+        course = math.atan2(slot_vel[1], slot_vel[0]) if slot_speed > 0.05 else float(lead_now[5])
+        err = level_frame_error(x[0:3], slot, course)  # along, cross, down in the slot's track frame
+
+        heading_d = course - math.atan2(err[1], cfg.lookahead)
+        heading_err = float(wrap(x[5] - heading_d))
+        speed_d = slot_speed - cfg.k_along * err[0]
+        speed_d = min(max(speed_d, slot_speed - cfg.max_speed_delta, 0.2), slot_speed + cfg.max_speed_delta)
+        speed_err = speed_d - x[6]
+        self._speed_integral = float(np.clip(self._speed_integral + speed_err * cfg.ts, -3.0, 3.0))
+        rpm = cfg.rpm_per_speed * speed_d + cfg.k_speed_p * speed_err + cfg.k_speed_i * self._speed_integral
+
+        self._heading_integral = float(np.clip(self._heading_integral + heading_err * cfg.ts, -5.0, 5.0))
+        rudder = -(cfg.k_heading_p * heading_err + cfg.k_heading_i * self._heading_integral + cfg.k_yaw_rate * x[11])
+
+        depth_err = slot[2] - x[2]  # positive: the slot is deeper
+        pitch_d = -min(max(cfg.k_depth * depth_err, -math.radians(cfg.max_pitch_deg)), math.radians(cfg.max_pitch_deg))
+        stern = cfg.k_pitch_p * (x[4] - pitch_d) + cfg.k_pitch_rate * x[10]
+
+        u = np.array([rpm, rudder, stern])
+        step = model.input_rate * cfg.ts
+        u = model.clip_input(self.u_prev + np.clip(u - self.u_prev, -step, step))
+        self.u_prev = u
+        return ControlOutput(u, "solved", "pid")

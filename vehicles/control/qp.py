@@ -1,0 +1,48 @@
+"""The one place that talks to PIQP: a dense convex QP  min 1/2 z'Pz + c'z  s.t.  h_l <= Gz <= h_u,  x_l <= z <= x_u."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import piqp
+
+
+@dataclass(frozen=True)
+class QpResult:
+    z: np.ndarray | None
+    status: str
+    solve_ms: float
+    iterations: int
+
+    @property
+    def ok(self) -> bool:
+        return self.z is not None
+
+
+class DenseQp:
+    """A reusable PIQP dense solver with settings fit for small MPC problems solved every second."""
+
+    def __init__(self, max_iter: int = 60, eps: float = 1e-7) -> None:
+        self.max_iter = max_iter
+        self.eps = eps
+
+    def solve(self, p: np.ndarray, c: np.ndarray, g: np.ndarray, h_l: np.ndarray, h_u: np.ndarray,
+              x_l: np.ndarray, x_u: np.ndarray) -> QpResult:
+        start = time.perf_counter()
+        solver = piqp.DenseSolver()
+        solver.settings.max_iter = self.max_iter
+        solver.settings.eps_abs = self.eps
+        solver.settings.eps_rel = self.eps
+        solver.settings.verbose = False
+        solver.setup(np.asfortranarray(p), c, None, None, np.asfortranarray(g), h_l, h_u, x_l, x_u)
+        status = solver.solve()
+        elapsed = (time.perf_counter() - start) * 1e3
+        iterations = int(solver.result.info.iter)
+        if status != piqp.PIQP_SOLVED:
+            return QpResult(None, str(status).split(".")[-1], elapsed, iterations)
+        z = np.array(solver.result.x, dtype=float)
+        if not np.all(np.isfinite(z)):
+            return QpResult(None, "non_finite", elapsed, iterations)
+        return QpResult(z, "solved", elapsed, iterations)

@@ -1,0 +1,142 @@
+"""The formation schedule: phases in time, each giving every follower an offset from the leader.
+
+Offsets are ``[surge, sway, heave]`` in metres in the leader's *level* frame: forward along the leader's heading,
+starboard, and down. Using the level frame (yaw only, not roll and pitch) keeps a heave offset vertical when the
+leader pitches. The paper switches phases instantly; ``transition="smooth"`` blends each offset over
+``blend_time`` seconds with a quintic smooth-step (zero velocity and acceleration at both ends).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from vehicles.frames import level_to_ned
+
+TRANSITIONS = ("instant", "smooth")
+
+
+class ScheduleError(ValueError):
+    """A formation schedule that cannot be used (empty, unordered, non-finite or inconsistent)."""
+
+
+@dataclass(frozen=True)
+class Phase:
+    start: float
+    offsets: Mapping[str, tuple[float, float, float]]
+
+
+def smoothstep(s: float) -> float:
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
+    s = min(max(s, 0.0), 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+@dataclass(frozen=True)
+class FormationSchedule:
+    phases: tuple[Phase, ...]
+    transition: str = "instant"
+    blend_time: float = 60.0
+
+    def __post_init__(self) -> None:
+        if not self.phases:
+            raise ScheduleError("formation schedule: at least one phase is needed")
+        if self.transition not in TRANSITIONS:
+            raise ScheduleError(f"formation schedule: transition must be one of {TRANSITIONS}, "
+                                f"not {self.transition!r}")
+        if not (math.isfinite(self.blend_time) and self.blend_time > 0):
+            raise ScheduleError("formation schedule: blend_time must be a finite number > 0")
+        ids = set(self.phases[0].offsets)
+        if not ids:
+            raise ScheduleError("formation schedule: phase 0 names no follower")
+        previous = -math.inf
+        for i, phase in enumerate(self.phases):
+            if not math.isfinite(phase.start):
+                raise ScheduleError(f"formation schedule: phase {i} has a non-finite start time")
+            if phase.start <= previous:
+                raise ScheduleError(f"formation schedule: phase {i} starts at {phase.start} s, not after "
+                                    f"phase {i - 1} ({previous} s); start times must increase")
+            previous = phase.start
+            if set(phase.offsets) != ids:
+                raise ScheduleError(f"formation schedule: phase {i} names followers {sorted(phase.offsets)}, "
+                                    f"phase 0 names {sorted(ids)}; every phase must name the same followers")
+            for vid, offset in phase.offsets.items():
+                if len(offset) != 3 or not all(math.isfinite(float(v)) for v in offset):
+                    raise ScheduleError(f"formation schedule: phase {i}, follower {vid!r}: the offset must be "
+                                        f"three finite numbers [surge, sway, heave], got {offset!r}")
+
+    @property
+    def followers(self) -> list[str]:
+        return sorted(self.phases[0].offsets)
+
+    def phase_index(self, t: float) -> int:
+        """Index of the phase active at time t (phase 0 before its start)."""
+        index = 0
+        for i, phase in enumerate(self.phases):
+            if t >= phase.start:
+                index = i
+        return index
+
+    def offset(self, follower: str, t: float) -> np.ndarray:
+        """The commanded offset of a follower at time t, blended when the schedule is smooth."""
+        if follower not in self.phases[0].offsets:
+            raise KeyError(f"follower {follower!r} is not in the formation schedule")
+        i = self.phase_index(t)
+        target = np.asarray(self.phases[i].offsets[follower], dtype=float)
+        if self.transition == "instant" or i == 0:
+            return target
+        before = np.asarray(self.phases[i - 1].offsets[follower], dtype=float)
+        weight = smoothstep((t - self.phases[i].start) / self.blend_time)
+        return before + weight * (target - before)
+
+    def desired_position(self, follower: str, t: float, leader_eta: np.ndarray) -> np.ndarray:
+        """NED position of a follower's slot at time t, from the leader's eta at that time."""
+        return np.asarray(leader_eta[0:3], dtype=float) + level_to_ned(float(leader_eta[5]),
+                                                                       self.offset(follower, t))
+
+    # --- plain-data form, as carried in messages, scenario files and logs ------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "transition": self.transition,
+            "blend_time": self.blend_time,
+            "phases": [{"t": p.start, "offsets": {k: [float(v) for v in o] for k, o in p.offsets.items()}}
+                       for p in self.phases],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "FormationSchedule":
+        try:
+            raw = data["phases"]
+            phases = tuple(Phase(float(p["t"]), {str(k): tuple(float(v) for v in o)
+                                                 for k, o in dict(p["offsets"]).items()}) for p in raw)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ScheduleError(f"formation schedule: malformed phases ({exc!r}); expected "
+                                f"[{{'t': start_s, 'offsets': {{id: [surge, sway, heave]}}}}, ...]") from None
+        return cls(phases, str(data.get("transition", "instant")), float(data.get("blend_time", 60.0)))
+
+
+def level_frame_error(position: np.ndarray, desired: np.ndarray, leader_yaw: float) -> np.ndarray:
+    """Err_x, Err_y, Err_z of the paper: position minus desired, in the leader's level frame."""
+    delta = np.asarray(position, dtype=float) - np.asarray(desired, dtype=float)
+    c, s = math.cos(leader_yaw), math.sin(leader_yaw)
+    return np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1], delta[2]])
+
+
+def neighbours(schedule: FormationSchedule, follower: str, count: int = 4) -> list[str]:
+    """A bounded, fixed set of the followers whose slots come closest to this follower's in any phase.
+
+    Each follower keeps clear of these (besides the leader); fixing the set keeps each vehicle's subscriptions,
+    and so the messages per tick, linear in the fleet size.
+    """
+    own = [np.asarray(p.offsets[follower], dtype=float) for p in schedule.phases]
+    scored = []
+    for other in schedule.followers:
+        if other == follower:
+            continue
+        dist = min(float(np.linalg.norm(own[i] - np.asarray(p.offsets[other], dtype=float)))
+                   for i, p in enumerate(schedule.phases))
+        scored.append((dist, other))
+    return [other for _, other in sorted(scored)[:count]]

@@ -1,0 +1,82 @@
+"""Frames and rotations (Fossen's notation), compiled with numba.
+
+Conventions used everywhere in the project:
+
+* Earth frame: NED (north, east, down), metres.
+* Body frame: x forward, y starboard, z down; origin at the centre of origin (CO).
+* Attitude: zyx Euler angles (roll phi, pitch theta, yaw psi), radians; R = Rz(psi) Ry(theta) Rx(phi).
+* eta = [north, east, down, roll, pitch, yaw]; nu = [u, v, w, p, q, r] (body-frame velocity over ground).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True)
+def rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
+    """Rotation matrix from body to NED for zyx Euler angles."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    r = np.empty((3, 3))
+    r[0, 0] = cpsi * cth
+    r[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    r[0, 2] = spsi * sphi + cpsi * cphi * sth
+    r[1, 0] = spsi * cth
+    r[1, 1] = cpsi * cphi + sphi * sth * spsi
+    r[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    r[2, 0] = -sth
+    r[2, 1] = cth * sphi
+    r[2, 2] = cth * cphi
+    return r
+
+
+@nb.njit(cache=True)
+def tzyx(phi: float, theta: float) -> np.ndarray:
+    """Euler-angle rate transform: d(phi, theta, psi)/dt = T(phi, theta) [p, q, r]. Singular at theta = +-90 deg."""
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    t = np.empty((3, 3))
+    t[0, 0] = 1.0
+    t[0, 1] = sphi * sth / cth
+    t[0, 2] = cphi * sth / cth
+    t[1, 0] = 0.0
+    t[1, 1] = cphi
+    t[1, 2] = -sphi
+    t[2, 0] = 0.0
+    t[2, 1] = sphi / cth
+    t[2, 2] = cphi / cth
+    return t
+
+
+@nb.njit(cache=True)
+def wrap_angle(angle: float) -> float:
+    """Smallest signed angle, in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Vectorised smallest signed angle, in [-pi, pi), for plain numpy use."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def yaw_rotation(psi: float) -> np.ndarray:
+    """2-D rotation from a level frame with heading psi to north-east."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s], [s, c]])
+
+
+def level_to_ned(psi: float, vector: np.ndarray) -> np.ndarray:
+    """Rotate [forward, starboard, down] in a level frame of heading psi into [north, east, down]."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1], vector[2]])
+
+
+def ned_to_level(psi: float, vector: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`level_to_ned`."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * vector[0] + s * vector[1], -s * vector[0] + c * vector[1], vector[2]])

@@ -1,0 +1,27 @@
+"""Tracking errors measured against the formation actually commanded (the paper's Err_x, Err_y, Err_z)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vehicles.formation import FormationSchedule, level_frame_error
+
+
+def formation_errors(times: np.ndarray, leader_eta: np.ndarray, follower_eta: np.ndarray,
+                     schedule: FormationSchedule, follower: str) -> np.ndarray:
+    """(n, 3) errors [surge, sway, heave] in the leader's level frame at each logged time."""
+    out = np.empty((len(times), 3))
+    for i, t in enumerate(times):
+        slot = schedule.desired_position(follower, float(t), leader_eta[i])
+        out[i] = level_frame_error(follower_eta[i, 0:3], slot, float(leader_eta[i, 5]))
+    return out
+
+
+def steady_state_error(times: np.ndarray, errors: np.ndarray, start: float, end: float,
+                       fraction: float = 0.25) -> np.ndarray:
+    """Mean absolute error per axis over the last ``fraction`` of [start, end)."""
+    begin = end - fraction * (end - start)
+    mask = (times >= begin) & (times < end)
+    if not np.any(mask):
+        raise ValueError(f"no samples in [{begin}, {end})")
+    return np.mean(np.abs(errors[mask]), axis=0)

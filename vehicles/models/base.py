@@ -1,0 +1,87 @@
+"""What every vehicle model offers the rest of the project.
+
+A model is a compiled right-hand side ``xdot = f(x, u, env, params)`` plus a description of its inputs. The state
+always starts with eta (6) and nu (6); what follows is the model's own actuator state. ``env`` is the environment
+seen by one vehicle, a flat array of ``ENV_SIZE`` numbers:
+
+* ``env[0:3]``: ocean current at the vehicle, NED, m/s (the direction the water flows toward);
+* ``env[3:6]``: its change with depth, d(current)/d(down), 1/s;
+* ``env[6:12]``: external generalised force in the body frame (for example the proximity force), N and N m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+ENV_SIZE = 12
+ETA = slice(0, 6)
+NU = slice(6, 12)
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """One control input: its name, unit, bounds and the fastest the actuator can follow it (per second)."""
+
+    name: str
+    unit: str
+    lower: float
+    upper: float
+    rate: float
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """A vehicle model: the compiled dynamics (selected by ``model_id``), its parameters and its inputs."""
+
+    name: str
+    model_id: int
+    n_state: int
+    inputs: tuple[InputSpec, ...]
+    actuator_slice: slice
+    params: np.ndarray
+    description: Any
+    neutral_input: np.ndarray
+
+    @property
+    def n_input(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def input_lower(self) -> np.ndarray:
+        return np.array([s.lower for s in self.inputs])
+
+    @property
+    def input_upper(self) -> np.ndarray:
+        return np.array([s.upper for s in self.inputs])
+
+    @property
+    def input_rate(self) -> np.ndarray:
+        return np.array([s.rate for s in self.inputs])
+
+    def clip_input(self, u: np.ndarray) -> np.ndarray:
+        """Saturate a command to the actuator bounds (never returns anything outside them)."""
+        return np.minimum(np.maximum(u, self.input_lower), self.input_upper)
+
+    def initial_state(self, eta: Any = None, nu: Any = None, actuators: Any = None) -> np.ndarray:
+        """A full state vector from eta, nu and actuator values (zeros where not given)."""
+        x = np.zeros(self.n_state)
+        if eta is not None:
+            x[ETA] = np.asarray(eta, dtype=float)
+        if nu is not None:
+            x[NU] = np.asarray(nu, dtype=float)
+        if actuators is not None:
+            x[self.actuator_slice] = np.asarray(actuators, dtype=float)
+        return x
+
+
+def make_env(current_ned: Any = (0.0, 0.0, 0.0), current_gradient: Any = (0.0, 0.0, 0.0),
+             tau_ext: Any = (0.0,) * 6) -> np.ndarray:
+    """Pack an environment array (see the module docstring)."""
+    env = np.zeros(ENV_SIZE)
+    env[0:3] = current_ned
+    env[3:6] = current_gradient
+    env[6:12] = tau_ext
+    return env

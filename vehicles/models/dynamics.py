@@ -1,0 +1,89 @@
+"""Compiled integration of any registered vehicle model: one RK4 step, a control period, a whole rollout.
+
+numba cannot cache functions that take other compiled functions as arguments, so the models are selected by an
+integer ``model_id`` here. Adding a vehicle model means adding one branch to :func:`xdot` (see docs/models.md).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from vehicles.models.remus100 import remus100_xdot
+
+
+@nb.njit(cache=True)
+def xdot(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """dx/dt of the model ``model_id``."""
+    if model_id == 0:
+        return remus100_xdot(x, u, env, p)
+    raise ValueError("unknown model id")
+
+
+@nb.njit(cache=True)
+def rk4(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray, h: float) -> np.ndarray:
+    """One classical Runge-Kutta step of length h with the command and environment held."""
+    k1 = xdot(model_id, x, u, env, p)
+    k2 = xdot(model_id, x + 0.5 * h * k1, u, env, p)
+    k3 = xdot(model_id, x + 0.5 * h * k2, u, env, p)
+    k4 = xdot(model_id, x + h * k3, u, env, p)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+@nb.njit(cache=True)
+def advance(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray,
+            period: float, h: float) -> np.ndarray:
+    """Integrate over one control period with fixed RK4 steps of at most h (the last step is shortened)."""
+    n = int(np.ceil(period / h - 1e-9))
+    step = period / n
+    for _ in range(n):
+        x = rk4(model_id, x, u, env, p, step)
+    return x
+
+
+@nb.njit(cache=True)
+def rollout(model_id: int, x0: np.ndarray, inputs: np.ndarray, envs: np.ndarray, p: np.ndarray,
+            period: float, h: float) -> np.ndarray:
+    """States at the start of each period (row 0 is x0) for inputs[k] and envs[k] held over period k."""
+    n_steps = inputs.shape[0]
+    out = np.empty((n_steps + 1, x0.shape[0]))
+    out[0] = x0
+    x = x0.copy()
+    for k in range(n_steps):
+        x = advance(model_id, x, inputs[k], envs[k], p, period, h)
+        out[k + 1] = x
+    return out
+
+
+@nb.njit(cache=True)
+def rollout_many(model_id: int, x0: np.ndarray, inputs: np.ndarray, envs: np.ndarray, p: np.ndarray,
+                 period: float, h: float) -> np.ndarray:
+    """:func:`rollout` for a batch of input sequences inputs[b] from the same x0 (finite-difference sensitivities)."""
+    n_batch, n_steps = inputs.shape[0], inputs.shape[1]
+    out = np.empty((n_batch, n_steps + 1, x0.shape[0]))
+    for b in range(n_batch):
+        out[b] = rollout(model_id, x0, inputs[b], envs, p, period, h)
+    return out
+
+
+@nb.njit(cache=True)
+def jacobians(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray,
+              eps_x: np.ndarray, eps_u: np.ndarray):
+    """Continuous-time Jacobians A = df/dx, B = df/du by central differences, and f itself."""
+    nx, nu = x.shape[0], u.shape[0]
+    f0 = xdot(model_id, x, u, env, p)
+    a = np.empty((nx, nx))
+    b = np.empty((nx, nu))
+    for i in range(nx):
+        xp = x.copy()
+        xm = x.copy()
+        xp[i] += eps_x[i]
+        xm[i] -= eps_x[i]
+        a[:, i] = (xdot(model_id, xp, u, env, p) - xdot(model_id, xm, u, env, p)) / (2.0 * eps_x[i])
+    for j in range(nu):
+        up = u.copy()
+        um = u.copy()
+        up[j] += eps_u[j]
+        um[j] -= eps_u[j]
+        b[:, j] = (xdot(model_id, x, up, env, p) - xdot(model_id, x, um, env, p)) / (2.0 * eps_u[j])
+    return f0, a, b

@@ -1,0 +1,270 @@
+"""Scenarios as plain data (a dict, or a TOML file read into one), checked field by field.
+
+Every error names the source, the field path and what was expected, e.g.
+``case1.toml: vehicles[2].mpc.n_p: expected an integer >= 1, got 'forty'``.
+The layout is documented in docs/scenarios.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from vehicles.control.leader import LeaderProgram
+from vehicles.control.mpc import MpcConfig
+from vehicles.control.pid import PidConfig
+from vehicles.environment import Current, Environment, ProximityForce
+from vehicles.formation import FormationSchedule, Phase, ScheduleError
+from vehicles.models import VehicleModel, get_model
+
+ROLES = ("leader", "follower")
+CONTROLLERS = {"leader": ("program",), "follower": ("mpc", "pid")}
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file, the field and what was expected."""
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    id: str
+    role: str
+    controller: str
+    model: VehicleModel
+    x0: np.ndarray
+    program: LeaderProgram | None = None
+    mpc: MpcConfig | None = None
+    pid: PidConfig | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float
+    ts: float
+    dt: float
+    environment: Environment
+    schedule: FormationSchedule
+    vehicles: tuple[VehicleSpec, ...]
+    source: str = "<scenario>"
+    raw: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def leader(self) -> VehicleSpec:
+        return next(v for v in self.vehicles if v.role == "leader")
+
+    @property
+    def followers(self) -> list[VehicleSpec]:
+        return [v for v in self.vehicles if v.role == "follower"]
+
+    def vehicle(self, vid: str) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vid:
+                return v
+        raise KeyError(f"no vehicle {vid!r} in scenario {self.name!r}")
+
+
+class _Reader:
+    """Typed access to nested plain data that reports the path of anything wrong."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, path: str, expected: str, got: Any) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {path}: expected {expected}, got {got!r}")
+
+    def table(self, data: Any, path: str, known: set[str]) -> Mapping[str, Any]:
+        if not isinstance(data, Mapping):
+            raise self.fail(path, "a table", data)
+        unknown = set(data) - known
+        if unknown:
+            raise ScenarioError(f"{self.source}: {path}: unknown field(s) {sorted(unknown)}; "
+                                f"known: {sorted(known)}")
+        return data
+
+    def number(self, data: Mapping[str, Any], key: str, path: str, default: Any = None, *, minimum: float | None = None,
+               positive: bool = False) -> float:
+        if key not in data:
+            if default is None:
+                raise ScenarioError(f"{self.source}: {path}.{key}: required field is missing")
+            return float(default)
+        value = data[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(f"{path}.{key}", "a finite number", value)
+        if positive and value <= 0:
+            raise self.fail(f"{path}.{key}", "a number > 0", value)
+        if minimum is not None and value < minimum:
+            raise self.fail(f"{path}.{key}", f"a number >= {minimum}", value)
+        return float(value)
+
+    def vector(self, data: Mapping[str, Any], key: str, path: str, size: int, default: Any = None) -> np.ndarray:
+        value = data.get(key, default)
+        if value is None:
+            raise ScenarioError(f"{self.source}: {path}.{key}: required field is missing")
+        ok = isinstance(value, (list, tuple)) and len(value) == size and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        if not ok:
+            raise self.fail(f"{path}.{key}", f"a list of {size} finite numbers", value)
+        return np.array(value, dtype=float)
+
+    def text(self, data: Mapping[str, Any], key: str, path: str, default: str | None = None,
+             choices: tuple[str, ...] | None = None) -> str:
+        value = data.get(key, default)
+        if not isinstance(value, str) or not value:
+            raise self.fail(f"{path}.{key}", "a non-empty string", value)
+        if choices and value not in choices:
+            raise self.fail(f"{path}.{key}", f"one of {list(choices)}", value)
+        return value
+
+    def dataclass_overrides(self, cls: type, data: Any, path: str) -> Any:
+        known = {f.name: f for f in fields(cls)}
+        table = self.table(data, path, set(known))
+        values = {}
+        for key, value in table.items():
+            default = getattr(cls(), key)
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise self.fail(f"{path}.{key}", "true or false", value)
+            elif isinstance(default, int) and not isinstance(default, bool):
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise self.fail(f"{path}.{key}", "an integer", value)
+            elif isinstance(default, float):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                    raise self.fail(f"{path}.{key}", "a finite number", value)
+                value = float(value)
+            elif isinstance(default, tuple) or default is None:
+                if isinstance(value, list):
+                    value = tuple(float(v) for v in value)
+            elif isinstance(default, str) and not isinstance(value, str):
+                raise self.fail(f"{path}.{key}", "a string", value)
+            values[key] = value
+        try:
+            return cls(**values)
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(f"{self.source}: {path}: {exc}") from None
+
+
+TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
+              "clock", "supervisor", "paper"}
+VEHICLE_FIELDS = {"id", "role", "controller", "model", "model_params", "eta", "nu", "actuators", "program", "mpc",
+                  "pid", "backend", "connection", "bridge"}
+
+
+def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
+    """Build and check a :class:`Scenario` from plain data."""
+    r = _Reader(source)
+    top = r.table(data, "scenario", TOP_FIELDS)
+    name = r.text(top, "name", "scenario", default="scenario")
+    duration = r.number(top, "duration", "scenario", positive=True)
+    ts = r.number(top, "ts", "scenario", default=1.0, positive=True)
+    dt = r.number(top, "dt", "scenario", default=0.05, positive=True)
+    if dt > ts:
+        raise r.fail("scenario.dt", f"an integration step <= ts ({ts})", dt)
+
+    env_data = r.table(top.get("environment", {}), "environment", {"current", "proximity"})
+    try:
+        cur = r.table(env_data.get("current", {}), "environment.current",
+                      {"speed", "direction_deg", "vertical", "profile"})
+        profile = tuple((float(d), float(f)) for d, f in cur.get("profile", []))
+        current = Current(r.number(cur, "speed", "environment.current", 0.0, minimum=0.0),
+                          r.number(cur, "direction_deg", "environment.current", 0.0),
+                          r.number(cur, "vertical", "environment.current", 0.0), profile)
+        prox = r.table(env_data.get("proximity", {}), "environment.proximity",
+                       {"max_force", "cutoff", "saturation", "enabled"})
+        proximity = ProximityForce(r.number(prox, "max_force", "environment.proximity", 1.0, minimum=0.0),
+                                   r.number(prox, "cutoff", "environment.proximity", 6.0, positive=True),
+                                   r.number(prox, "saturation", "environment.proximity", 1.5, positive=True),
+                                   bool(prox.get("enabled", True)))
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"{source}: environment: {exc}") from None
+
+    form = r.table(top.get("formation"), "formation", {"transition", "blend_time", "phases"})
+    phases_raw = form.get("phases")
+    if not isinstance(phases_raw, list) or not phases_raw:
+        raise r.fail("formation.phases", "a non-empty list of {t, offsets} tables", phases_raw)
+    phases = []
+    for i, ph in enumerate(phases_raw):
+        path = f"formation.phases[{i}]"
+        ph = r.table(ph, path, {"t", "offsets"})
+        offsets_raw = r.table(ph.get("offsets"), f"{path}.offsets", set(ph.get("offsets") or {}))
+        offsets = {str(k): tuple(r.vector(offsets_raw, k, f"{path}.offsets", 3)) for k in offsets_raw}
+        phases.append(Phase(r.number(ph, "t", path), offsets))
+    try:
+        schedule = FormationSchedule(tuple(phases), r.text(form, "transition", "formation", "instant"),
+                                     r.number(form, "blend_time", "formation", 60.0, positive=True))
+    except ScheduleError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+
+    vehicles_raw = top.get("vehicles")
+    if not isinstance(vehicles_raw, list) or not vehicles_raw:
+        raise r.fail("vehicles", "a non-empty list of vehicle tables", vehicles_raw)
+    vehicles = [_vehicle(r, v, f"vehicles[{i}]", ts) for i, v in enumerate(vehicles_raw)]
+    ids = [v.id for v in vehicles]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError(f"{source}: vehicles: ids must be unique, got {ids}")
+    leaders = [v.id for v in vehicles if v.role == "leader"]
+    if len(leaders) != 1:
+        raise ScenarioError(f"{source}: vehicles: exactly one vehicle must have role 'leader', got {leaders}")
+    followers = sorted(v.id for v in vehicles if v.role == "follower")
+    if followers != schedule.followers:
+        raise ScenarioError(f"{source}: formation: the schedule names followers {schedule.followers}, the vehicles "
+                            f"list has followers {followers}; they must match")
+    return Scenario(name, duration, ts, dt, Environment(current, proximity), schedule, tuple(vehicles), source,
+                    dict(data))
+
+
+def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
+    v = r.table(data, path, VEHICLE_FIELDS)
+    vid = r.text(v, "id", path)
+    role = r.text(v, "role", path, choices=ROLES)
+    controller = r.text(v, "controller", path, CONTROLLERS[role][0], choices=CONTROLLERS[role])
+    params = r.table(v.get("model_params", {}), f"{path}.model_params", set(v.get("model_params", {})))
+    try:
+        model = get_model(r.text(v, "model", path, "remus100"), **params)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{r.source}: {path}.model: {exc}") from None
+    eta = r.vector(v, "eta", path, 6, [0.0] * 6)
+    nu = r.vector(v, "nu", path, 6, [0.0] * 6)
+    n_act = model.actuator_slice.stop - model.actuator_slice.start
+    actuators = r.vector(v, "actuators", path, n_act, [0.0] * n_act)
+    x0 = model.initial_state(eta, nu, actuators)
+    program = mpc = pid = None
+    if role == "leader":
+        program = _program(r, v.get("program"), f"{path}.program", model)
+    elif controller == "mpc":
+        mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **dict(v.get("mpc", {}))}, f"{path}.mpc")
+    else:
+        pid = r.dataclass_overrides(PidConfig, {"ts": ts, **dict(v.get("pid", {}))}, f"{path}.pid")
+    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid)
+
+
+def _program(r: _Reader, data: Any, path: str, model: VehicleModel) -> LeaderProgram:
+    """Segments ``{t, <input>, ...}``; an input in radians may be given in degrees as ``<input>_deg``."""
+    if not isinstance(data, list) or not data:
+        raise r.fail(path, "a non-empty list of {t, inputs...} tables", data)
+    known = {"t"}
+    for spec in model.inputs:
+        known.add(spec.name)
+        if spec.unit == "rad":
+            known.add(spec.name + "_deg")
+    starts, inputs = [], []
+    for i, seg in enumerate(data):
+        seg_path = f"{path}[{i}]"
+        seg = r.table(seg, seg_path, known)
+        starts.append(r.number(seg, "t", seg_path))
+        values = []
+        for spec in model.inputs:
+            if spec.name + "_deg" in seg:
+                values.append(math.radians(r.number(seg, spec.name + "_deg", seg_path)))
+            else:
+                values.append(r.number(seg, spec.name, seg_path, 0.0))
+        inputs.append(tuple(values))
+    try:
+        return LeaderProgram(tuple(starts), tuple(inputs))
+    except ValueError as exc:
+        raise ScenarioError(f"{r.source}: {path}: {exc}") from None
