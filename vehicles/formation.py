@@ -92,6 +92,30 @@ class FormationSchedule:
         weight = smoothstep((t - self.phases[i].start) / self.blend_time)
         return before + weight * (target - before)
 
+    def offsets(self, follower: str, times: np.ndarray) -> np.ndarray:
+        """:meth:`offset` at many times at once, (n, 3): the MPC asks for the whole horizon every step."""
+        if follower not in self.phases[0].offsets:
+            raise KeyError(f"follower {follower!r} is not in the formation schedule")
+        starts = np.array([p.start for p in self.phases])
+        table = np.array([p.offsets[follower] for p in self.phases], dtype=float)
+        index = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
+        out = table[index]
+        if self.transition == "smooth":
+            s = np.clip((times - starts[index]) / self.blend_time, 0.0, 1.0)
+            weight = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+            blended = index > 0
+            before = table[np.maximum(index - 1, 0)]
+            out = np.where(blended[:, None], before + weight[:, None] * (out - before), out)
+        return out
+
+    def desired_positions(self, follower: str, times: np.ndarray, leader_eta: np.ndarray) -> np.ndarray:
+        """NED slot positions (n, 3) at the given times from the leader's eta (n, 6) at those times."""
+        off = self.offsets(follower, np.asarray(times, dtype=float))
+        c, s = np.cos(leader_eta[:, 5]), np.sin(leader_eta[:, 5])
+        north = c * off[:, 0] - s * off[:, 1]
+        east = s * off[:, 0] + c * off[:, 1]
+        return leader_eta[:, 0:3] + np.stack([north, east, off[:, 2]], axis=1)
+
     def desired_position(self, follower: str, t: float, leader_eta: np.ndarray) -> np.ndarray:
         """NED position of a follower's slot at time t, from the leader's eta at that time."""
         return np.asarray(leader_eta[0:3], dtype=float) + level_to_ned(float(leader_eta[5]),

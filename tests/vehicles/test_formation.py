@@ -50,3 +50,13 @@ def test_round_trip_and_malformed_dict():
 def test_neighbours_are_bounded_and_nearest_first():
     phases = (Phase(0.0, {f"f{i}": (0, 5.0 * i, 0) for i in range(10)}),)
     assert neighbours(FormationSchedule(phases), "f0", count=3) == ["f1", "f2", "f3"]
+
+
+def test_vectorised_slots_equal_the_scalar_ones():
+    times = np.linspace(-10, 200, 97)
+    eta = np.column_stack([np.linspace(0, 100, 97), np.zeros(97), np.full(97, 5.0), np.zeros((97, 2)),
+                           np.linspace(0, 3, 97)])
+    for sched in (schedule(), schedule(transition="smooth", blend_time=40.0)):
+        many = sched.desired_positions("a", times, eta)
+        one = np.array([sched.desired_position("a", t, eta[i]) for i, t in enumerate(times)])
+        assert np.allclose(many, one)

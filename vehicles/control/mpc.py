@@ -41,6 +41,7 @@ class MpcConfig:
     n_sub: int = 4  # sub-steps of the prediction per period
     relinearise_every: int = 0  # re-linearise the body dynamics on the free response every so many periods
     increment_weight: float = 1000.0  # on increments normalised by each input's range (see docs/mpc.md)
+    increment_factors: tuple[float, ...] | None = None  # per-input multipliers of increment_weight
     position_weight: tuple[float, float, float] = (1.0, 1.0, 1.0)  # per metre, north/east/down
     heading_weight: float = 3.0  # per radian
     pitch_weight: float = 3.0  # per radian
@@ -249,7 +250,9 @@ class MpcFollower:
         n_z = n_dec + 3
         p_mat = np.zeros((n_z, n_z))
         c_vec = np.zeros(n_z)
-        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * cfg.increment_weight * np.eye(n_dec)
+        factors = np.ones(self.model.n_input) if cfg.increment_factors is None else np.asarray(cfg.increment_factors)
+        r_diag = cfg.increment_weight * np.tile(factors, cfg.n_c)
+        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * np.diag(r_diag)
         c_vec[:n_dec] = 2.0 * (a_mat.T @ e_vec)
         for i in range(3):
             p_mat[n_dec + i, n_dec + i] = 2.0 * cfg.slack_quadratic

@@ -90,7 +90,7 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     if not preview:
         leader = np.tile(plan.sample(np.array([t0]))[0], (n_p + 1, 1))
         times = np.full(n_p + 1, t0)
-    position = np.array([schedule.desired_position(follower, float(t), leader[k]) for k, t in enumerate(times)])
+    position = schedule.desired_positions(follower, times, leader)
     velocity = np.gradient(position, ts, axis=0) if preview else np.zeros_like(position)
     water = velocity - np.asarray(current, dtype=float)[None, :]
     horizontal = np.hypot(water[:, 0], water[:, 1])
