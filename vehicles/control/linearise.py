@@ -26,6 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
+from vehicles.frames import rzyx
 from vehicles.models.dynamics import jacobians, rk4
 
 N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
@@ -61,16 +62,7 @@ def _rotation_and_derivatives(phi: float, theta: float, psi: float, nu_lin: np.n
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    r = np.empty((3, 3))
-    r[0, 0] = cpsi * cth
-    r[0, 1] = -spsi * cphi + cpsi * sth * sphi
-    r[0, 2] = spsi * sphi + cpsi * cphi * sth
-    r[1, 0] = spsi * cth
-    r[1, 1] = cpsi * cphi + sphi * sth * spsi
-    r[1, 2] = -cpsi * sphi + sth * spsi * cphi
-    r[2, 0] = -sth
-    r[2, 1] = cth * sphi
-    r[2, 2] = cth * cphi
+    r = rzyx(phi, theta, psi)
     u, v, w = nu_lin[0], nu_lin[1], nu_lin[2]
     d = np.empty((3, 3))
     # d/dphi
