@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from vehicles.frames import level_to_ned
+from vehicles.frames import ned_to_level
 
 TRANSITIONS = ("instant", "smooth")
 
@@ -29,9 +29,9 @@ class Phase:
     offsets: Mapping[str, tuple[float, float, float]]
 
 
-def smoothstep(s: float) -> float:
-    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
-    s = min(max(s, 0.0), 1.0)
+def smoothstep(s: np.ndarray | float) -> np.ndarray:
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends (element-wise)."""
+    s = np.clip(s, 0.0, 1.0)
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
 
 
@@ -82,18 +82,10 @@ class FormationSchedule:
 
     def offset(self, follower: str, t: float) -> np.ndarray:
         """The commanded offset of a follower at time t, blended when the schedule is smooth."""
-        if follower not in self.phases[0].offsets:
-            raise KeyError(f"follower {follower!r} is not in the formation schedule")
-        i = self.phase_index(t)
-        target = np.asarray(self.phases[i].offsets[follower], dtype=float)
-        if self.transition == "instant" or i == 0:
-            return target
-        before = np.asarray(self.phases[i - 1].offsets[follower], dtype=float)
-        weight = smoothstep((t - self.phases[i].start) / self.blend_time)
-        return before + weight * (target - before)
+        return self.offsets(follower, np.array([float(t)]))[0]
 
     def offsets(self, follower: str, times: np.ndarray) -> np.ndarray:
-        """:meth:`offset` at many times at once, (n, 3): the MPC asks for the whole horizon every step."""
+        """Offsets (n, 3) at many times at once (phase 0 before its start): the MPC asks for the whole horizon."""
         if follower not in self.phases[0].offsets:
             raise KeyError(f"follower {follower!r} is not in the formation schedule")
         starts = np.array([p.start for p in self.phases])
@@ -101,8 +93,7 @@ class FormationSchedule:
         index = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
         out = table[index]
         if self.transition == "smooth":
-            s = np.clip((times - starts[index]) / self.blend_time, 0.0, 1.0)
-            weight = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+            weight = smoothstep((times - starts[index]) / self.blend_time)
             blended = index > 0
             before = table[np.maximum(index - 1, 0)]
             out = np.where(blended[:, None], before + weight[:, None] * (out - before), out)
@@ -118,8 +109,8 @@ class FormationSchedule:
 
     def desired_position(self, follower: str, t: float, leader_eta: np.ndarray) -> np.ndarray:
         """NED position of a follower's slot at time t, from the leader's eta at that time."""
-        return np.asarray(leader_eta[0:3], dtype=float) + level_to_ned(float(leader_eta[5]),
-                                                                       self.offset(follower, t))
+        eta = np.asarray(leader_eta, dtype=float)[None, :]
+        return self.desired_positions(follower, np.array([float(t)]), eta)[0]
 
     # --- plain-data form, as carried in messages, scenario files and logs ------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -144,9 +135,7 @@ class FormationSchedule:
 
 def level_frame_error(position: np.ndarray, desired: np.ndarray, leader_yaw: float) -> np.ndarray:
     """Err_x, Err_y, Err_z of the paper: position minus desired, in the leader's level frame."""
-    delta = np.asarray(position, dtype=float) - np.asarray(desired, dtype=float)
-    c, s = math.cos(leader_yaw), math.sin(leader_yaw)
-    return np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1], delta[2]])
+    return ned_to_level(leader_yaw, np.asarray(position, dtype=float) - np.asarray(desired, dtype=float))
 
 
 def neighbours(schedule: FormationSchedule, follower: str, count: int = 4) -> list[str]:

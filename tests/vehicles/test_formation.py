@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from vehicles.frames import level_to_ned
 from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours
 
 
@@ -52,11 +53,11 @@ def test_neighbours_are_bounded_and_nearest_first():
     assert neighbours(FormationSchedule(phases), "f0", count=3) == ["f1", "f2", "f3"]
 
 
-def test_vectorised_slots_equal_the_scalar_ones():
+def test_vectorised_slots_equal_the_rotated_offsets():
     times = np.linspace(-10, 200, 97)
     eta = np.column_stack([np.linspace(0, 100, 97), np.zeros(97), np.full(97, 5.0), np.zeros((97, 2)),
                            np.linspace(0, 3, 97)])
     for sched in (schedule(), schedule(transition="smooth", blend_time=40.0)):
         many = sched.desired_positions("a", times, eta)
-        one = np.array([sched.desired_position("a", t, eta[i]) for i, t in enumerate(times)])
+        one = np.array([eta[i, 0:3] + level_to_ned(eta[i, 5], sched.offset("a", t)) for i, t in enumerate(times)])
         assert np.allclose(many, one)

@@ -76,3 +76,9 @@ def test_hard_constraints_hold_at_every_step_in_closed_loop():
         steps = np.abs(np.diff(np.vstack([sim.scenario.vehicle(vid).x0[12:15], commands]), axis=0))
         assert np.all(steps <= model.input_rate * sim.scenario.ts + 1e-6)
         assert set(log.vehicles[vid].status) == {"solved"}
+
+
+def test_increment_factors_of_the_wrong_size_are_an_error(remus):
+    schedule = FormationSchedule((Phase(0.0, {"auv1": (-10.0, 10.0, 0.0)}),))
+    with pytest.raises(ValueError, match="increment_factors needs 3"):
+        MpcFollower(remus, "auv1", schedule, MpcConfig(increment_factors=(1.0, 2.0)))

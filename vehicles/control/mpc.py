@@ -115,6 +115,10 @@ class MpcFollower:
                 raise ValueError(f"mpc: min_input needs {model.n_input} values")
             self.lower = np.maximum(self.lower, np.asarray(cfg.min_input, dtype=float))
         self.upper = model.input_upper
+        factors = np.ones(model.n_input) if cfg.increment_factors is None else np.asarray(cfg.increment_factors, float)
+        if factors.shape != (model.n_input,):
+            raise ValueError(f"mpc: increment_factors needs {model.n_input} values")
+        self._increment_diag = cfg.increment_weight * np.tile(factors, cfg.n_c)
         self.scale = self.upper - model.input_lower
         self.rate_step = model.input_rate * cfg.ts
         self.u_prev = model.clip_input(model.neutral_input.copy())
@@ -250,9 +254,7 @@ class MpcFollower:
         n_z = n_dec + 3
         p_mat = np.zeros((n_z, n_z))
         c_vec = np.zeros(n_z)
-        factors = np.ones(self.model.n_input) if cfg.increment_factors is None else np.asarray(cfg.increment_factors)
-        r_diag = cfg.increment_weight * np.tile(factors, cfg.n_c)
-        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * np.diag(r_diag)
+        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * np.diag(self._increment_diag)
         c_vec[:n_dec] = 2.0 * (a_mat.T @ e_vec)
         for i in range(3):
             p_mat[n_dec + i, n_dec + i] = 2.0 * cfg.slack_quadratic
