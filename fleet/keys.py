@@ -1,0 +1,127 @@
+"""The Zenoh key space of a fleet, in one place so that no process spells a key by hand.
+
+    fleet/<fleet>/auv/<id>/{state,plan,cmd,env,status}   per-vehicle messages
+    fleet/<fleet>/formation                            the schedule in force (published by the leader)
+    fleet/<fleet>/formation/request                    a user asks the leader to change the schedule
+    fleet/<fleet>/clock                                simulation ticks (supervisor)
+    fleet/<fleet>/control                              supervisor -> vehicles ("stop")
+    fleet/<fleet>/alive/<id>                           liveliness tokens (no payload)
+
+Fleet and vehicle ids are 1-64 characters of ``[A-Za-z0-9_-]``: Zenoh gives ``* $ / ? #`` meaning inside a key,
+so an id holding one would silently widen or break a subscription.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Callable
+
+ROOT = "fleet"
+VEHICLE_KINDS = ("state", "plan", "cmd", "env", "status")
+FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
+               "clock": ("clock",), "control": ("control",)}
+ID_PATTERN = "[A-Za-z0-9_-]{1,64}"
+_ID = re.compile(ID_PATTERN)
+
+
+def check_id(value: object, what: str = "vehicle id") -> str:
+    """Return a valid fleet or vehicle id, or raise ValueError saying what is wrong with it."""
+    if not isinstance(value, str):
+        raise ValueError(f"{what} must be a string, got {type(value).__name__} {value!r}")
+    if _ID.fullmatch(value):
+        return value
+    if not value:
+        raise ValueError(f"{what} must not be empty")
+    if len(value) > 64:
+        raise ValueError(f"{what} {value[:20]!r}...: at most 64 characters, got {len(value)}")
+    bad = sorted({c for c in value if not re.fullmatch("[A-Za-z0-9_-]", c)})
+    raise ValueError(f"{what} {value!r}: only letters, digits, '_' and '-' are allowed, not {''.join(bad)!r}")
+
+
+def _fleet(fleet: str) -> str:
+    return f"{ROOT}/{check_id(fleet, 'fleet id')}"
+
+
+def vehicle_key(fleet: str, vid: str, kind: str) -> str:
+    """``fleet/<fleet>/auv/<id>/<kind>`` for one of VEHICLE_KINDS."""
+    if kind not in VEHICLE_KINDS:
+        raise ValueError(f"unknown per-vehicle kind {kind!r}; known: {VEHICLE_KINDS}")
+    return f"{_fleet(fleet)}/auv/{check_id(vid)}/{kind}"
+
+
+def _per_vehicle(kind: str) -> Callable[[str, str], str]:
+    def key(fleet: str, vid: str) -> str:
+        return vehicle_key(fleet, vid, kind)
+    key.__name__ = key.__qualname__ = kind
+    key.__doc__ = f"``fleet/<fleet>/auv/<id>/{kind}``"
+    return key
+
+
+state = _per_vehicle("state")
+plan = _per_vehicle("plan")
+cmd = _per_vehicle("cmd")
+env = _per_vehicle("env")
+status = _per_vehicle("status")
+
+
+def any_vehicle(fleet: str, kind: str) -> str:
+    """``fleet/<fleet>/auv/*/<kind>``: one subscription for a kind from every vehicle (logger, supervisor)."""
+    if kind not in VEHICLE_KINDS:
+        raise ValueError(f"unknown per-vehicle kind {kind!r}; known: {VEHICLE_KINDS}")
+    return f"{_fleet(fleet)}/auv/*/{kind}"
+
+
+def formation(fleet: str) -> str:
+    return f"{_fleet(fleet)}/formation"
+
+
+def formation_request(fleet: str) -> str:
+    return f"{_fleet(fleet)}/formation/request"
+
+
+def clock(fleet: str) -> str:
+    return f"{_fleet(fleet)}/clock"
+
+
+def control(fleet: str) -> str:
+    return f"{_fleet(fleet)}/control"
+
+
+def alive(fleet: str, vid: str) -> str:
+    return f"{_fleet(fleet)}/alive/{check_id(vid)}"
+
+
+def alive_pattern(fleet: str) -> str:
+    """``fleet/<fleet>/alive/*``: what a liveliness monitor subscribes to."""
+    return f"{_fleet(fleet)}/alive/*"
+
+
+def all_keys(fleet: str) -> str:
+    return f"{_fleet(fleet)}/**"
+
+
+def parse(key: str) -> tuple[str, str, str | None]:
+    """Map a concrete key back to ``(fleet, kind, vehicle id or None)``; ValueError for keys outside the space.
+
+    ``kind`` is a message kind (``state`` ... ``control``, ``formation_request``) or ``alive``.
+    """
+    if not isinstance(key, str):
+        raise ValueError(f"key must be a string, got {type(key).__name__}")
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        raise ValueError(f"key {key!r} is outside the fleet key space (expected 'fleet/<fleet>/...')")
+    fleet, rest = parts[1], tuple(parts[2:])
+    try:
+        check_id(fleet, "fleet id")
+        if len(rest) == 3 and rest[0] == "auv" and rest[2] in VEHICLE_KINDS:
+            return fleet, rest[2], check_id(rest[1])
+        if len(rest) == 2 and rest[0] == "alive":
+            return fleet, "alive", check_id(rest[1])
+    except ValueError as exc:
+        raise ValueError(f"key {key!r}: {exc}") from None
+    for kind, tail in FLEET_KINDS.items():
+        if rest == tail:
+            return fleet, kind, None
+    raise ValueError(f"key {key!r} is not a fleet message key; expected fleet/<fleet>/ followed by "
+                     f"auv/<id>/{{{','.join(VEHICLE_KINDS)}}}, alive/<id>, "
+                     + ", ".join("/".join(t) for t in FLEET_KINDS.values()))

@@ -1,0 +1,240 @@
+"""The run log: an MCAP file of JSON messages that Foxglove can plot and draw, and scripts can read back.
+
+Layout (docs/messages.md is the contract):
+
+* one channel per Zenoh key, topic = the key, JSON encoding, schema ``auvfleet.<kind>`` registered once per kind;
+* ``/tf`` (``foxglove.FrameTransform``, parent ``world``, child ``<id>``) for every state message, and ``/scene``
+  (``foxglove.SceneUpdate``, one REMUS-100-shaped entity per vehicle, locked to its frame);
+* attachment ``scenario.toml``; metadata ``run`` at the start and ``summary`` at close.
+
+Time base: log_time = publish_time = simulation time since the scenario start, in integer nanoseconds (rounded),
+not wall-clock time, so that a log replays the simulation's timeline and two runs line up. Per channel the
+log_time never decreases: a message that arrives late is written at its channel's last time (and counted in
+``reordered``); its own ``t`` field keeps the true time.
+
+Frames for Foxglove, which is z-up: ``world`` is ENU (x east, y north, z up), each vehicle frame is FLU (x forward,
+y port, z up). From eta = [north, east, down, roll, pitch, yaw] (NED, zyx Euler) the translation is
+(east, north, -down) and the rotation is the zyx-Euler quaternion of (roll, -pitch, pi/2 - yaw), i.e.
+R_enu_flu = T R_ned_frd F with T swapping north/east and negating down, F = diag(1, -1, -1).
+
+The scene is throttled: it is written when a vehicle appears and then every ``scene_period_s`` of simulation time,
+since its entities stay until replaced and only a seek needs a recent copy.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import json
+import math
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Mapping
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from fleet import keys
+from fleet.messages import to_json
+from fleet.schemas import FRAME_TRANSFORM, SCENE_UPDATE, SCHEMAS, schema_name
+
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+WORLD_FRAME = "world"
+HULL_LENGTH = 1.6  # m, REMUS 100 overall length
+HULL_DIAMETER = 0.19  # m
+NOSE_LENGTH = 0.25  # m, drawn as a truncated cone
+_ALONG_X = {"x": 0.0, "y": math.sqrt(0.5), "z": 0.0, "w": math.sqrt(0.5)}  # +90 deg about y: cylinder z -> body x
+_PALETTE = ((0.95, 0.55, 0.1), (0.2, 0.6, 0.95), (0.3, 0.8, 0.4), (0.9, 0.3, 0.5), (0.7, 0.5, 0.95),
+            (0.95, 0.85, 0.2), (0.4, 0.85, 0.85), (0.75, 0.75, 0.75))
+
+
+def software_version() -> str:
+    try:
+        return importlib.metadata.version("auvfleet")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def sim_ns(sim_time_s: float) -> int:
+    """Simulation seconds to the log's integer nanoseconds (MCAP times are unsigned)."""
+    if not (math.isfinite(sim_time_s) and sim_time_s >= 0):
+        raise ValueError(f"log time must be a finite number of seconds >= 0, got {sim_time_s!r}")
+    return round(sim_time_s * 1e9)
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _quaternion_zyx(roll: float, pitch: float, yaw: float) -> dict[str, float]:
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
+            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+
+
+def ned_to_enu_pose(eta: Any) -> tuple[dict[str, float], dict[str, float]]:
+    """Translation and rotation of a vehicle's FLU frame in the ENU world, from its NED eta (module docstring)."""
+    north, east, down, roll, pitch, yaw = (float(v) for v in eta[:6])
+    return {"x": east, "y": north, "z": -down}, _quaternion_zyx(roll, -pitch, math.pi / 2 - yaw)
+
+
+def frame_transform(vid: str, eta: Any, ns: int) -> dict[str, Any]:
+    translation, rotation = ned_to_enu_pose(eta)
+    return {"timestamp": _stamp(ns), "parent_frame_id": WORLD_FRAME, "child_frame_id": vid,
+            "translation": translation, "rotation": rotation}
+
+
+def _cylinder(centre_x: float, length: float, top_scale: float, rgb: tuple[float, ...]) -> dict[str, Any]:
+    return {"pose": {"position": {"x": centre_x, "y": 0.0, "z": 0.0}, "orientation": dict(_ALONG_X)},
+            "size": {"x": HULL_DIAMETER, "y": HULL_DIAMETER, "z": length},
+            "bottom_scale": 1.0, "top_scale": top_scale, "color": {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": 1.0}}
+
+
+def vehicle_entity(vid: str, index: int, ns: int) -> dict[str, Any]:
+    """A REMUS 100 silhouette in the vehicle's own frame: hull cylinder, nose cone forward (+x), a name label."""
+    rgb = _PALETTE[index % len(_PALETTE)]
+    body = HULL_LENGTH - NOSE_LENGTH
+    return {"timestamp": _stamp(ns), "frame_id": vid, "id": vid, "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": True,
+            "cylinders": [_cylinder(-HULL_LENGTH / 2 + body / 2, body, 1.0, rgb),
+                          _cylinder(HULL_LENGTH / 2 - NOSE_LENGTH / 2, NOSE_LENGTH, 0.35, rgb)],
+            "texts": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.6},
+                                "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                       "billboard": True, "font_size": 14.0, "scale_invariant": True,
+                       "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": vid}]}
+
+
+def _dumps(data: Any) -> bytes:
+    return json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+
+
+class McapLogger:
+    """Writes one run's messages as they come (chunks go to disk as they fill; nothing is kept in memory).
+
+    ``log`` may be called from several Zenoh callback threads: writes are serialised by a lock.
+    """
+
+    def __init__(self, path: str | Path, fleet: str, scenario_text: str | None, scenario_name: str, *,
+                 scene_period_s: float = 10.0, chunk_size: int = 256 * 1024) -> None:
+        self.fleet = keys.check_id(fleet, "fleet id")
+        self.path = Path(path)
+        self.scene_period_ns = sim_ns(scene_period_s)
+        self.counts: dict[str, int] = {}
+        self.reordered = 0
+        self._lock = threading.Lock()
+        self._closed = False
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}  # topic -> channel id
+        self._kinds: dict[str, str] = {}  # Zenoh key -> message kind, parsed once
+        self._last_ns: dict[int, int] = {}
+        self._vehicles: dict[str, int] = {}  # vehicle id -> palette index, in order of appearance
+        self._scene_ns: int | None = None
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"auvfleet/{software_version()}")
+        created = time.time_ns()  # wall clock, for the attachment's create_time and the run record only
+        if scenario_text is not None:
+            self._writer.add_attachment(create_time=created, log_time=0, name="scenario.toml",
+                                        media_type="application/toml", data=scenario_text.encode())
+        utc = datetime.datetime.fromtimestamp(created / 1e9, datetime.timezone.utc)
+        self._writer.add_metadata("run", {"fleet": fleet, "scenario": scenario_name,
+                                          "software_version": software_version(),
+                                          "time_base": "simulation time since scenario start, ns",
+                                          "created_utc": utc.isoformat(timespec="seconds")})
+
+    # --- writing -----------------------------------------------------------------------------------------------
+    def _channel(self, topic: str, name: str) -> int:
+        if topic not in self._channels:
+            if name not in self._schemas:
+                self._schemas[name] = self._writer.register_schema(name, "jsonschema", _dumps(SCHEMAS[name]))
+            self._channels[topic] = self._writer.register_channel(topic, "json", self._schemas[name])
+        return self._channels[topic]
+
+    def _write(self, topic: str, name: str, data: Any, ns: int) -> None:
+        channel = self._channel(topic, name)
+        last = self._last_ns.get(channel, 0)
+        if ns < last:
+            self.reordered += 1
+            ns = last
+        self._last_ns[channel] = ns
+        sequence = self.counts.get(topic, 0)
+        self._writer.add_message(channel, log_time=ns, publish_time=ns, data=_dumps(data), sequence=sequence)
+        self.counts[topic] = sequence + 1
+
+    def _kind_of(self, key: str) -> str:
+        if key not in self._kinds:
+            fleet, kind, _ = keys.parse(key)
+            if fleet != self.fleet:
+                raise ValueError(f"key {key!r} is not of fleet {self.fleet!r}")
+            if schema_name(kind) not in SCHEMAS:
+                raise ValueError(f"key {key!r} carries no messages ({kind})")
+            self._kinds[key] = kind
+        return self._kinds[key]
+
+    def log(self, key: str, msg: Mapping[str, Any], sim_time_s: float) -> None:
+        """Write a decoded message on its key's channel at simulation time sim_time_s (plus /tf, /scene for states).
+
+        The message was checked on decode; only its kind is compared with the key's.
+        """
+        ns = sim_ns(sim_time_s)
+        with self._lock:
+            if self._closed:
+                raise ValueError(f"{self.path}: the log is closed")
+            kind = self._kind_of(key)
+            if msg.get("kind") != kind:
+                raise ValueError(f"a {msg.get('kind')!r} message cannot be logged on {key!r} (a {kind!r} key)")
+            self._write(key, schema_name(kind), to_json(msg), ns)
+            if kind == "state":
+                self._log_frames(msg, ns)
+
+    def _log_frames(self, msg: Mapping[str, Any], ns: int) -> None:
+        vid = msg["id"]
+        self._write(TF_TOPIC, FRAME_TRANSFORM, frame_transform(vid, msg["eta"], ns), ns)
+        new = vid not in self._vehicles
+        if new:
+            self._vehicles[vid] = len(self._vehicles)
+        if new or self._scene_ns is None or ns - self._scene_ns >= self.scene_period_ns:
+            self._scene_ns = ns
+            entities = [vehicle_entity(v, i, ns) for v, i in self._vehicles.items()]
+            self._write(SCENE_TOPIC, SCENE_UPDATE, {"deletions": [], "entities": entities}, ns)
+
+    # --- closing -----------------------------------------------------------------------------------------------
+    def close(self, summary: Mapping[str, Any] | None = None) -> None:
+        """Write the ``summary`` metadata (strings; other values JSON-encoded) and finish the file. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                record = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in (summary or {}).items()}
+                record.setdefault("logged_messages", json.dumps(self.counts, sort_keys=True))
+                record.setdefault("reordered", str(self.reordered))
+                self._writer.add_metadata("summary", record)
+                self._writer.finish()
+            finally:
+                self._file.close()
+
+    def __enter__(self) -> "McapLogger":
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+# --- reading back ------------------------------------------------------------------------------------------------
+def read_topic(path: str | Path, topic: str) -> list[dict[str, Any]]:
+    """Every JSON message of one topic, in log order."""
+    with open(path, "rb") as f:
+        return [json.loads(message.data) for _, _, message in make_reader(f).iter_messages(topics=[topic])]
+
+
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """The metadata records by name (``run``, ``summary``)."""
+    with open(path, "rb") as f:
+        return {record.name: dict(record.metadata) for record in make_reader(f).iter_metadata()}

@@ -1,0 +1,442 @@
+"""Wire messages: versioned msgpack maps, checked field by field on encode and on decode.
+
+Every message is a plain msgpack map of str keys, floats, ints, strs, bools and lists (no ext types, strings as
+str, ``use_bin_type=True``), so any msgpack library can read it. It carries ``v`` (VERSION) and ``kind``; the
+fields of each kind are in KINDS, and docs/messages.md lists them with their units. A receiver accepts exactly
+its own VERSION: every change to any message bumps it (receivers reject unknown fields, so even a new optional
+field would break older ones).
+
+Decoding returns a dict whose vector fields are read-only numpy float arrays, so callers need not check them
+again; ``to_json`` turns such a dict back into plain lists (the wire form and the MCAP log's JSON are the same).
+Everything rejected raises MessageError with a short ``reason`` (one of REASONS) for counting and a message
+that names the field and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping
+
+import msgpack
+import numpy as np
+
+from fleet import keys
+from vehicles.formation import FormationSchedule, ScheduleError
+from vehicles.models.base import ENV_SIZE, ETA, NU
+
+VERSION = 1
+MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
+MAX_TEXT = 64
+REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
+           "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
+
+
+class MessageError(ValueError):
+    """A payload or message that is not a valid fleet message; ``reason`` is one of REASONS."""
+
+    def __init__(self, reason: str, detail: str, kind: str | None = None) -> None:
+        super().__init__(detail)
+        self.reason = reason
+        self.kind = kind
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _wrong_type(where: str, expected: str, x: Any) -> MessageError:
+    return MessageError("type", f"{where}: expected {expected}, got {type(x).__name__} {_show(x)}")
+
+
+def _sized(x: Any, where: str, typ: type, noun: str, lo: int, hi: int, unit: str) -> Any:
+    """x if it is exactly of type typ with lo to hi elements (items, characters, entries)."""
+    if type(x) is not typ:
+        raise _wrong_type(where, noun, x)
+    if not lo <= len(x) <= hi:
+        size = f"at most {hi}" if lo == 0 else str(lo) if lo == hi else f"{lo} to {hi}"
+        raise MessageError("size", f"{where}: expected {size} {unit}, got {len(x)}")
+    return x
+
+
+# --- field checkers: each turns a wire value into its decoded form and knows its JSON Schema ----------------------
+@dataclass(frozen=True)
+class Field:
+    check: Callable[[Any, str], Any]
+    schema: Mapping[str, Any]
+    required: bool = True
+
+
+def optional(field: Field) -> Field:
+    return replace(field, required=False)
+
+
+def _is_number(x: Any) -> bool:
+    return type(x) is float or type(x) is int  # not bool, not numpy scalars (encode turns those into Python)
+
+
+def _finite(x: Any, where: str) -> float:
+    if not _is_number(x):
+        raise _wrong_type(where, "a number", x)
+    try:
+        value = float(x)
+    except OverflowError:
+        value = math.inf
+    if not math.isfinite(value):
+        raise MessageError("non_finite", f"{where}: expected a finite number, got {_show(x)}")
+    return value
+
+
+def number(minimum: float | None = None, exclusive: bool = False) -> Field:
+    def check(x: Any, where: str) -> float:
+        value = _finite(x, where)
+        if minimum is not None and (value <= minimum if exclusive else value < minimum):
+            raise MessageError("value", f"{where}: expected a number {'>' if exclusive else '>='} {minimum}, "
+                                        f"got {value!r}")
+        return value
+    schema: dict[str, Any] = {"type": "number"}
+    if minimum is not None:
+        schema["exclusiveMinimum" if exclusive else "minimum"] = minimum
+    return Field(check, schema)
+
+
+def count() -> Field:
+    """An integer >= 0 (tick index, counters)."""
+    def check(x: Any, where: str) -> int:
+        if type(x) is not int:
+            raise _wrong_type(where, "an integer", x)
+        if x < 0:
+            raise MessageError("value", f"{where}: expected an integer >= 0, got {x}")
+        return x
+    return Field(check, {"type": "integer", "minimum": 0})
+
+
+def _string(x: Any, where: str, max_len: int) -> str:
+    return _sized(x, where, str, "a string", 0, max_len, "characters")
+
+
+def text(max_len: int = MAX_TEXT) -> Field:
+    return Field(lambda x, where: _string(x, where, max_len), {"type": "string", "maxLength": max_len})
+
+
+def ident() -> Field:
+    """A vehicle id, valid inside a key."""
+    def check(x: Any, where: str) -> str:
+        _string(x, where, MAX_TEXT)
+        try:
+            return keys.check_id(x)
+        except ValueError as exc:
+            raise MessageError("value", f"{where}: {exc}") from None
+    return Field(check, {"type": "string", "pattern": f"^{keys.ID_PATTERN}$"})
+
+
+def boolean() -> Field:
+    def check(x: Any, where: str) -> bool:
+        if type(x) is not bool:
+            raise _wrong_type(where, "true or false", x)
+        return x
+    return Field(check, {"type": "boolean"})
+
+
+def choice(*values: str) -> Field:
+    def check(x: Any, where: str) -> str:
+        if type(x) is not str or x not in values:
+            raise MessageError("value", f"{where}: expected one of {list(values)}, got {_show(x)}")
+        return x
+    return Field(check, {"enum": list(values)})
+
+
+def _list(x: Any, where: str, lo: int, hi: int) -> list:
+    return _sized(x, where, list, "a list", lo, hi, "items")
+
+
+def _numbers(x: Any, where: str, lo: int, hi: int) -> list:
+    items = _list(x, where, lo, hi)
+    if not all(map(_is_number, items)):
+        i = next(i for i, v in enumerate(items) if not _is_number(v))
+        raise _wrong_type(f"{where}[{i}]", "a number", items[i])
+    return items
+
+
+def _finite_array(values: list, where: str) -> np.ndarray:
+    """A read-only float array of checked numbers, refused if any is infinite or NaN."""
+    try:
+        array = np.array(values, dtype=float)
+    except OverflowError:
+        raise MessageError("non_finite", f"{where}: a number too large for a float") from None
+    finite = np.isfinite(array)
+    if not finite.all():
+        index = tuple(int(i) for i in np.argwhere(~finite)[0])
+        raise MessageError("non_finite", f"{where}{list(index)}: expected a finite number, "
+                                         f"got {float(array[index])}")
+    array.flags.writeable = False
+    return array
+
+
+def _array_schema(items: Mapping[str, Any], lo: int, hi: int) -> dict[str, Any]:
+    return {"type": "array", "items": dict(items), "minItems": lo, "maxItems": hi}
+
+
+def vector(lo: int, hi: int | None = None) -> Field:
+    """A list of lo (to hi) finite numbers, decoded to a read-only float array."""
+    top = lo if hi is None else hi
+    return Field(lambda x, where: _finite_array(_numbers(x, where, lo, top), where),
+                 _array_schema({"type": "number"}, lo, top))
+
+
+def matrix(columns: int, lo: int, hi: int) -> Field:
+    """lo to hi rows of ``columns`` finite numbers, decoded to a read-only (n, columns) array."""
+    def check(x: Any, where: str) -> np.ndarray:
+        rows = _list(x, where, lo, hi)
+        return _finite_array([_numbers(row, f"{where}[{i}]", columns, columns) for i, row in enumerate(rows)],
+                             where)
+    return Field(check, _array_schema(vector(columns).schema, lo, hi))
+
+
+def _map(x: Any, where: str, max_entries: int) -> dict:
+    return _sized(x, where, dict, "a map", 0, max_entries, "entries")
+
+
+def float_map(max_entries: int) -> Field:
+    """A map of short names to finite numbers (e.g. slack variables by constraint)."""
+    def check(x: Any, where: str) -> dict[str, float]:
+        return {_string(k, f"{where} key", MAX_TEXT): _finite(v, f"{where}[{k!r}]")
+                for k, v in _map(x, where, max_entries).items()}
+    return Field(check, {"type": "object", "maxProperties": max_entries, "propertyNames": {"maxLength": MAX_TEXT},
+                         "additionalProperties": {"type": "number"}})
+
+
+MAX_PHASES = 64
+MAX_OFFSETS = 1024
+_OFFSET = vector(3)
+_ID = ident()
+_START = number()
+
+
+def phases() -> Field:
+    """The schedule's phases, structurally: ``[{"t": start_s, "offsets": {id: [surge, sway, heave]}}]``.
+
+    They stay plain lists (the schedule's own ``from_dict`` form); ``decode_schedule`` does the semantic checks.
+    """
+    def check(x: Any, where: str) -> list[dict[str, Any]]:
+        out = []
+        for i, phase in enumerate(_list(x, where, 1, MAX_PHASES)):
+            at = f"{where}[{i}]"
+            phase = _map(phase, at, 2)
+            if set(phase) != {"t", "offsets"}:
+                raise MessageError("missing_field" if len(phase) < 2 else "unknown_field",
+                                   f"{at}: expected exactly the fields ['offsets', 't'], got "
+                                   f"{sorted(map(str, phase))}")
+            offsets = _map(phase["offsets"], f"{at}.offsets", MAX_OFFSETS)
+            out.append({"t": _START.check(phase["t"], f"{at}.t"),
+                        "offsets": {_ID.check(k, f"{at}.offsets key"): _OFFSET.check(v, f"{at}.offsets[{k!r}]").tolist()
+                                    for k, v in offsets.items()}})
+        return out
+    offsets = {"type": "object", "maxProperties": MAX_OFFSETS, "propertyNames": _ID.schema,
+               "additionalProperties": _OFFSET.schema}
+    item = {"type": "object", "properties": {"t": _START.schema, "offsets": offsets},
+            "required": ["t", "offsets"], "additionalProperties": False}
+    return Field(check, _array_schema(item, 1, MAX_PHASES))
+
+
+# --- the message kinds ------------------------------------------------------------------------------------------
+_VEHICLE = {"id": ident(), "k": count(), "t": number()}
+_SCHEDULE = {"transition": choice("instant", "smooth"), "blend_time": number(0.0, exclusive=True),
+             "phases": phases()}
+
+KINDS: dict[str, dict[str, Field]] = {
+    "state": {**_VEHICLE, "eta": vector(6), "nu": vector(6), "act": vector(0, 16)},
+    "plan": {**_VEHICLE, "times": vector(2, 200), "eta": matrix(6, 2, 200), "nu": matrix(6, 2, 200)},
+    "cmd": {**_VEHICLE, "u": vector(1, 16)},
+    "env": {**_VEHICLE, "current": vector(3), "current_gradient": vector(3), "tau_ext": vector(6)},
+    "status": {**_VEHICLE, "solve_ms": number(0.0), "qp_ms": number(0.0), "status": text(), "mode": text(),
+               "iterations": count(), "slack": float_map(16), "rejected": count(),
+               "deadline_misses": optional(count())},
+    "formation": {"seq": count(), **_SCHEDULE},
+    "formation_request": {**_SCHEDULE, "from": optional(text())},
+    "clock": {"k": count(), "t": number(), "stop": optional(boolean())},
+    "control": {"command": choice("stop")},
+}
+
+
+def _check_plan(msg: dict[str, Any]) -> None:
+    n = len(msg["times"])
+    if msg["eta"].shape[0] != n or msg["nu"].shape[0] != n:
+        raise MessageError("size", f"plan: times has {n} entries but eta has {msg['eta'].shape[0]} rows and nu "
+                                   f"{msg['nu'].shape[0]}; they must match")
+    if not np.all(np.diff(msg["times"]) > 0):
+        raise MessageError("value", "plan.times: must be strictly increasing")
+
+
+_CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan}
+
+
+def _validate(raw: Any, expected_kind: str | None) -> dict[str, Any]:
+    if type(raw) is not dict:
+        raise MessageError("not_map", f"expected a msgpack map, got {type(raw).__name__}", expected_kind)
+    version = raw.get("v")
+    if type(version) is not int or version != VERSION:
+        raise MessageError("version", f"unsupported message version {_show(version)}; this build speaks "
+                                      f"v={VERSION}", expected_kind)
+    kind = raw.get("kind")
+    if type(kind) is not str or kind not in KINDS:
+        raise MessageError("kind", f"unknown message kind {_show(kind)}; known: {sorted(KINDS)}", expected_kind)
+    if expected_kind is not None and kind != expected_kind:
+        raise MessageError("kind", f"expected a {expected_kind!r} message, got {kind!r}", expected_kind)
+    fields = KINDS[kind]
+    unknown = [name for name in raw if name not in fields and name not in ("v", "kind")]
+    if unknown:
+        raise MessageError("unknown_field", f"{kind}: unknown field(s) {sorted(map(str, unknown))}; known: "
+                                            f"{list(fields)}", kind)
+    missing = [name for name, f in fields.items() if f.required and name not in raw]
+    if missing:
+        raise MessageError("missing_field", f"{kind}: missing field(s) {missing}", kind)
+    msg: dict[str, Any] = {"v": VERSION, "kind": kind}
+    try:
+        for name, f in fields.items():
+            if name in raw:
+                msg[name] = f.check(raw[name], f"{kind}.{name}")
+        if kind in _CROSS_CHECKS:
+            _CROSS_CHECKS[kind](msg)
+    except MessageError as exc:
+        exc.kind = kind
+        raise
+    return msg
+
+
+def decode(payload: bytes, expected_kind: str | None = None) -> dict[str, Any]:
+    """A checked message from wire bytes; MessageError (a ValueError) says why anything is refused."""
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise MessageError("not_bytes", f"payload must be bytes, got {type(payload).__name__}", expected_kind)
+    if len(payload) > MAX_PAYLOAD:
+        raise MessageError("too_large", f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}", expected_kind)
+    try:
+        raw = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+    except (ValueError, msgpack.UnpackException) as exc:
+        raise MessageError("not_msgpack", f"payload is not msgpack ({exc or type(exc).__name__})",
+                           expected_kind) from None
+    return _validate(raw, expected_kind)
+
+
+def _plain(value: Any) -> Any:
+    """Numpy arrays and scalars, tuples and nested containers into plain Python for checking."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
+    """A decoded message as JSON-ready data (lists, not arrays); also the wire form that ``encode`` packs."""
+    return {k: _plain(v) for k, v in msg.items()}
+
+
+def encode(kind: str, **fields: Any) -> bytes:
+    """Check the fields as a receiver would and pack them; garbage raises MessageError here, not at the peer."""
+    raw = {"v": VERSION, "kind": kind, **{k: _plain(v) for k, v in fields.items()}}
+    payload = msgpack.packb(to_json(_validate(raw, kind)), use_bin_type=True)
+    if len(payload) > MAX_PAYLOAD:
+        raise MessageError("too_large", f"{kind}: encoded message of {len(payload)} bytes exceeds {MAX_PAYLOAD}",
+                           kind)
+    return payload
+
+
+def decode_from(key: str, payload: bytes) -> dict[str, Any]:
+    """Decode a sample by its key: the kind must match the key's, and a vehicle's id must match the key's id."""
+    try:
+        _, kind, vid = keys.parse(key)
+    except ValueError as exc:
+        raise MessageError("key", str(exc)) from None
+    if kind not in KINDS:
+        raise MessageError("key", f"key {key!r} carries no messages ({kind})", kind)
+    msg = decode(payload, kind)
+    if vid is not None and msg["id"] != vid:
+        raise MessageError("id_mismatch", f"{kind} message with id {msg['id']!r} on the key of {vid!r}", kind)
+    return msg
+
+
+class RejectCounter:
+    """Counts refused messages by kind and reason; safe to share between Zenoh callback threads."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: dict[tuple[str, str], int] = {}
+        self.last: str | None = None
+
+    def add(self, error: MessageError, kind: str | None = None) -> None:
+        key = (kind or error.kind or "unknown", error.reason)
+        with self._lock:
+            self._counts[key] = self._counts.get(key, 0) + 1
+            self.last = str(error)
+
+    def decode(self, key: str, payload: bytes) -> dict[str, Any] | None:
+        """``decode_from``, counting a refusal and returning None instead of raising."""
+        try:
+            return decode_from(key, payload)
+        except MessageError as exc:
+            self.add(exc)
+            return None
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self._counts.values())
+
+    def as_dict(self) -> dict[str, dict[str, int]]:
+        """``{kind: {reason: count}}``."""
+        out: dict[str, dict[str, int]] = {}
+        with self._lock:
+            for (kind, reason), n in sorted(self._counts.items()):
+                out.setdefault(kind, {})[reason] = n
+        return out
+
+
+# --- helpers for the frequent messages ----------------------------------------------------------------------------
+def encode_state(vid: str, k: int, t: float, x: np.ndarray) -> bytes:
+    """A state message from a model's full state vector: eta (6), nu (6), then its actuator states."""
+    x = np.asarray(x, dtype=float)
+    return encode("state", id=vid, k=k, t=t, eta=x[ETA], nu=x[NU], act=x[NU.stop:])
+
+
+def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
+    """The full state vector back from a decoded state message."""
+    return np.concatenate([msg["eta"], msg["nu"], msg["act"]])
+
+
+def encode_env(vid: str, k: int, t: float, env: np.ndarray) -> bytes:
+    """An env message from a model environment array (layout in vehicles.models.base)."""
+    env = np.asarray(env, dtype=float)
+    if env.shape != (ENV_SIZE,):
+        raise MessageError("size", f"env: expected an environment array of {ENV_SIZE} numbers, got {env.shape}",
+                           "env")
+    return encode("env", id=vid, k=k, t=t, current=env[0:3], current_gradient=env[3:6], tau_ext=env[6:12])
+
+
+def env_vector(msg: Mapping[str, Any]) -> np.ndarray:
+    """The model environment array back from a decoded env message."""
+    return np.concatenate([msg["current"], msg["current_gradient"], msg["tau_ext"]])
+
+
+def encode_formation(schedule: FormationSchedule, seq: int) -> bytes:
+    return encode("formation", seq=seq, **schedule.to_dict())
+
+
+def encode_formation_request(schedule: FormationSchedule, sender: str | None = None) -> bytes:
+    extra = {} if sender is None else {"from": sender}
+    return encode("formation_request", **schedule.to_dict(), **extra)
+
+
+def decode_schedule(msg: Mapping[str, Any]) -> FormationSchedule:
+    """The schedule of a decoded formation or formation_request message, with the schedule's own semantic checks
+    (ordered phases, the same followers in every phase); a bad one is a MessageError with reason "value"."""
+    try:
+        return FormationSchedule.from_dict(msg)
+    except ScheduleError as exc:
+        raise MessageError("value", str(exc), msg.get("kind")) from None

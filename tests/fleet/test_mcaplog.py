@@ -1,0 +1,177 @@
+import json
+import math
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from fleet import keys
+from fleet import messages as m
+from fleet.mcaplog import McapLogger, ned_to_enu_pose, read_metadata, read_topic
+from fleet.schemas import SCHEMAS, message_schema
+from tests.fleet.test_messages import SAMPLES
+from vehicles.frames import rzyx
+
+FLEET = "f1"
+SCENARIO = 'name = "two abreast"\nduration = 3.0\n'
+IDS = ("leader", "auv1")
+
+
+def state(vid, k, t):
+    x = np.zeros(15)
+    x[0:6] = [10.0 * t, 5.0 + (vid == "auv1"), 2.0, 0.01, 0.02, 0.3]
+    return m.decode(m.encode_state(vid, k, t, x))
+
+
+def others():
+    """One decoded message of every other kind, on its key."""
+    msgs = {kind: m.decode(m.encode(kind, **fields)) for kind, fields in SAMPLES.items() if kind != "state"}
+    by_kind = {"plan": keys.plan(FLEET, "leader"), "cmd": keys.cmd(FLEET, "auv1"), "env": keys.env(FLEET, "auv2"),
+               "status": keys.status(FLEET, "auv1"), "formation": keys.formation(FLEET),
+               "formation_request": keys.formation_request(FLEET), "clock": keys.clock(FLEET),
+               "control": keys.control(FLEET)}
+    return [(by_kind[kind], msg) for kind, msg in msgs.items()]
+
+
+@pytest.fixture
+def log_path(tmp_path):
+    path = tmp_path / "run.mcap"
+    with McapLogger(path, FLEET, SCENARIO, "two abreast", scene_period_s=1.0) as log:
+        for k in range(31):  # 0 to 3 s at 10 Hz
+            t = k / 10
+            for vid in IDS:
+                log.log(keys.state(FLEET, vid), state(vid, k, t), t)
+        for key, msg in others():
+            log.log(key, msg, 3.0)
+        counts = dict(log.counts)
+        log.close({"ok": True, "rms_error_m": {"auv1": 0.4}, "note": "fine"})
+    assert counts[keys.state(FLEET, "leader")] == 31 and counts["/tf"] == 62
+    return path
+
+
+def test_every_message_matches_its_channel_schema(log_path):
+    seen = {}
+    with open(log_path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 31 * 2 * 2 + len(SAMPLES) - 1 + 5  # states, /tf, others, /scene
+        last_time = {}
+        for schema, channel, message in reader.iter_messages():
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            assert json.loads(schema.data) == SCHEMAS[schema.name]
+            jsonschema.validate(json.loads(message.data), json.loads(schema.data),
+                                cls=jsonschema.Draft202012Validator)
+            assert message.log_time == message.publish_time >= last_time.get(channel.id, 0)
+            last_time[channel.id] = message.log_time
+            seen[channel.topic] = schema.name
+    assert seen == {
+        keys.state(FLEET, "leader"): "auvfleet.state", keys.state(FLEET, "auv1"): "auvfleet.state",
+        keys.plan(FLEET, "leader"): "auvfleet.plan", keys.cmd(FLEET, "auv1"): "auvfleet.cmd",
+        keys.env(FLEET, "auv2"): "auvfleet.env", keys.status(FLEET, "auv1"): "auvfleet.status",
+        keys.formation(FLEET): "auvfleet.formation", keys.formation_request(FLEET): "auvfleet.formation_request",
+        keys.clock(FLEET): "auvfleet.clock", keys.control(FLEET): "auvfleet.control",
+        "/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate"}
+    assert len(summary.schemas) == len(SAMPLES) + 2  # one schema per kind, not per topic
+
+
+def test_contract_fields_and_sim_time_base(log_path):
+    states = read_topic(log_path, keys.state(FLEET, "auv1"))
+    assert [s["t"] for s in states] == [k / 10 for k in range(31)]
+    assert states[10]["eta"] == [10.0, 6.0, 2.0, 0.01, 0.02, 0.3] and len(states[10]["nu"]) == 6
+    with open(log_path, "rb") as f:
+        times = [msg.log_time for _, _, msg in make_reader(f).iter_messages(topics=[keys.state(FLEET, "auv1")])]
+    assert times == [round(k / 10 * 1e9) for k in range(31)]
+    (formation,) = read_topic(log_path, keys.formation(FLEET))
+    assert formation["phases"][1] == {"t": 120.0, "offsets": {"auv1": [-20.0, 0.0, 2.0], "auv2": [-10.0, 0.0, 0.0]}}
+    (status,) = read_topic(log_path, keys.status(FLEET, "auv1"))
+    assert status["t"] == 0.5 and status["solve_ms"] == 3.2
+
+
+def test_foxglove_topics(log_path):
+    tf = read_topic(log_path, "/tf")
+    assert [(x["parent_frame_id"], x["child_frame_id"]) for x in tf[:2]] == [("world", "leader"), ("world", "auv1")]
+    assert tf[21]["translation"] == {"x": 6.0, "y": 10.0, "z": -2.0}  # auv1 at t = 1 s: ENU from NED (10, 6, 2)
+    assert tf[21]["timestamp"] == {"sec": 1, "nsec": 0}
+    scenes = read_topic(log_path, "/scene")
+    # leader appears, auv1 appears, then once a second of simulation time: t = 1, 2, 3 s
+    assert [len(s["entities"]) for s in scenes] == [1, 2, 2, 2, 2]
+    entity = scenes[-1]["entities"][1]
+    assert entity["frame_id"] == entity["id"] == "auv1" and entity["frame_locked"]
+    hull, nose = entity["cylinders"]
+    assert hull["size"]["x"] == hull["size"]["y"] == 0.19
+    assert hull["size"]["z"] + nose["size"]["z"] == pytest.approx(1.6)
+    assert nose["pose"]["position"]["x"] > 0 > hull["pose"]["position"]["x"]  # nose forward
+
+
+def test_attachment_and_metadata(log_path):
+    with open(log_path, "rb") as f:
+        (attachment,) = list(make_reader(f).iter_attachments())
+    assert attachment.name == "scenario.toml" and attachment.media_type == "application/toml"
+    assert attachment.data.decode() == SCENARIO
+    meta = read_metadata(log_path)
+    assert meta["run"]["fleet"] == FLEET and meta["run"]["scenario"] == "two abreast"
+    assert meta["run"]["software_version"]
+    summary = meta["summary"]
+    assert summary["ok"] == "true" and summary["note"] == "fine"
+    assert json.loads(summary["rms_error_m"]) == {"auv1": 0.4}
+    assert json.loads(summary["logged_messages"])["/tf"] == 62
+
+
+def rotation(q):
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_ned_to_enu_conversion():
+    ned_to_enu = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+    frd_to_flu = np.diag([1.0, -1, -1])
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        eta = np.concatenate([rng.normal(0, 50, 3), rng.uniform(-1.2, 1.2, 2), rng.uniform(-math.pi, math.pi, 1)])
+        translation, q = ned_to_enu_pose(eta)
+        assert [translation["x"], translation["y"], translation["z"]] == [eta[1], eta[0], -eta[2]]
+        expected = ned_to_enu @ rzyx(*eta[3:6]) @ frd_to_flu
+        assert np.allclose(rotation(q), expected, atol=1e-12)
+    _, q = ned_to_enu_pose([0, 0, 0, 0, 0, math.pi / 2])  # heading east: forward is ENU +x, no rotation
+    assert np.allclose(rotation(q), np.eye(3), atol=1e-12)
+
+
+def test_close_twice_late_messages_and_wrong_keys(tmp_path):
+    path = tmp_path / "small.mcap"
+    log = McapLogger(path, FLEET, None, "none")
+    key = keys.state(FLEET, "auv1")
+    log.log(key, state("auv1", 2, 0.2), 0.2)
+    log.log(key, state("auv1", 1, 0.1), 0.1)  # late: written at its channels' last time, counted
+    assert log.reordered == 2  # on the state channel and on /tf
+    with pytest.raises(ValueError, match="cannot be logged"):
+        log.log(keys.cmd(FLEET, "auv1"), state("auv1", 3, 0.3), 0.3)
+    with pytest.raises(ValueError, match="not of fleet"):
+        log.log(keys.state("f2", "auv1"), state("auv1", 3, 0.3), 0.3)
+    with pytest.raises(ValueError, match="carries no messages"):
+        log.log(keys.alive(FLEET, "auv1"), state("auv1", 3, 0.3), 0.3)
+    with pytest.raises(ValueError, match=">= 0"):
+        log.log(key, state("auv1", 3, 0.3), -1.0)
+    log.close()
+    log.close()
+    with pytest.raises(ValueError, match="closed"):
+        log.log(key, state("auv1", 4, 0.4), 0.4)
+    assert [s["k"] for s in read_topic(path, key)] == [2, 1]
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert [msg.log_time for _, _, msg in reader.iter_messages(topics=[key])] == [200_000_000] * 2
+        assert list(reader.iter_attachments()) == []
+    assert read_metadata(path)["summary"]["reordered"] == "2"
+
+
+def test_schemas_are_valid_and_not_vacuous():
+    for schema in SCHEMAS.values():
+        jsonschema.Draft202012Validator.check_schema(schema)
+    validator = jsonschema.Draft202012Validator(message_schema("state"))
+    good = m.to_json(m.decode(m.encode("state", **SAMPLES["state"])))
+    assert validator.is_valid(good)
+    for bad in ({**good, "eta": good["eta"][:5]}, {**good, "extra": 1}, {**good, "k": -1}, {**good, "v": 2},
+                {k: v for k, v in good.items() if k != "nu"}, {**good, "id": "a/b"}):
+        assert not validator.is_valid(bad)

@@ -1,0 +1,228 @@
+import json
+import random
+import threading
+
+import msgpack
+import numpy as np
+import pytest
+
+from fleet import keys
+from fleet import messages as m
+from vehicles.formation import FormationSchedule, Phase
+
+PHASES = [{"t": 0.0, "offsets": {"auv1": [-10.0, 10.0, 0.0], "auv2": [-10.0, -10.0, 0.0]}},
+          {"t": 120.0, "offsets": {"auv1": [-20.0, 0.0, 2.0], "auv2": [-10.0, 0.0, 0.0]}}]
+
+SAMPLES = {
+    "state": dict(id="auv1", k=12, t=1.2, eta=[1, 2, 3, 0.1, 0.2, 0.3], nu=[1.5, 0, 0, 0, 0, 0.01],
+                  act=[1200.0, 0.05, -0.02]),
+    "plan": dict(id="leader", k=3, t=0.3, times=[0.3, 0.4, 0.5], eta=np.arange(18.0).reshape(3, 6),
+                 nu=np.ones((3, 6))),
+    "cmd": dict(id="auv1", k=4, t=0.4, u=[1500.0, 0.1, -0.1]),
+    "env": dict(id="auv2", k=4, t=0.4, current=[0.1, 0.2, 0.0], current_gradient=[0.0, -0.01, 0.0],
+                tau_ext=[0, 0.5, 0, 0, 0, 0.1]),
+    "status": dict(id="auv1", k=5, t=0.5, solve_ms=3.2, qp_ms=2.1, status="solved", mode="track",
+                   iterations=7, slack={"depth": 0.0, "separation": 0.3}, rejected=2, deadline_misses=1),
+    "formation": dict(seq=2, transition="smooth", blend_time=30.0, phases=PHASES),
+    "formation_request": {"transition": "instant", "blend_time": 60.0, "phases": PHASES[:1], "from": "operator"},
+    "clock": dict(k=10, t=1.0, stop=False),
+    "control": dict(command="stop"),
+}
+ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "current", "current_gradient", "tau_ext"}
+
+
+def raw(sample, **changes):
+    """A hand-made wire map of a sample, bypassing encode's checks, with some fields changed or removed."""
+    body = {"v": m.VERSION, "kind": sample, **m.to_json(SAMPLES[sample])}
+    for name, value in changes.items():
+        if value is DROP:
+            body.pop(name)
+        else:
+            body[name] = value
+    return msgpack.packb(body, use_bin_type=True)
+
+
+DROP = object()
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLES))
+def test_round_trip(kind):
+    msg = m.decode(m.encode(kind, **SAMPLES[kind]), kind)
+    assert msg["v"] == m.VERSION and msg["kind"] == kind
+    assert set(msg) == set(SAMPLES[kind]) | {"v", "kind"}
+    for name, value in SAMPLES[kind].items():
+        if name in ARRAY_FIELDS:
+            assert isinstance(msg[name], np.ndarray) and msg[name].dtype == float
+            assert not msg[name].flags.writeable
+            assert np.array_equal(msg[name], np.asarray(value, dtype=float))
+        else:
+            assert msg[name] == value
+    assert json.loads(json.dumps(m.to_json(msg))) == m.to_json(msg)
+
+
+def test_a_plain_msgpack_reader_decodes_a_state():
+    payload = m.encode_state("auv1", 7, 0.7, np.arange(15.0))
+    plain = msgpack.unpackb(payload)
+    assert plain == {"v": 1, "kind": "state", "id": "auv1", "k": 7, "t": 0.7,
+                     "eta": [0.0, 1.0, 2.0, 3.0, 4.0, 5.0], "nu": [6.0, 7.0, 8.0, 9.0, 10.0, 11.0],
+                     "act": [12.0, 13.0, 14.0]}
+    assert all(type(v) is float for v in plain["eta"] + plain["nu"] + plain["act"] + [plain["t"]])
+
+
+def test_encode_accepts_numpy_and_sends_floats():
+    payload = m.encode("cmd", id="a", k=np.int64(3), t=np.float64(0.25), u=np.array([1, 2], dtype=np.int32))
+    assert msgpack.unpackb(payload) == {"v": 1, "kind": "cmd", "id": "a", "k": 3, "t": 0.25, "u": [1.0, 2.0]}
+
+
+def test_state_and_env_vectors_round_trip():
+    x = np.linspace(-1, 1, 15)
+    assert np.array_equal(m.state_vector(m.decode(m.encode_state("a", 0, 0.0, x))), x)
+    env = np.linspace(0, 1, 12)
+    assert np.array_equal(m.env_vector(m.decode(m.encode_env("a", 0, 0.0, env))), env)
+    with pytest.raises(m.MessageError, match="12 numbers"):
+        m.encode_env("a", 0, 0.0, np.zeros(6))
+
+
+def test_schedule_round_trip_and_semantic_check():
+    schedule = FormationSchedule((Phase(0.0, {"a": (0, 5, 0)}), Phase(50.0, {"a": (0, -5, 0)})), "smooth", 20.0)
+    formation = m.decode(m.encode_formation(schedule, 4), "formation")
+    assert formation["seq"] == 4 and m.decode_schedule(formation) == schedule
+    request = m.decode(m.encode_formation_request(schedule, "operator"), "formation_request")
+    assert request["from"] == "operator" and m.decode_schedule(request) == schedule
+    unordered = m.decode(m.encode("formation", seq=1, transition="instant", blend_time=1.0,
+                                  phases=[{"t": 5.0, "offsets": {"a": [0, 1, 0]}},
+                                          {"t": 1.0, "offsets": {"a": [0, 2, 0]}}]))
+    with pytest.raises(m.MessageError, match="must increase") as info:
+        m.decode_schedule(unordered)
+    assert info.value.reason == "value"
+
+
+REJECTED = [
+    # (payload, expected kind or None, reason, words the message must contain)
+    (b"\xc1", None, "not_msgpack", "not msgpack"),
+    (b"\xa2\xff\xfe", None, "not_msgpack", "not msgpack"),
+    (msgpack.packb({1: 2}), None, "not_msgpack", "not msgpack"),
+    (msgpack.packb([1, 2]), None, "not_map", "expected a msgpack map"),
+    (msgpack.packb(3.5), "state", "not_map", "got float"),
+    (b"\x00" * (m.MAX_PAYLOAD + 1), None, "too_large", "exceeds"),
+    (raw("state", act=[0.0] * (m.MAX_PAYLOAD // 9 + 1)), "state", "too_large", "exceeds"),
+    (raw("state", v=2), "state", "version", "version 2"),
+    (raw("state", v=DROP), "state", "version", "version None"),
+    (raw("state", v=True), "state", "version", "version True"),
+    (raw("state", v=1.0), "state", "version", "version 1.0"),
+    (raw("state", kind="odometry"), None, "kind", "unknown message kind 'odometry'"),
+    (raw("state", kind=DROP), None, "kind", "unknown message kind None"),
+    (raw("cmd"), "state", "kind", "expected a 'state' message, got 'cmd'"),
+    (raw("state", nu=DROP), "state", "missing_field", "missing field(s) ['nu']"),
+    (raw("status", rejected=DROP), "status", "missing_field", "['rejected']"),
+    (raw("state", colour="red"), "state", "unknown_field", "unknown field(s) ['colour']"),
+    (raw("control", id="a"), "control", "unknown_field", "['id']"),
+    (raw("state", eta="abcdef"), "state", "type", "state.eta: expected a list"),
+    (raw("state", eta=[1, 2, 3, 4, 5, True]), "state", "type", r"state.eta[5]: expected a number, got bool"),
+    (raw("state", eta=[1, 2, 3, 4, 5, "6"]), "state", "type", "state.eta[5]"),
+    (raw("state", eta=[1, 2, 3, 4, 5, None]), "state", "type", "state.eta[5]"),
+    (raw("state", t=True), "state", "type", "state.t: expected a number, got bool"),
+    (raw("state", t="0.5"), "state", "type", "state.t"),
+    (raw("state", k=1.0), "state", "type", "state.k: expected an integer, got float"),
+    (raw("state", k=False), "state", "type", "state.k: expected an integer, got bool"),
+    (raw("state", id=b"auv1"), "state", "type", "state.id: expected a string, got bytes"),
+    (raw("state", t=msgpack.ExtType(5, b"x")), "state", "type", "state.t"),
+    (raw("clock", stop=1), "clock", "type", "clock.stop: expected true or false"),
+    (raw("status", slack=[1.0]), "status", "type", "status.slack: expected a map"),
+    (raw("state", eta=[1, 2, 3, 4, 5, float("nan")]), "state", "non_finite", "state.eta[5]: expected a finite"),
+    (raw("state", t=float("inf")), "state", "non_finite", "state.t"),
+    (raw("status", slack={"depth": float("-inf")}), "status", "non_finite", "status.slack['depth']"),
+    (raw("plan", nu=[[0.0] * 6, [0.0] * 6, [0.0] * 5 + [float("nan")]]), "plan", "non_finite", "plan.nu[2, 5]"),
+    (raw("state", eta=[1, 2, 3, 4, 5]), "state", "size", "state.eta: expected 6 items, got 5"),
+    (raw("state", act=[0.0] * 17), "state", "size", "state.act: expected at most 16 items, got 17"),
+    (raw("cmd", u=[]), "cmd", "size", "cmd.u: expected 1 to 16 items, got 0"),
+    (raw("plan", times=[0.0]), "plan", "size", "plan.times: expected 2 to 200 items"),
+    (raw("plan", times=[0.0, 1.0]), "plan", "size", "times has 2 entries but eta has 3 rows"),
+    (raw("plan", eta=[[0.0] * 6] * 2 + [[0.0] * 7]), "plan", "size", r"plan.eta[2]: expected 6 items"),
+    (raw("status", status="x" * 65), "status", "size", "status.status: expected at most 64 characters, got 65"),
+    (raw("status", slack={f"c{i}": 0.0 for i in range(17)}), "status", "size",
+     "status.slack: expected at most 16 entries, got 17"),
+    (raw("formation", phases=[]), "formation", "size", "formation.phases: expected 1 to 64 items"),
+    (raw("formation", phases=[{"t": 0.0, "offsets": {"a": [1.0, 2.0]}}]), "formation", "size",
+     "formation.phases[0].offsets['a']: expected 3 items"),
+    (raw("formation", phases=[{"t": 0.0}]), "formation", "missing_field", "formation.phases[0]"),
+    (raw("formation", phases=[{"t": 0.0, "offsets": {}, "x": 1}]), "formation", "size",
+     "formation.phases[0]: expected at most 2 entries"),
+    (raw("formation", phases=[{"t": 0.0, "offset": {}}]), "formation", "unknown_field", "exactly the fields"),
+    (raw("formation", phases=[{"t": 0.0, "offsets": {"a/b": [0, 0, 0]}}]), "formation", "value", "not '/'"),
+    (raw("state", k=-1), "state", "value", "state.k: expected an integer >= 0, got -1"),
+    (raw("state", id="auv*"), "state", "value", "not '*'"),
+    (raw("status", solve_ms=-0.1), "status", "value", "status.solve_ms: expected a number >= 0.0"),
+    (raw("formation", blend_time=0.0), "formation", "value", "blend_time: expected a number > 0.0"),
+    (raw("formation", transition="jump"), "formation", "value", "expected one of ['instant', 'smooth']"),
+    (raw("control", command="go"), "control", "value", "expected one of ['stop']"),
+    (raw("plan", times=[0.0, 0.2, 0.2]), "plan", "value", "strictly increasing"),
+]
+
+
+@pytest.mark.parametrize("payload,kind,reason,words", REJECTED)
+def test_rejections(payload, kind, reason, words):
+    with pytest.raises(m.MessageError) as info:
+        m.decode(payload, kind)
+    assert info.value.reason == reason
+    assert words in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_every_reason_but_the_key_ones_is_exercised():
+    assert {r for _, _, r, _ in REJECTED} | {"not_bytes", "key", "id_mismatch"} == set(m.REASONS)
+
+
+def test_random_bytes_are_rejected():
+    rng = random.Random(1)
+    for _ in range(300):
+        with pytest.raises(m.MessageError):
+            m.decode(rng.randbytes(rng.randint(1, 64)), "state")
+
+
+def test_non_bytes_payload():
+    with pytest.raises(m.MessageError, match="must be bytes") as info:
+        m.decode("a string")
+    assert info.value.reason == "not_bytes"
+
+
+def test_encode_refuses_garbage():
+    bad = dict(SAMPLES["state"], eta=[0, 0, 0, 0, 0, float("nan")])
+    with pytest.raises(m.MessageError, match="finite"):
+        m.encode("state", **bad)
+    with pytest.raises(m.MessageError, match="unknown message kind"):
+        m.encode("odometry", id="a")
+    with pytest.raises(m.MessageError, match="missing field"):
+        m.encode("cmd", id="a", k=0, t=0.0)
+
+
+def test_decode_from_checks_the_key():
+    payload = m.encode("cmd", **SAMPLES["cmd"])
+    assert m.decode_from(keys.cmd("f1", "auv1"), payload)["id"] == "auv1"
+    for key, reason in [(keys.cmd("f1", "auv2"), "id_mismatch"), (keys.state("f1", "auv1"), "kind"),
+                        (keys.alive("f1", "auv1"), "key"), ("other/f1/cmd", "key")]:
+        with pytest.raises(m.MessageError) as info:
+            m.decode_from(key, payload)
+        assert info.value.reason == reason, key
+
+
+def test_reject_counter_counts_by_kind_and_reason_across_threads():
+    counter = m.RejectCounter()
+    good = m.encode("cmd", **SAMPLES["cmd"])
+    assert counter.decode(keys.cmd("f1", "auv1"), good)["k"] == 4
+    bad_payloads = [(keys.state("f1", "auv1"), b"\xc1"), (keys.state("f1", "auv1"), raw("state", t=float("nan"))),
+                    (keys.cmd("f1", "auv9"), good)]
+
+    def hammer():
+        for _ in range(200):
+            for key, payload in bad_payloads:
+                assert counter.decode(key, payload) is None
+
+    threads = [threading.Thread(target=hammer) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert counter.total == 4 * 200 * 3
+    assert counter.as_dict() == {"cmd": {"id_mismatch": 800}, "state": {"non_finite": 800, "not_msgpack": 800}}
+    assert counter.last
