@@ -37,7 +37,8 @@ class VehicleAgent:
         self.neighbour_ids: list[str] = [] if spec.role == "leader" else neighbours(scenario.schedule, spec.id)
         x0_act = spec.x0[spec.model.actuator_slice]
         if spec.role == "leader":
-            self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON)
+            self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON,
+                                               announce=spec.announce)
         elif spec.controller == "mpc":
             self.controller = MpcFollower(spec.model, spec.id, scenario.schedule, spec.mpc)
             self.controller.reset(x0_act)

@@ -38,6 +38,7 @@ class VehicleSpec:
     program: LeaderProgram | None = None
     mpc: MpcConfig | None = None
     pid: PidConfig | None = None
+    announce: float = 0.0  # leader: seconds of its program revealed in its plan
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,7 @@ class _Reader:
 TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
               "clock", "supervisor", "paper"}
 VEHICLE_FIELDS = {"id", "role", "controller", "model", "model_params", "eta", "nu", "actuators", "program", "mpc",
-                  "pid", "backend", "connection", "bridge"}
+                  "pid", "backend", "connection", "bridge", "announce_s"}
 
 
 def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
@@ -234,13 +235,18 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
     actuators = r.vector(v, "actuators", path, n_act, [0.0] * n_act)
     x0 = model.initial_state(eta, nu, actuators)
     program = mpc = pid = None
+    announce = 0.0
     if role == "leader":
         program = _program(r, v.get("program"), f"{path}.program", model)
+        announce = r.number(v, "announce_s", path, 0.0, minimum=0.0)
+    elif "announce_s" in v:
+        raise r.fail(f"{path}.announce_s", "no announce_s on a follower (only the leader announces its program)",
+                     v["announce_s"])
     elif controller == "mpc":
         mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **dict(v.get("mpc", {}))}, f"{path}.mpc")
     else:
         pid = r.dataclass_overrides(PidConfig, {"ts": ts, **dict(v.get("pid", {}))}, f"{path}.pid")
-    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid)
+    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce)
 
 
 def _program(r: _Reader, data: Any, path: str, model: VehicleModel) -> LeaderProgram:

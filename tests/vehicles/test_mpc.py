@@ -5,11 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from vehicles.cases import case1
+from vehicles.cases import CASE1_PARTS, case1
 from vehicles.control.mpc import MpcConfig, MpcFollower
 from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule, Phase
 from vehicles.models import get_model
+from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.sim import Simulation
 
 
@@ -66,9 +67,14 @@ def test_unknown_follower_is_an_error(remus):
         MpcFollower(remus, "auv9", schedule)
 
 
-def test_hard_constraints_hold_at_every_step_in_closed_loop():
-    sim = Simulation(case1(1.5, duration=200.0))
-    log = sim.run()
+@pytest.fixture(scope="module")
+def case1_run():
+    sim = Simulation(case1(1.5, current=0.1))
+    return sim, sim.run()
+
+
+def test_hard_constraints_hold_at_every_step_in_closed_loop(case1_run):
+    sim, log = case1_run
     for vid in ("auv1", "auv2"):
         model = sim.scenario.vehicle(vid).model
         commands = np.array(log.vehicles[vid].commands)
@@ -76,6 +82,21 @@ def test_hard_constraints_hold_at_every_step_in_closed_loop():
         steps = np.abs(np.diff(np.vstack([sim.scenario.vehicle(vid).x0[12:15], commands]), axis=0))
         assert np.all(steps <= model.input_rate * sim.scenario.ts + 1e-6)
         assert set(log.vehicles[vid].status) == {"solved"}
+        states = log.states(vid)
+        speed = np.hypot(states[:, 6], states[:, 7])
+        cfg = sim.scenario.vehicle(vid).mpc
+        assert np.all(np.abs(states[:, 11]) <= speed / cfg.min_turn_radius + 1e-3)  # turning radius
+        assert np.all(np.abs(states[:, 4]) <= math.radians(cfg.max_pitch_deg))
+
+
+def test_case1_steady_state_error_is_within_ten_centimetres_in_every_part(case1_run):
+    sim, log = case1_run
+    leader = log.states("auv0")
+    for vid in ("auv1", "auv2"):
+        errors = formation_errors(log.times, leader[:, 0:6], log.states(vid)[:, 0:6], sim.scenario.schedule, vid)
+        for part, start, end in CASE1_PARTS:
+            steady = steady_state_error(log.times, errors, start, end)
+            assert np.all(steady <= 0.1), (vid, part, steady)
 
 
 def test_increment_factors_of_the_wrong_size_are_an_error(remus):

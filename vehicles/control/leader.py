@@ -45,7 +45,7 @@ class LeaderProgram:
 
 class LeaderController:
     def __init__(self, model: VehicleModel, program: LeaderProgram, ts: float = 1.0, n_p: int = 40,
-                 estimate_current: bool = True, plan_step: float = 0.25) -> None:
+                 estimate_current: bool = True, plan_step: float = 0.25, announce: float = 0.0) -> None:
         if len(program.inputs[0]) != model.n_input:
             raise ValueError(f"leader program: {model.name} takes {model.n_input} inputs "
                              f"({[s.name for s in model.inputs]}), the program gives {len(program.inputs[0])}")
@@ -54,6 +54,9 @@ class LeaderController:
         self.ts = ts
         self.n_p = n_p
         self.plan_step = plan_step
+        if not (math.isfinite(announce) and announce >= 0):
+            raise ValueError(f"leader: announce must be a finite number of seconds >= 0, got {announce!r}")
+        self.announce = announce
         self.estimator = CurrentEstimator(model, ts) if estimate_current else None
         self.u_prev = model.clip_input(program.at(0.0))
 
@@ -72,9 +75,15 @@ class LeaderController:
         return ControlOutput(u, "solved", "program", current_estimate=current)
 
     def plan(self, t: float, x: np.ndarray) -> Plan:
-        """The predicted trajectory from state x at time t over the horizon, under the programmed inputs."""
+        """The predicted trajectory from state x at time t over the horizon, under the programmed inputs.
+
+        Only the next ``announce`` seconds of the program are revealed; beyond them the plan holds the inputs of
+        that moment. With ``announce = 0`` (the default) the plan says "if I keep doing what I do now", which is
+        all a follower of a piloted leader can know, and followers do not leave their slots before the leader
+        manoeuvres (docs/mpc.md, "what the leader announces")."""
         times = t + self.ts * np.arange(self.n_p + 1)
-        inputs = np.array([self.model.clip_input(self.program.at(tk)) for tk in times[:-1]])
+        inputs = np.array([self.model.clip_input(self.program.at(min(tk, t + self.announce)))
+                           for tk in times[:-1]])
         current = self.estimator.estimate if self.estimator else np.zeros(3)
         envs = np.tile(make_env(current), (self.n_p, 1))
         states = rollout(self.model.model_id, np.asarray(x, dtype=float), inputs, envs, self.model.params,

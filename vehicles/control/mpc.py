@@ -40,7 +40,7 @@ class MpcConfig:
     n_c: int = 2
     n_sub: int = 4  # sub-steps of the prediction per period
     relinearise_every: int = 0  # re-linearise the body dynamics on the free response every so many periods
-    increment_weight: float = 1000.0  # on increments normalised by each input's range (see docs/mpc.md)
+    increment_weight: float = 30.0  # on increments normalised by each input's range (see docs/mpc.md)
     increment_factors: tuple[float, ...] | None = None  # per-input multipliers of increment_weight
     position_weight: tuple[float, float, float] = (1.0, 1.0, 1.0)  # per metre, north/east/down
     heading_weight: float = 3.0  # per radian
@@ -56,6 +56,8 @@ class MpcConfig:
     slack_quadratic: float = 2e3
     min_input: tuple[float, ...] | None = None  # raise input lower bounds (e.g. a minimum rpm)
     preview: bool = True  # leader plan and schedule over the horizon (False: the paper's fixed reference)
+    trust_region: float = 0.065  # largest increment per period, as a fraction of each input's range (0: rate only)
+    horizon_decay: float = 10.0  # s: tracking weights decay as exp(-t/decay) along the horizon (0: uniform)
     estimate_current: bool = True
 
     def __post_init__(self) -> None:
@@ -121,6 +123,8 @@ class MpcFollower:
         self._increment_diag = cfg.increment_weight * np.tile(factors, cfg.n_c)
         self.scale = self.upper - model.input_lower
         self.rate_step = model.input_rate * cfg.ts
+        if cfg.trust_region > 0:
+            self.rate_step = np.minimum(self.rate_step, cfg.trust_region * (self.upper - model.input_lower))
         self.u_prev = model.clip_input(model.neutral_input.copy())
         self.estimator = CurrentEstimator(model, cfg.ts)
         self.qp = DenseQp()
@@ -243,11 +247,17 @@ class MpcFollower:
         w_pos = np.asarray(cfg.position_weight)
         (course, d_course), (speed, d_speed), (path, d_path) = self._water_outputs(free[k], sens[k], current)
         heading_w = cfg.heading_weight * ref.heading_valid[k]
+        decay = np.ones(cfg.n_p)
+        if cfg.horizon_decay > 0:
+            decay = np.exp(-cfg.ts * np.arange(cfg.n_p) / cfg.horizon_decay)
+        w_path, w_speed = cfg.pitch_weight * decay, cfg.surge_weight * decay
+        heading_w = heading_w * decay
         blocks = [
-            (sens[k, 0:3, :] * w_pos[None, :, None], (free[k, 0:3] - ref.position[k]) * w_pos[None, :]),
+            (sens[k, 0:3, :] * (w_pos[None, :] * decay[:, None])[:, :, None],
+             (free[k, 0:3] - ref.position[k]) * w_pos[None, :] * decay[:, None]),
             (d_course * heading_w[:, None], wrap(course - ref.heading[k]) * heading_w),
-            (d_path * cfg.pitch_weight, (path - ref.pitch[k]) * cfg.pitch_weight),
-            (d_speed * cfg.surge_weight, (speed - ref.surge[k]) * cfg.surge_weight),
+            (d_path * w_path[:, None], (path - ref.pitch[k]) * w_path),
+            (d_speed * w_speed[:, None], (speed - ref.surge[k]) * w_speed),
         ]
         a_mat = np.concatenate([b[0].reshape(-1, n_dec) for b in blocks])
         e_vec = np.concatenate([b[1].reshape(-1) for b in blocks])
