@@ -8,6 +8,9 @@ The layout is documented in docs/scenarios.md.
 from __future__ import annotations
 
 import math
+import re
+import tomllib
+from pathlib import Path
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
@@ -60,6 +63,12 @@ class Scenario:
     @property
     def followers(self) -> list[VehicleSpec]:
         return [v for v in self.vehicles if v.role == "follower"]
+
+    @property
+    def fleet(self) -> str:
+        """The fleet's name in the Zenoh key space: the ``fleet`` field, or one made from the scenario's name."""
+        name = self.raw.get("fleet") or re.sub(r"[^A-Za-z0-9_-]", "-", self.name)
+        return str(name)
 
     def vehicle(self, vid: str) -> VehicleSpec:
         for v in self.vehicles:
@@ -159,6 +168,8 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     r = _Reader(source)
     top = r.table(data, "scenario", TOP_FIELDS)
     name = r.text(top, "name", "scenario", default="scenario")
+    if "fleet" in top and not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", str(top["fleet"])):
+        raise r.fail("scenario.fleet", "a fleet name of 1-64 letters, digits, '_' or '-'", top["fleet"])
     duration = r.number(top, "duration", "scenario", positive=True)
     ts = r.number(top, "ts", "scenario", default=1.0, positive=True)
     dt = r.number(top, "dt", "scenario", default=0.05, positive=True)
@@ -274,3 +285,17 @@ def _program(r: _Reader, data: Any, path: str, model: VehicleModel) -> LeaderPro
         return LeaderProgram(tuple(starts), tuple(inputs))
     except ValueError as exc:
         raise ScenarioError(f"{r.source}: {path}: {exc}") from None
+
+
+def load_scenario_file(path: str | Path) -> tuple[Scenario, str]:
+    """Read and check a TOML scenario file; returns the scenario and the file's text (stored in the run's log)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read the scenario file ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return load_scenario(data, str(path)), text

@@ -46,6 +46,7 @@ class Simulation:
         self.agents = {v.id: VehicleAgent(v, sc) for v in sc.vehicles}
         self.plants = {v.id: SimulatedPlant(v.model, v.x0, sc.dt) for v in sc.vehicles}
         self.leader_id = sc.leader.id
+        self.k = 0
         self.t = 0.0
         self.plans: dict[str, Plan] = {vid: self.agents[vid].plan(0.0, p.state()) for vid, p in self.plants.items()}
         self.log = SimulationLog(sc, np.array([0.0]), {vid: VehicleLog() for vid in self.agents})
@@ -62,7 +63,7 @@ class Simulation:
             agent = self.agents[vid]
             neighbour_plans = [self.plans[n] for n in agent.neighbour_ids]
             results[vid] = agent.tick(self.t, self.plants[vid].state(), self.plans[self.leader_id], neighbour_plans)
-        t_next = self.t + sc.ts
+        t_next = (self.k + 1) * sc.ts  # k * ts, not a running sum: the distributed runtime uses the same times
         for vid in ids:
             x_next = self.plants[vid].apply(results[vid].command, envs[vid], sc.ts)
             self.plans[vid] = self.agents[vid].plan(t_next, x_next)
@@ -75,6 +76,7 @@ class Simulation:
             vlog.slack.append(dict(out.slack))
             vlog.breakdown.append(dict(out.breakdown))
             vlog.current_estimate.append(np.zeros(3) if out.current_estimate is None else out.current_estimate)
+        self.k += 1
         self.t = t_next
 
     def run(self, duration: float | None = None) -> SimulationLog:

@@ -1,0 +1,41 @@
+"""What a vehicle process owns: a simulated vehicle now, a hardware bridge next (issue 6).
+
+The interface is deliberately small so that a bridge can implement it exactly:
+
+* ``state()``: the vehicle's state vector now (eta, nu, actuator states; the model's layout);
+* ``apply(command, env, period)``: apply the command for one control period and return the state at its end (a
+  simulated vehicle integrates its dynamics with the environment the supervisor injected; a real vehicle sends the
+  command, and the water supplies the environment);
+* ``close()``: leave the vehicle safe (a bridge sends neutral commands first).
+
+The vehicle process checks every command before ``apply``: finite and within the model's bounds, or it is replaced
+by the controller's safe command. Nothing else reaches an actuator.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from vehicles.plant import SimulatedPlant
+from vehicles.scenario import Scenario, VehicleSpec
+
+
+class Backend(Protocol):
+    def state(self) -> np.ndarray: ...
+
+    def apply(self, command: np.ndarray, env: np.ndarray, period: float) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
+class SimBackend(SimulatedPlant):
+    """The simulated vehicle: the in-process simulation's plant, unchanged, so both runs integrate the same way."""
+
+    def close(self) -> None:
+        pass
+
+
+def make_backend(spec: VehicleSpec, scenario: Scenario) -> Backend:
+    return SimBackend(spec.model, spec.x0, scenario.dt)

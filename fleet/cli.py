@@ -1,0 +1,150 @@
+"""The ``fleet`` command: run a fleet, run its parts one by one, or change a running fleet's formation."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import tomllib
+from pathlib import Path
+
+DEMO_SCENARIO = Path(__file__).resolve().parents[1] / "deploy" / "scenarios" / "case1.toml"
+
+
+def _session_args(p: argparse.ArgumentParser, listen: bool = False) -> None:
+    p.add_argument("--connect", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a Zenoh JSON5 configuration file")
+    if listen:
+        p.add_argument("--listen", metavar="ENDPOINT", help="host the router here (default: a free loopback port)")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fleet", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a scenario: the supervisor and one OS process per vehicle")
+    run.add_argument("scenario", type=Path)
+    demo = sub.add_parser("demo", help=f"run the paper's case 1 ({DEMO_SCENARIO.name}) with the embedded router")
+    for p in (run, demo):
+        p.add_argument("--out", type=Path, help="output directory (default runs/<scenario>-<time>)")
+        p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+        p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+        p.add_argument("--no-plans", action="store_true", help="do not log plans (smaller logs)")
+        p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
+        _session_args(p, listen=True)
+
+    veh = sub.add_parser("vehicle", help="one vehicle's process (the launcher starts these)")
+    veh.add_argument("scenario", type=Path)
+    veh.add_argument("--id", required=True)
+    veh.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    _session_args(veh)
+
+    sup = sub.add_parser("supervisor", help="the supervisor alone (vehicles started elsewhere)")
+    sup.add_argument("scenario", type=Path)
+    sup.add_argument("--out", type=Path, default=Path("."))
+    sup.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    sup.add_argument("--duration", type=float)
+    _session_args(sup, listen=True)
+
+    form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
+    form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
+    form.add_argument("--fleet", required=True)
+    _session_args(form)
+    return parser
+
+
+def _config(args: argparse.Namespace, what: str):
+    from fleet.session import client_config, file_config, router_config
+
+    if args.zenoh_config is not None:
+        return file_config(args.zenoh_config)
+    if getattr(args, "listen", None):
+        return router_config(args.listen)
+    if args.connect:
+        return client_config(args.connect)
+    raise SystemExit(f"fleet {what}: give --connect ENDPOINT or --zenoh-config FILE")
+
+
+def _vehicle(args: argparse.Namespace) -> int:
+    from fleet.vehicle import VehicleOptions, serve
+    from vehicles.scenario import load_scenario_file
+
+    scenario, _ = load_scenario_file(args.scenario)
+    scenario.vehicle(args.id)  # a clear KeyError message if the id is not in the scenario
+    return serve(scenario, args.id, _config(args, "vehicle"), VehicleOptions(clock=args.clock))
+
+
+def _supervisor(args: argparse.Namespace) -> int:
+    import signal
+
+    from fleet.session import free_loopback_endpoint, open_session, router_config
+    from fleet.supervisor import Supervisor, SupervisorOptions
+    from vehicles.scenario import load_scenario_file
+
+    scenario, text = load_scenario_file(args.scenario)
+    if not (args.zenoh_config or args.connect or args.listen):
+        args.listen = free_loopback_endpoint()
+    config = _config(args, "supervisor") if not args.listen else router_config(args.listen)
+    print(f"fleet supervisor: {scenario.name}, fleet {scenario.fleet}"
+          + (f", router on {args.listen}" if args.listen else ""), file=sys.stderr, flush=True)
+    session = open_session(config, "the supervisor")
+    supervisor = Supervisor(scenario, text, args.out, session, SupervisorOptions(clock=args.clock))
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: supervisor.stop_requested.set())
+    try:
+        summary = supervisor.run(args.duration)
+    finally:
+        supervisor.close()
+        session.close()
+    print(f"fleet supervisor: {summary['outcome']}" + (f": {summary['error']}" if summary["error"] else ""),
+          file=sys.stderr)
+    return {"completed": 0, "interrupted": 130}.get(summary["outcome"], 1)
+
+
+def _formation(args: argparse.Namespace) -> int:
+    from fleet import keys
+    from fleet.messages import encode_formation_request
+    from fleet.session import open_session
+    from vehicles.formation import FormationSchedule, ScheduleError
+
+    try:
+        data = tomllib.loads(args.file.read_text())
+        schedule = FormationSchedule.from_dict(data["formation"])
+    except (OSError, tomllib.TOMLDecodeError, KeyError, ScheduleError) as exc:
+        print(f"fleet formation: {args.file}: expected a [formation] table with phases: {exc}", file=sys.stderr)
+        return 2
+    session = open_session(_config(args, "formation"), "the formation request")
+    try:
+        session.put(keys.formation_request(args.fleet), encode_formation_request(schedule, "cli"))
+    finally:
+        session.close()
+    print(f"fleet formation: sent to fleet {args.fleet}; the leader checks it and republishes the schedule",
+          file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from vehicles.scenario import ScenarioError
+    from fleet.session import SessionError
+
+    try:
+        if args.command in ("run", "demo"):
+            from fleet.launcher import RunOptions, run_fleet
+
+            scenario = DEMO_SCENARIO if args.command == "demo" else args.scenario
+            return run_fleet(scenario, RunOptions(out_dir=args.out, clock=args.clock, duration=args.duration,
+                                                  zenoh_config=args.zenoh_config, connect=args.connect,
+                                                  listen=args.listen,
+                                                  log_plans=not args.no_plans, progress=args.progress))
+        if args.command == "vehicle":
+            return _vehicle(args)
+        if args.command == "supervisor":
+            return _supervisor(args)
+        return _formation(args)
+    except (ScenarioError, SessionError, KeyError) as exc:
+        print(f"fleet {args.command}: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,187 @@
+"""``fleet run``: the supervisor (and its embedded router) in this process, one OS process per vehicle.
+
+It shows progress, stops cleanly on Ctrl-C or SIGTERM (every child ended, the MCAP file finished) and exits
+non-zero with a message naming the vehicle when one fails. Exit codes: 0 completed, 1 a vehicle or the run
+failed, 2 bad input (scenario, configuration), 130 interrupted by SIGINT, 143 by SIGTERM.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
+    router_config
+from fleet.supervisor import Supervisor, SupervisorOptions
+from vehicles.scenario import ScenarioError, load_scenario_file
+
+CHILD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+STOP_GRACE_S = 5.0
+
+
+@dataclass
+class RunOptions:
+    out_dir: Path | None = None
+    clock: str = "lockstep"
+    duration: float | None = None
+    zenoh_config: Path | None = None  # the supervisor's session (router or client); default: embedded router
+    connect: str | None = None  # the endpoint vehicles connect to (default: the embedded router's)
+    listen: str | None = None  # where the embedded router listens (default: a free loopback port)
+    log_plans: bool = True
+    progress: bool | None = None  # None: when stderr is a terminal
+
+
+class Children:
+    """The vehicle processes: started in their own sessions (so a terminal's Ctrl-C reaches only the launcher,
+    which stops them in order), each with its output in ``DIR/logs/<id>.log``."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs: dict[str, IO[bytes]] = {}
+        self.stopping = False
+
+    def start(self, vid: str, args: list[str]) -> None:
+        log = open(self.log_dir / f"{vid}.log", "wb")
+        self._logs[vid] = log
+        env = {**os.environ, **CHILD_ENV}
+        self.procs[vid] = subprocess.Popen([sys.executable, "-m", "fleet", *args], stdout=log,
+                                           stderr=subprocess.STDOUT, env=env, start_new_session=True)
+
+    def poll(self) -> tuple[str, int] | None:
+        """A vehicle that has exited before being told to stop, with its exit code."""
+        if self.stopping:
+            return None
+        for vid, proc in self.procs.items():
+            code = proc.poll()
+            if code is not None:
+                return vid, code
+        return None
+
+    def tail(self, vid: str, lines: int = 8) -> str:
+        path = self.log_dir / f"{vid}.log"
+        text = path.read_text(errors="replace").strip().splitlines() if path.exists() else []
+        return "\n".join("    " + line for line in text[-lines:])
+
+    def stop(self) -> None:
+        """Ask (they were also sent 'stop' on Zenoh), then SIGTERM, then SIGKILL: nothing is left behind."""
+        self.stopping = True
+        end = time.monotonic() + STOP_GRACE_S
+        for sig in (None, signal.SIGTERM, signal.SIGKILL):
+            for proc in self.procs.values():
+                if sig is not None and proc.poll() is None:
+                    proc.send_signal(sig)
+            for proc in self.procs.values():
+                try:
+                    proc.wait(timeout=max(0.1, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+            if all(proc.poll() is not None for proc in self.procs.values()):
+                break
+            end = time.monotonic() + STOP_GRACE_S
+        for log in self._logs.values():
+            log.close()
+
+
+def _progress_printer(enabled: bool):
+    """Progress on the terminal: a rich bar when interactive, a line every 10 % otherwise."""
+    if enabled:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(TextColumn("[bold]sim {task.fields[t]:.0f} s"), BarColumn(),
+                       TextColumn("{task.percentage:>3.0f}%  rtf {task.fields[rtf]:.1f}"), TimeElapsedColumn(),
+                       transient=False)
+        task = bar.add_task("run", total=1, t=0.0, rtf=0.0)
+        bar.start()
+
+        def update(k: int, n: int, t: float, wall: float) -> None:
+            bar.update(task, total=n, completed=k, t=t, rtf=t / wall if wall > 0 else 0.0)
+        return update, bar.stop
+    marks: set[int] = set()
+
+    def update_plain(k: int, n: int, t: float, wall: float) -> None:
+        decile = (10 * k) // max(n, 1)
+        if decile not in marks:
+            marks.add(decile)
+            print(f"  sim {t:7.0f} s  {100 * k // max(n, 1):3d}%  rtf {t / wall if wall > 0 else 0:.1f}",
+                  file=sys.stderr, flush=True)
+    return update_plain, lambda: None
+
+
+def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
+    try:
+        scenario, text = load_scenario_file(scenario_path)
+    except ScenarioError as exc:
+        print(f"fleet run: {exc}", file=sys.stderr)
+        return 2
+    out_dir = options.out_dir or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        if options.zenoh_config is not None:
+            config = file_config(options.zenoh_config)
+            endpoint = options.connect
+            if endpoint is None:
+                print("fleet run: with --zenoh-config, give --connect: the endpoint the vehicles connect to",
+                      file=sys.stderr)
+                return 2
+        elif options.connect is not None:
+            config, endpoint = client_config(options.connect), options.connect
+        else:
+            endpoint = options.listen or free_loopback_endpoint()
+            config = router_config(endpoint)
+        session = open_session(config, "the supervisor")
+    except SessionError as exc:
+        print(f"fleet run: {exc}", file=sys.stderr)
+        return 2
+
+    children = Children(Path(out_dir) / "logs")
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        supervisor.stop_requested.set()
+
+    supervisor = Supervisor(scenario, text, out_dir, session,
+                            SupervisorOptions(clock=options.clock, log_plans=options.log_plans))
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    show = sys.stderr.isatty() if options.progress is None else options.progress
+    update, finish_progress = _progress_printer(show)
+    try:
+        print(f"fleet run: {scenario.name} ({len(scenario.vehicles)} vehicles, {options.clock}), "
+              f"router {endpoint}, log {out_dir}/run.mcap", file=sys.stderr, flush=True)
+        for v in scenario.vehicles:
+            children.start(v.id, ["vehicle", str(scenario_path), "--id", v.id, "--connect", endpoint,
+                                  "--clock", options.clock])
+        summary = supervisor.run(options.duration, poll=children.poll, progress=update)
+    finally:
+        finish_progress()
+        children.stop()
+        supervisor.close()
+        session.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return _report(summary, children, received, Path(out_dir))
+
+
+def _report(summary: dict, children: Children, received: list[int], out_dir: Path) -> int:
+    if summary["outcome"] == "failed":
+        print(f"fleet run: FAILED: {summary['error']}", file=sys.stderr)
+        for vid in children.procs:
+            if vid in (summary["error"] or ""):
+                print(f"  last lines of {out_dir}/logs/{vid}.log:\n{children.tail(vid)}", file=sys.stderr)
+        return 1
+    if summary["outcome"] == "interrupted":
+        print(f"fleet run: interrupted at sim {summary['sim_time_s']:.0f} s; log finished in {out_dir}",
+              file=sys.stderr)
+        return 128 + (received[0] if received else signal.SIGINT)
+    rtf = summary["rtf"]
+    print(f"fleet run: completed {summary['sim_time_s']:.0f} s of simulation in {summary['wall_time_s']:.1f} s "
+          f"(real-time factor {rtf}); {summary['rejected_total']} messages rejected; {out_dir}/run.mcap, "
+          f"{out_dir}/summary.json", file=sys.stderr)
+    return 0

@@ -1,0 +1,60 @@
+"""Zenoh sessions: the embedded router the supervisor hosts by default, the clients every vehicle opens, or a
+user's own configuration file (for a ``zenohd`` or a router on another machine).
+
+Facts behind the defaults (shared/notes/zenoh.md): client mode through one router is the cheapest topology on a
+small machine; multicast scouting is off everywhere and endpoints are explicit; a 2 s lease lets the supervisor
+notice a hung vehicle in 2 s instead of 10.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from pathlib import Path
+
+import zenoh
+
+LEASE_MS = 2000
+
+
+class SessionError(RuntimeError):
+    """A Zenoh session that cannot be opened; the message says which endpoint or file and why."""
+
+
+def free_loopback_endpoint() -> str:
+    """A TCP endpoint on 127.0.0.1 with a port the OS just reported free."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{probe.getsockname()[1]}"
+
+
+def _base(mode: str) -> dict:
+    return {"mode": mode, "scouting": {"multicast": {"enabled": False}},
+            "transport": {"link": {"tx": {"lease": LEASE_MS}}}}
+
+
+def router_config(listen: str) -> zenoh.Config:
+    conf = _base("router")
+    conf["listen"] = {"endpoints": [listen]}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def client_config(connect: str) -> zenoh.Config:
+    conf = _base("client")
+    conf["connect"] = {"endpoints": [connect]}
+    return zenoh.Config.from_json5(json.dumps(conf))
+
+
+def file_config(path: str | Path) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_file(str(path))
+    except Exception as exc:  # zenoh raises its own ZError for unreadable or invalid files
+        raise SessionError(f"{path}: not a usable Zenoh configuration ({exc})") from None
+
+
+def open_session(config: zenoh.Config, what: str) -> zenoh.Session:
+    """Open a session, turning Zenoh's error into one that names what we tried to reach."""
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        raise SessionError(f"cannot open the Zenoh session for {what}: {exc}") from None

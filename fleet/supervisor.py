@@ -1,0 +1,252 @@
+"""The supervisor: hosts the router (by default), drives the clock, injects the environment, logs everything.
+
+Per tick k in lockstep (the default): with every vehicle's state of tick k in hand, compute each vehicle's current
+and the proximity forces from all states (vehicles.environment, the in-process simulation's code), publish env(k)
+to each vehicle, publish clock(k), and wait until every vehicle has published its state of tick k+1. A run is
+then as fast as the machine allows and deterministic. In real time the clock ticks on the wall clock and a vehicle
+whose state of tick k+1 has not come when tick k+1 is due has missed a deadline (counted, per vehicle).
+
+Every sample under ``fleet/<fleet>/**`` is decoded (malformed ones are dropped and counted), logged to MCAP with
+Foxglove topics, and the run ends with ``summary.json`` beside ``run.mcap``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from fleet import keys
+from fleet.mcaplog import McapLogger
+from fleet.messages import MessageError, RejectCounter, encode, encode_env
+from fleet.vehicle import CLOCKS, SUPERVISOR_ID
+from vehicles.scenario import Scenario
+
+log = logging.getLogger("fleet.supervisor")
+
+
+class FleetError(RuntimeError):
+    """The run cannot go on; the message names the vehicle and what happened."""
+
+
+class Interrupted(Exception):
+    """A stop was requested (Ctrl-C, SIGTERM): the run ends cleanly, the log is finished."""
+
+
+@dataclass(frozen=True)
+class SupervisorOptions:
+    clock: str = "lockstep"
+    startup_timeout: float = 120.0  # s for every vehicle to publish its first state
+    tick_timeout: float = 30.0  # lockstep: s for every vehicle to finish a tick
+    log_plans: bool = True  # plans are the bulk of a log (41 points per vehicle per tick)
+
+
+ChildPoll = Callable[[], "tuple[str, int] | None"]
+Progress = Callable[[int, int, float, float], None]  # (tick, ticks, sim time, wall time)
+
+
+class Supervisor:
+    def __init__(self, scenario: Scenario, scenario_text: str | None, out_dir: str | Path, session: zenoh.Session,
+                 options: SupervisorOptions | None = None) -> None:
+        self.options = options or SupervisorOptions()
+        if self.options.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, not {self.options.clock!r}")
+        self.scenario = scenario
+        self.fleet = scenario.fleet
+        self.ids = [v.id for v in scenario.vehicles]
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.session = session
+        self.rejects = RejectCounter()
+        self.stop_requested = threading.Event()
+        self.states: dict[str, dict[str, Any]] = {}
+        self.solve_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
+        self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
+        self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
+        self.deadline_misses: dict[str, int] = {vid: 0 for vid in self.ids}
+        self.alive: set[str] = set()
+        self.lost: list[str] = []
+        self.t = 0.0
+        self._raw: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self.logger = McapLogger(self.out_dir / "run.mcap", self.fleet, scenario_text, scenario.name)
+        f = self.fleet
+        self._sub = session.declare_subscriber(keys.all_keys(f), self._on_sample)
+        self._presence = session.liveliness().declare_subscriber(keys.alive_pattern(f), self._on_presence,
+                                                                 history=True)
+
+        def publisher(key: str) -> zenoh.Publisher:
+            return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                             reliability=zenoh.Reliability.RELIABLE)
+
+        self._env_pub = {vid: publisher(keys.env(f, vid)) for vid in self.ids}
+        self._clock_pub = publisher(keys.clock(f))
+        self._control_pub = publisher(keys.control(f))
+        self._token = session.liveliness().declare_token(keys.alive(f, SUPERVISOR_ID))
+
+    # --- callbacks: only hand over ----------------------------------------------------------------------------
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._raw.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        vid = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.alive.add(vid)
+        elif vid in self.alive:
+            self.alive.discard(vid)
+            self.lost.append(vid)
+
+    # --- the main thread's work -------------------------------------------------------------------------------
+    def _drain(self, timeout: float) -> None:
+        """Decode, account and log what has arrived, waiting up to ``timeout`` for the first item."""
+        try:
+            item = self._raw.get(timeout=timeout)
+        except queue.Empty:
+            return
+        while True:
+            self._handle(*item)
+            try:
+                item = self._raw.get_nowait()
+            except queue.Empty:
+                return
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        msg = self.rejects.decode(key, payload)
+        if msg is None:
+            return
+        kind, vid = msg["kind"], msg.get("id")
+        if vid is not None and vid not in self.solve_ms:
+            self.rejects.add(MessageError("unknown_vehicle", f"{kind} from {vid!r}, not in the scenario", kind))
+            return
+        if kind == "plan" and not self.options.log_plans:
+            return
+        if kind == "state":
+            self.states[vid] = msg
+        elif kind == "status":
+            self.solve_ms[vid].append(msg["solve_ms"])
+            self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
+            self.vehicle_rejects[vid] = msg["rejected"]
+        t = msg.get("t", self.t)
+        self.logger.log(key, msg, t if math.isfinite(t) and t >= 0 else self.t)
+
+    def _check(self, poll: ChildPoll | None) -> None:
+        if self.stop_requested.is_set():
+            raise Interrupted()
+        if poll is not None and (dead := poll()) is not None:
+            vid, code = dead
+            raise FleetError(f"vehicle {vid} exited with code {code}")
+        lost = [vid for vid in self.lost if vid in self.solve_ms]
+        if lost:
+            raise FleetError(f"vehicle {lost[0]} disappeared from the fleet (its Zenoh session ended or hung)")
+
+    def _missing(self, k: int) -> list[str]:
+        return [vid for vid in self.ids if vid not in self.states or self.states[vid]["k"] < k]
+
+    def _wait_for_tick(self, k: int, timeout: float, poll: ChildPoll | None, what: str) -> None:
+        end = time.monotonic() + timeout
+        while missing := self._missing(k):
+            self._check(poll)
+            if time.monotonic() > end:
+                raise FleetError(f"vehicle {missing[0]} did not {what} within {timeout:.0f} s "
+                                 f"(waiting for {', '.join(missing)})")
+            self._drain(0.05)
+
+    def _step_out(self, k: int) -> None:
+        """Env of tick k for every vehicle (from all states of tick k), then the clock."""
+        t = k * self.scenario.ts
+        self.t = t
+        etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
+        for vid, env in zip(self.ids, self.scenario.environment.envs_for(etas)):
+            self._env_pub[vid].put(encode_env(vid, k, t, env))
+        self._clock_pub.put(encode("clock", k=k, t=t))
+
+    # --- a run --------------------------------------------------------------------------------------------------
+    def run(self, duration: float | None = None, poll: ChildPoll | None = None,
+            progress: Progress | None = None) -> dict[str, Any]:
+        duration = self.scenario.duration if duration is None else duration
+        ticks = int(round(duration / self.scenario.ts))
+        started = time.monotonic()
+        outcome, error, done, startup = "completed", None, 0, float("nan")
+        try:
+            self._wait_for_tick(0, self.options.startup_timeout, poll, "come up")
+            startup = time.monotonic() - started
+            run_start = time.monotonic()
+            for k in range(ticks):
+                if self.options.clock == "realtime":
+                    self._realtime_tick(k, run_start, poll)
+                else:
+                    self._step_out(k)
+                    self._wait_for_tick(k + 1, self.options.tick_timeout, poll, f"finish tick {k}")
+                done = k + 1
+                if progress is not None:
+                    progress(done, ticks, done * self.scenario.ts, time.monotonic() - run_start)
+        except Interrupted:
+            outcome = "interrupted"
+        except FleetError as exc:
+            outcome, error = "failed", str(exc)
+        wall = time.monotonic() - started
+        self._finish()
+        summary = self._summary(outcome, error, done, wall, startup)
+        self.logger.close(summary)
+        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+    def _realtime_tick(self, k: int, run_start: float, poll: ChildPoll | None) -> None:
+        ts = self.scenario.ts
+        while time.monotonic() < run_start + k * ts:
+            self._check(poll)
+            self._drain(min(0.01, max(0.0, run_start + k * ts - time.monotonic())))
+        if k > 0:
+            for vid in self._missing(k):
+                self.deadline_misses[vid] += 1
+        self._step_out(k)
+        self._drain(0.0)
+
+    def _finish(self) -> None:
+        """Tell every vehicle to stop and take in what is still on its way."""
+        try:
+            self._clock_pub.put(encode("clock", k=0, t=self.t, stop=True))
+            self._control_pub.put(encode("control", command="stop"))
+        except Exception as exc:  # the session may already be closing on Ctrl-C
+            log.warning("could not publish the stop: %s", exc)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            self._drain(0.05)
+
+    def _summary(self, outcome: str, error: str | None, ticks: int, wall: float, startup: float) -> dict[str, Any]:
+        sim_time = ticks * self.scenario.ts
+        vehicles = {}
+        for vid in self.ids:
+            times = np.asarray(self.solve_ms[vid]) if self.solve_ms[vid] else np.zeros(1)
+            vehicles[vid] = {
+                "solve_ms": {"p50": float(np.percentile(times, 50)), "p99": float(np.percentile(times, 99)),
+                             "max": float(times.max())},
+                "status": self.statuses[vid],
+                "rejected_by_vehicle": self.vehicle_rejects[vid],
+            }
+            if self.options.clock == "realtime":
+                vehicles[vid]["deadline_misses"] = self.deadline_misses[vid]
+        run_wall = wall - (startup if math.isfinite(startup) else 0.0)
+        return {
+            "scenario": self.scenario.name, "fleet": self.fleet, "clock": self.options.clock,
+            "outcome": outcome, "error": error, "ticks": ticks, "sim_time_s": sim_time,
+            "wall_time_s": round(wall, 3), "startup_s": round(startup, 3) if math.isfinite(startup) else None,
+            "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
+            "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
+            "deadline_misses_total": sum(self.deadline_misses.values()),
+            "logged_messages": dict(sorted(self.logger.counts.items())),
+            "files": {"mcap": "run.mcap", "summary": "summary.json"},
+        }
+
+    def close(self) -> None:
+        self.logger.close()
+        for entity in (self._sub, self._presence, self._token):
+            entity.undeclare()

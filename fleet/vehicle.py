@@ -1,0 +1,268 @@
+"""One AUV's OS process: its backend (dynamics or bridge), its controller, its Zenoh session.
+
+Per tick k (the timing rule of vehicles/agent.py, which the in-process simulation follows too):
+
+1. wait for the supervisor's clock tick k, this vehicle's env for tick k and the plans of tick k of the leader and
+   the neighbours (in lockstep until they come; in real time for a bounded wait, then with the latest);
+2. the controller computes the command from the own state at t_k (nothing is solved in a Zenoh callback);
+3. the command is checked (finite, within bounds) and applied for one period;
+4. publish cmd(k), status(k), plan(k+1) and, last, state(k+1): the supervisor's sign that this tick is done.
+
+A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan, its
+neighbours' plans (a bounded set) and its own env. Malformed messages are dropped and counted (status.rejected).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from fleet import keys
+from fleet.backend import Backend, make_backend
+from fleet.inbox import Inbox
+from fleet.messages import (MessageError, RejectCounter, decode_schedule, encode, encode_formation,
+                            encode_state, env_vector)
+from vehicles.agent import VehicleAgent
+from vehicles.control.mpc import ControlOutput, safe_command
+from vehicles.control.reference import Plan
+from vehicles.models import make_env
+from vehicles.scenario import Scenario
+
+log = logging.getLogger("fleet.vehicle")
+
+CLOCKS = ("lockstep", "realtime")
+SUPERVISOR_ID = "supervisor"
+
+
+@dataclass(frozen=True)
+class VehicleOptions:
+    clock: str = "lockstep"
+    idle_timeout: float = 60.0  # s without a clock tick before the vehicle gives up on its supervisor
+    input_wait: float = 0.3  # real time: fraction of a period to wait for a tick's env and plans
+
+
+class VehicleProcess:
+    def __init__(self, scenario: Scenario, vid: str, session: zenoh.Session,
+                 options: VehicleOptions | None = None, backend: Backend | None = None) -> None:
+        self.options = options or VehicleOptions()
+        if self.options.clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, not {self.options.clock!r}")
+        self.scenario = scenario
+        self.spec = scenario.vehicle(vid)
+        self.id = vid
+        self.fleet = scenario.fleet
+        self.session = session
+        self.agent = VehicleAgent(self.spec, scenario)
+        self.backend = backend or make_backend(self.spec, scenario)
+        self.model = self.spec.model
+        self.rejects = RejectCounter()
+        self.inbox = Inbox(self.rejects)
+        self.stop_requested = threading.Event()
+        self.supervisor_gone = threading.Event()
+        self.deadline_misses = 0
+        self.late_inputs = 0
+        self.formation_seq = 0
+        self._started = False
+        self._declare()
+
+    # --- Zenoh wiring ------------------------------------------------------------------------------------------
+    def _declare(self) -> None:
+        f, s = self.fleet, self.session
+        self.env_key = keys.env(f, self.id)
+        self.leader_plan_key = keys.plan(f, self.scenario.leader.id)
+        self.neighbour_keys = [keys.plan(f, n) for n in self.agent.neighbour_ids]
+        subscriptions = [(keys.clock(f), True), (keys.control(f), True), (self.env_key, False)]
+        if self.agent.is_leader:
+            subscriptions.append((keys.formation_request(f), True))
+        else:
+            subscriptions += [(keys.formation(f), False), (self.leader_plan_key, False)]
+            subscriptions += [(k, False) for k in self.neighbour_keys]
+        self._subscribers = [s.declare_subscriber(k, self.inbox.callback(ordered)) for k, ordered in subscriptions]
+        self._watch = s.liveliness().declare_subscriber(keys.alive(f, SUPERVISOR_ID), self._on_supervisor)
+
+        def publisher(key: str) -> zenoh.Publisher:
+            return s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                       reliability=zenoh.Reliability.RELIABLE)
+
+        self.pub = {kind: publisher(keys.vehicle_key(f, self.id, kind)) for kind in ("state", "plan", "cmd", "status")}
+        if self.agent.is_leader:
+            self.pub["formation"] = publisher(keys.formation(f))
+        self._token = s.liveliness().declare_token(keys.alive(f, self.id))
+
+    def _on_supervisor(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.supervisor_gone.set()
+
+    def close(self) -> None:
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._watch.undeclare()
+        self._token.undeclare()
+        self.backend.close()
+
+    # --- publishing --------------------------------------------------------------------------------------------
+    def _publish_plan(self, k: int, t: float, x: np.ndarray) -> None:
+        plan = self.agent.plan(t, x)
+        self.pub["plan"].put(encode("plan", id=self.id, k=k, t=t, times=plan.times, eta=plan.eta, nu=plan.nu))
+
+    def _publish_state(self, k: int, t: float, x: np.ndarray) -> None:
+        self.pub["state"].put(encode_state(self.id, k, t, x))
+
+    def _publish_formation(self) -> None:
+        self.pub["formation"].put(encode_formation(self.agent.schedule, self.formation_seq))
+
+    def _publish_tick(self, k: int, t: float, command: np.ndarray, out: ControlOutput) -> None:
+        self.pub["cmd"].put(encode("cmd", id=self.id, k=k, t=t, u=command))
+        slack = {name: float(v) for name, v in out.slack.items()}
+        extra = {"deadline_misses": self.deadline_misses} if self.options.clock == "realtime" else {}
+        self.pub["status"].put(encode("status", id=self.id, k=k, t=t, solve_ms=float(out.solve_ms),
+                                      qp_ms=float(out.qp_ms), status=out.status[:64], mode=out.mode[:64],
+                                      iterations=int(out.iterations), slack=slack, rejected=self.rejects.total,
+                                      **extra))
+
+    # --- one tick ----------------------------------------------------------------------------------------------
+    def _inputs(self, k: int) -> None:
+        """Wait for this tick's env and plans: in lockstep until they come, in real time for a bounded time."""
+        needed = [self.env_key] + ([] if self.agent.is_leader else [self.leader_plan_key, *self.neighbour_keys])
+        if self.options.clock == "realtime":
+            if not self.inbox.wait_until(lambda: self.inbox.have_tick(needed, k),
+                                         self.options.input_wait * self.scenario.ts):
+                self.late_inputs += 1
+            return
+        while not self.inbox.wait_until(lambda: self.inbox.have_tick(needed, k), 0.5):
+            if self.stop_requested.is_set() or self.supervisor_gone.is_set():
+                raise _Stop()
+
+    def _plan_of(self, key: str, k: int) -> Plan | None:
+        msg = self.inbox.at_tick(key, k)
+        if msg is None:
+            return None
+        return Plan(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+
+    def _env(self, k: int) -> np.ndarray:
+        msg = self.inbox.at_tick(self.env_key, k)
+        return make_env(np.zeros(3)) if msg is None else env_vector(msg)
+
+    def _apply_formation_updates(self) -> None:
+        if self.agent.is_leader:
+            while (item := self.inbox.next_queued_of(keys.formation_request(self.fleet))) is not None:
+                try:
+                    schedule = decode_schedule(item)
+                    if schedule.followers != self.agent.schedule.followers:
+                        raise MessageError("value", f"formation request names followers {schedule.followers}, "
+                                                    f"the fleet has {self.agent.schedule.followers}", "formation")
+                except MessageError as exc:
+                    self.rejects.add(exc)
+                    log.warning("%s: formation request refused: %s", self.id, exc)
+                    continue
+                self.agent.set_schedule(schedule)
+                self.formation_seq += 1
+                self._publish_formation()
+                log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
+            return
+        msg = self.inbox.latest(keys.formation(self.fleet))
+        if msg is not None and msg["seq"] > self.formation_seq:
+            self.formation_seq = msg["seq"]
+            try:
+                self.agent.set_schedule(decode_schedule(msg))
+            except (MessageError, ValueError) as exc:
+                self.rejects.add(exc if isinstance(exc, MessageError) else MessageError("value", str(exc)))
+
+    def _checked(self, command: np.ndarray) -> np.ndarray:
+        """Only a finite command within the actuator bounds goes to the backend."""
+        if command.shape == (self.model.n_input,) and np.all(np.isfinite(command)) \
+                and np.all(command >= self.model.input_lower) and np.all(command <= self.model.input_upper):
+            return command
+        log.error("%s: controller produced an unusable command %s; applying the safe command", self.id, command)
+        return safe_command(self.model, self.agent.controller.u_prev, self.scenario.ts)
+
+    def tick(self, k: int, t: float) -> None:
+        if not self._started:
+            # The first plans go out on the first tick, not at start-up: by then every vehicle has subscribed
+            # (the supervisor saw all their first states), so none of them is lost.
+            self._started = True
+            if self.agent.is_leader:
+                self._publish_formation()
+            self._publish_plan(k, t, self.backend.state())
+        self._inputs(k)
+        self._apply_formation_updates()
+        x = self.backend.state()
+        neighbours = [p for key in self.neighbour_keys if (p := self._plan_of(key, k)) is not None]
+        leader_plan = None if self.agent.is_leader else self._plan_of(self.leader_plan_key, k)
+        if leader_plan is None and not self.agent.is_leader:
+            leader_plan = Plan.from_state(t, x[0:6], x[6:12], 40 * self.scenario.ts, self.scenario.ts)
+        result = self.agent.tick(t, x, leader_plan, neighbours)
+        command = self._checked(np.asarray(result.command, dtype=float))
+        x_next = self.backend.apply(command, self._env(k), self.scenario.ts)
+        self._publish_tick(k, t, command, result.output)
+        self._publish_plan(k + 1, t + self.scenario.ts, x_next)
+        self._publish_state(k + 1, t + self.scenario.ts, x_next)
+
+    # --- the loop ----------------------------------------------------------------------------------------------
+    def run(self) -> int:
+        """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
+        self._publish_state(0, 0.0, self.backend.state())  # "ready": the supervisor starts when all are
+        last_tick = time.monotonic()
+        try:
+            while not self.stop_requested.is_set():
+                if self._control_stop():
+                    return 0
+                clock = self._next_clock()
+                if clock is None:
+                    if self.supervisor_gone.is_set():
+                        log.warning("%s: the supervisor is gone; stopping", self.id)
+                        return 3
+                    if time.monotonic() - last_tick > self.options.idle_timeout:
+                        log.error("%s: no clock tick for %.0f s; stopping", self.id, self.options.idle_timeout)
+                        return 3
+                    continue
+                last_tick = time.monotonic()
+                if clock.get("stop"):
+                    return 0
+                self.tick(int(clock["k"]), float(clock["t"]))
+        except _Stop:
+            pass
+        return 0
+
+    def _control_stop(self) -> bool:
+        item = self.inbox.next_queued_of(keys.control(self.fleet))
+        return item is not None and item["command"] == "stop"
+
+    def _next_clock(self) -> dict[str, Any] | None:
+        key = keys.clock(self.fleet)
+        if self.options.clock == "realtime":
+            newest = self.inbox.newest_queued_of(key, 0.5)
+            if newest is None:
+                return None
+            msg, skipped = newest
+            self.deadline_misses += skipped
+            return msg
+        return self.inbox.next_queued_of(key, 0.5)
+
+
+class _Stop(Exception):
+    """Internal: leave the loop (stop requested, or the supervisor gone while waiting)."""
+
+
+def serve(scenario: Scenario, vid: str, config: zenoh.Config, options: VehicleOptions | None = None) -> int:
+    """Open the session, run until stopped, close everything: the body of ``fleet vehicle``."""
+    from fleet.session import open_session
+
+    session = open_session(config, f"vehicle {vid}")
+    process = None
+    try:
+        process = VehicleProcess(scenario, vid, session, options)
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(signum, lambda *_: process.stop_requested.set())
+        return process.run()
+    finally:
+        if process is not None:
+            process.close()
+        session.close()
