@@ -1,0 +1,51 @@
+"""Helpers for tests that run real fleets: real OS processes, a real router on loopback."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fleet.mcaplog import read_topic
+from fleet.session import free_loopback_endpoint
+
+ROOT = Path(__file__).resolve().parents[2]
+CASE1 = ROOT / "deploy" / "scenarios" / "case1.toml"
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def fleet_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "fleet", *args]
+
+
+def start_fleet(out: Path, *args: str, scenario: Path = CASE1) -> tuple[subprocess.Popen, str]:
+    """``fleet run`` in the background; returns the launcher process and its router endpoint."""
+    endpoint = free_loopback_endpoint()
+    proc = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(out), "--listen", endpoint,
+                                          "--no-progress", *args),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV, text=True)
+    return proc, endpoint
+
+
+def run_fleet(out: Path, *args: str, scenario: Path = CASE1, timeout: float = 300) -> subprocess.CompletedProcess:
+    proc, _ = start_fleet(out, *args, scenario=scenario)
+    stdout, stderr = proc.communicate(timeout=timeout)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+
+
+def logged_states(mcap: Path, fleet: str, vid: str) -> tuple[np.ndarray, np.ndarray]:
+    """Times and full state vectors [eta, nu, act] of one vehicle from the log."""
+    msgs = read_topic(mcap, f"fleet/{fleet}/auv/{vid}/state")
+    return np.array([m["t"] for m in msgs]), np.array([m["eta"] + m["nu"] + m["act"] for m in msgs])
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:
+    end = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)

@@ -1,0 +1,86 @@
+"""The paper's case 1 end to end: real OS processes, a real router on loopback, the MCAP file read back."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from fleet.mcaplog import read_topic
+from tests.fleet.runs import CASE1, logged_states, run_fleet
+from vehicles.cases import CASE1_PARTS
+from vehicles.formation import FormationSchedule
+from vehicles.metrics import formation_errors, steady_state_error
+from vehicles.scenario import load_scenario_file
+from vehicles.sim import Simulation
+
+
+@pytest.fixture(scope="module")
+def case1_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("case1")
+    done = run_fleet(out)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def in_process():
+    scenario, _ = load_scenario_file(CASE1)
+    return Simulation(scenario).run()
+
+
+def test_followers_track_case1_within_ten_centimetres_from_the_log(case1_run):
+    mcap = case1_run / "run.mcap"
+    formation = read_topic(mcap, "fleet/case1/formation")
+    assert formation and formation[0]["phases"][0]["offsets"]["auv1"] == [-10.0, 10.0, 0.0]
+    schedule = FormationSchedule.from_dict(formation[-1])
+    times, leader = logged_states(mcap, "case1", "auv0")
+    assert times[-1] == 800.0
+    for vid in ("auv1", "auv2"):
+        _, follower = logged_states(mcap, "case1", vid)
+        errors = formation_errors(times, leader[:, 0:6], follower[:, 0:6], schedule, vid)
+        for part, start, end in CASE1_PARTS:
+            assert np.all(steady_state_error(times, errors, start, end) <= 0.1), (vid, part)
+
+
+def test_lockstep_run_equals_the_in_process_simulation(case1_run, in_process):
+    for vid in ("auv0", "auv1", "auv2"):
+        _, states = logged_states(case1_run / "run.mcap", "case1", vid)
+        expected = in_process.states(vid)
+        assert states.shape == expected.shape
+        assert np.max(np.abs(states - expected)) <= 1e-9
+
+
+def test_every_json_message_validates_against_its_channel_schema(case1_run):
+    validators: dict[int, jsonschema.protocols.Validator] = {}
+    topics: set[str] = set()
+    with open(case1_run / "run.mcap", "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
+            if schema.id not in validators:
+                body = json.loads(schema.data)
+                validators[schema.id] = jsonschema.Draft202012Validator(body)
+            validators[schema.id].validate(json.loads(message.data))
+            topics.add(channel.topic)
+    expected = {"/tf", "/scene", "fleet/case1/formation", "fleet/case1/clock"}
+    for vid in ("auv0", "auv1", "auv2"):
+        expected |= {f"fleet/case1/auv/{vid}/{kind}" for kind in ("state", "plan", "cmd", "env", "status")}
+    assert expected <= topics
+
+
+def test_the_log_holds_the_scenario_and_the_summary(case1_run):
+    with open(case1_run / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        attachments = list(reader.iter_attachments())
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert attachments[0].name == "scenario.toml" and attachments[0].data == CASE1.read_bytes()
+    assert metadata["summary"]["outcome"] == "completed"
+    summary = json.loads((case1_run / "summary.json").read_text())
+    assert summary["outcome"] == "completed" and summary["ticks"] == 800 and summary["rejected_total"] == 0
+    status = read_topic(case1_run / "run.mcap", "fleet/case1/auv/auv1/status")
+    assert len(status) == 800 and all(math.isfinite(s["solve_ms"]) and s["solve_ms"] > 0 for s in status)
+    assert summary["vehicles"]["auv1"]["status"] == {"solved": 800}
