@@ -99,9 +99,13 @@ class FormationSchedule:
             out = np.where(blended[:, None], before + weight[:, None] * (out - before), out)
         return out
 
-    def desired_positions(self, follower: str, times: np.ndarray, leader_eta: np.ndarray) -> np.ndarray:
-        """NED slot positions (n, 3) at the given times from the leader's eta (n, 6) at those times."""
-        off = self.offsets(follower, np.asarray(times, dtype=float))
+    def desired_positions(self, follower: str, times: np.ndarray, leader_eta: np.ndarray,
+                          offset_times: np.ndarray | None = None) -> np.ndarray:
+        """NED slot positions (n, 3) at the given times from the leader's eta (n, 6) at those times.
+
+        ``offset_times`` (default: ``times``) are the times whose offsets are used: a follower that does not
+        look ahead in the schedule passes the times clamped to now."""
+        off = self.offsets(follower, np.asarray(times if offset_times is None else offset_times, dtype=float))
         c, s = np.cos(leader_eta[:, 5]), np.sin(leader_eta[:, 5])
         north = c * off[:, 0] - s * off[:, 1]
         east = s * off[:, 0] + c * off[:, 1]

@@ -19,19 +19,23 @@ _ROWS = np.r_[0:3, 6:9]  # position and linear velocity
 
 class CurrentEstimator:
     def __init__(self, model: VehicleModel, period: float, gain: float = 0.5, max_speed: float = 2.0,
-                 step: float = 0.1) -> None:
+                 step: float = 0.1, refresh: int = 10) -> None:
         self.model = model
         self.period = period
         self.gain = gain
         self.max_speed = max_speed
         self.step = step
+        self.refresh = refresh  # the sensitivity to the current changes slowly: recompute it every so many updates
         self.estimate = np.zeros(3)
         self.updates = 0
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._step_matrix: np.ndarray | None = None
 
     def reset(self) -> None:
         self.estimate = np.zeros(3)
+        self.updates = 0
         self._previous = None
+        self._step_matrix = None
 
     def _predict(self, x: np.ndarray, u: np.ndarray, current: np.ndarray) -> np.ndarray:
         return advance(self.model.model_id, x, u, make_env(current), self.model.params, self.period, self.step)
@@ -41,13 +45,14 @@ class CurrentEstimator:
         if self._previous is not None:
             x_prev, u_prev = self._previous
             base = self._predict(x_prev, u_prev, self.estimate)[_ROWS]
-            sens = np.empty((len(_ROWS), 3))
-            for i in range(3):
-                probe = self.estimate.copy()
-                probe[i] += 0.01
-                sens[:, i] = (self._predict(x_prev, u_prev, probe)[_ROWS] - base) / 0.01
-            residual = x[_ROWS] - base
-            delta, *_ = np.linalg.lstsq(sens, residual, rcond=1e-6)
+            if self._step_matrix is None or self.updates % self.refresh == 0:
+                sens = np.empty((len(_ROWS), 3))
+                for i in range(3):
+                    probe = self.estimate.copy()
+                    probe[i] += 0.01
+                    sens[:, i] = (self._predict(x_prev, u_prev, probe)[_ROWS] - base) / 0.01
+                self._step_matrix = np.linalg.pinv(sens, rcond=1e-6)  # the least-squares step, for reuse
+            delta = self._step_matrix @ (x[_ROWS] - base)
             if np.all(np.isfinite(delta)):
                 self.estimate = self.estimate + self.gain * delta
                 speed = float(np.linalg.norm(self.estimate))

@@ -56,6 +56,7 @@ class MpcConfig:
     slack_quadratic: float = 2e3
     min_input: tuple[float, ...] | None = None  # raise input lower bounds (e.g. a minimum rpm)
     preview: bool = True  # leader plan and schedule over the horizon (False: the paper's fixed reference)
+    schedule_preview: float | None = 0.0  # s of the formation schedule to look ahead (None: the whole horizon)
     trust_region: float = 0.065  # largest increment per period, as a fraction of each input's range (0: rate only)
     horizon_decay: float = 10.0  # s: tracking weights decay as exp(-t/decay) along the horizon (0: uniform)
     estimate_current: bool = True
@@ -97,6 +98,19 @@ def safe_command(model: VehicleModel, u_prev: np.ndarray, ts: float) -> np.ndarr
     fins = slice(1, model.n_input)
     u[fins] = u[fins] + np.clip(neutral[fins] - u[fins], -step[fins], step[fins])
     return model.clip_input(u)
+
+
+def _reachable_rows(rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_reach: np.ndarray, n_dec: int):
+    """Only the constraint rows that some admissible increment could violate.
+
+    Increments are boxed (rates and the trust region), so a row whose value at zero slack stays inside its bounds
+    for every increment in the box can never be active: leaving it out changes nothing in the solution and makes
+    the QP several times smaller (most yaw-rate, pitch and cone rows are far from their limits)."""
+    reach = np.abs(rows[:, :n_dec]) @ z_reach
+    keep = (lo > -reach) | (hi < reach)
+    if not np.any(keep):
+        keep[0] = True  # PIQP wants at least one row; any row is harmless
+    return rows[keep], lo[keep], hi[keep]
 
 
 class MpcFollower:
@@ -175,7 +189,8 @@ class MpcFollower:
         dscale = np.tile(self.scale, n_c)
         sens = sens * dscale[None, None, :]  # sensitivities to normalised increments
 
-        ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview)
+        ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
+                                 cfg.schedule_preview)
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)
@@ -189,6 +204,7 @@ class MpcFollower:
         for i in range(1, n_c):
             z_lo[i * n_u:(i + 1) * n_u] = -self.rate_step / self.scale
             z_hi[i * n_u:(i + 1) * n_u] = self.rate_step / self.scale
+        rows, lo, hi = _reachable_rows(rows, lo, hi, np.maximum(-z_lo[:n_dec], z_hi[:n_dec]), n_dec)
         marks["build"] = time.perf_counter()
         result = self.qp.solve(p_mat, c_vec, rows, lo, hi, z_lo, z_hi)
         marks["qp"] = time.perf_counter()

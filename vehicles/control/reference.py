@@ -9,9 +9,50 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from vehicles.formation import FormationSchedule
+
+
+@nb.njit(cache=True)
+def _sample(src_t: np.ndarray, src_eta: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Compiled :meth:`Plan.sample` (called for the leader and every neighbour at every step)."""
+    n = src_t.shape[0]
+    eta = src_eta.copy()
+    for i in range(3, 6):  # unwrap the angles
+        shift = 0.0
+        for j in range(1, n):
+            step = src_eta[j, i] - src_eta[j - 1, i]
+            if step > math.pi:
+                shift -= 2.0 * math.pi * math.floor((step + math.pi) / (2.0 * math.pi))
+            elif step < -math.pi:
+                shift += 2.0 * math.pi * math.floor((-step + math.pi) / (2.0 * math.pi))
+            eta[j, i] = src_eta[j, i] + shift
+    out = np.empty((times.shape[0], 6))
+    j = 0
+    for m in range(times.shape[0]):
+        t = times[m]
+        if t <= src_t[0]:
+            lo = 0
+        elif t >= src_t[n - 1]:
+            lo = n - 2
+        else:
+            while j > 0 and src_t[j] > t:
+                j -= 1
+            while j < n - 2 and src_t[j + 1] <= t:
+                j += 1
+            lo = j
+        w = (t - src_t[lo]) / (src_t[lo + 1] - src_t[lo])
+        if t < src_t[0] or t > src_t[n - 1]:  # extrapolate at the end segment's rate
+            anchor = 0 if t < src_t[0] else n - 1
+            for i in range(6):
+                rate = (eta[lo + 1, i] - eta[lo, i]) / (src_t[lo + 1] - src_t[lo])
+                out[m, i] = eta[anchor, i] + rate * (t - src_t[anchor])
+        else:
+            for i in range(6):
+                out[m, i] = eta[lo, i] + w * (eta[lo + 1, i] - eta[lo, i])
+    return out
 
 
 @dataclass(frozen=True)
@@ -35,20 +76,10 @@ class Plan:
             raise ValueError("plan: times must increase")
 
     def sample(self, times: np.ndarray) -> np.ndarray:
-        """Leader eta at the given times: linear interpolation (yaw unwrapped), constant-rate extrapolation."""
-        eta = self.eta.copy()
-        eta[:, 3:6] = np.unwrap(eta[:, 3:6], axis=0)
-        out = np.empty((len(times), 6))
-        t0, t1 = self.times[0], self.times[-1]
-        rate_end = (eta[-1] - eta[-2]) / (self.times[-1] - self.times[-2])
-        rate_start = (eta[1] - eta[0]) / (self.times[1] - self.times[0])
-        for i in range(6):
-            out[:, i] = np.interp(times, self.times, eta[:, i])
-        late = times > t1
-        out[late] = eta[-1] + np.outer(times[late] - t1, rate_end)
-        early = times < t0
-        out[early] = eta[0] + np.outer(times[early] - t0, rate_start)
-        return out
+        """Eta at the given times: linear interpolation (angles unwrapped), constant-rate extrapolation."""
+        return _sample(np.ascontiguousarray(self.times, dtype=np.float64),
+                       np.ascontiguousarray(self.eta, dtype=np.float64),
+                       np.ascontiguousarray(times, dtype=np.float64))
 
     @classmethod
     def from_state(cls, t: float, eta: np.ndarray, nu: np.ndarray, horizon: float, ts: float) -> "Plan":
@@ -68,6 +99,15 @@ class Plan:
         return cls(times, etas, np.tile(np.asarray(nu, dtype=float), (len(times), 1)))
 
 
+def _central_difference(values: np.ndarray, step: float) -> np.ndarray:
+    """np.gradient along axis 0 (central inside, one-sided at the ends), without its overhead."""
+    out = np.empty_like(values)
+    out[1:-1] = (values[2:] - values[:-2]) / (2.0 * step)
+    out[0] = (values[1] - values[0]) / step
+    out[-1] = (values[-1] - values[-2]) / step
+    return out
+
+
 @dataclass(frozen=True)
 class Reference:
     """Per sampling instant k = 0..Np: slot position (NED) and the water-relative course (``heading``),
@@ -82,16 +122,20 @@ class Reference:
 
 
 def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t0: float, ts: float,
-                       n_p: int, current: np.ndarray, preview: bool = True) -> Reference:
+                       n_p: int, current: np.ndarray, preview: bool = True,
+                       schedule_preview: float | None = None) -> Reference:
     """The reference over the horizon: the slot's position and, from the slot's velocity less the current, the
-    course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``)."""
+    course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``).
+
+    ``schedule_preview``: how many seconds of the formation schedule to look ahead (None: the whole horizon)."""
     times = t0 + ts * np.arange(n_p + 1)
     leader = plan.sample(times)
     if not preview:
         leader = np.tile(plan.sample(np.array([t0]))[0], (n_p + 1, 1))
         times = np.full(n_p + 1, t0)
-    position = schedule.desired_positions(follower, times, leader)
-    velocity = np.gradient(position, ts, axis=0) if preview else np.zeros_like(position)
+    offset_times = None if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
+    position = schedule.desired_positions(follower, times, leader, offset_times)
+    velocity = _central_difference(position, ts) if preview else np.zeros_like(position)
     water = velocity - np.asarray(current, dtype=float)[None, :]
     horizontal = np.hypot(water[:, 0], water[:, 1])
     valid = horizontal > 0.1
