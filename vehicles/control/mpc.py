@@ -23,6 +23,8 @@ from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
 from vehicles.control.qp import DenseQp
 from vehicles.control.reference import Plan, Reference, follower_reference
+from vehicles.control.rows import reachable_rows
+from vehicles.control.tracking import tracking_cost
 from vehicles.formation import FormationSchedule
 from vehicles.frames import wrap
 from vehicles.models import VehicleModel, make_env
@@ -100,19 +102,6 @@ def safe_command(model: VehicleModel, u_prev: np.ndarray, ts: float) -> np.ndarr
     return model.clip_input(u)
 
 
-def _reachable_rows(rows: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_reach: np.ndarray, n_dec: int):
-    """Only the constraint rows that some admissible increment could violate.
-
-    Increments are boxed (rates and the trust region), so a row whose value at zero slack stays inside its bounds
-    for every increment in the box can never be active: leaving it out changes nothing in the solution and makes
-    the QP several times smaller (most yaw-rate, pitch and cone rows are far from their limits)."""
-    reach = np.abs(rows[:, :n_dec]) @ z_reach
-    keep = (lo > -reach) | (hi < reach)
-    if not np.any(keep):
-        keep[0] = True  # PIQP wants at least one row; any row is harmless
-    return rows[keep], lo[keep], hi[keep]
-
-
 class MpcFollower:
     """Decentralised MPC of one follower: it needs only the leader's plan, the schedule and neighbours' plans."""
 
@@ -135,6 +124,10 @@ class MpcFollower:
         if factors.shape != (model.n_input,):
             raise ValueError(f"mpc: increment_factors needs {model.n_input} values")
         self._increment_diag = cfg.increment_weight * np.tile(factors, cfg.n_c)
+        self._w_position = np.asarray(cfg.position_weight, dtype=float)
+        self._decay = np.ones(cfg.n_p)
+        if cfg.horizon_decay > 0:
+            self._decay = np.exp(-cfg.ts * np.arange(cfg.n_p) / cfg.horizon_decay)
         self.scale = self.upper - model.input_lower
         self.rate_step = model.input_rate * cfg.ts
         if cfg.trust_region > 0:
@@ -194,7 +187,6 @@ class MpcFollower:
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)
-        rows, lo, hi = self._constraints(t, free, sens, ref, neighbours, n_dec)
         n_z = n_dec + 3
         z_lo = np.zeros(n_z)
         z_hi = np.full(n_z, INF)
@@ -204,7 +196,8 @@ class MpcFollower:
         for i in range(1, n_c):
             z_lo[i * n_u:(i + 1) * n_u] = -self.rate_step / self.scale
             z_hi[i * n_u:(i + 1) * n_u] = self.rate_step / self.scale
-        rows, lo, hi = _reachable_rows(rows, lo, hi, np.maximum(-z_lo[:n_dec], z_hi[:n_dec]), n_dec)
+        rows, lo, hi = self._constraints(t, free, sens, ref, neighbours, n_dec,
+                                         np.maximum(-z_lo[:n_dec], z_hi[:n_dec]))
         marks["build"] = time.perf_counter()
         result = self.qp.solve(p_mat, c_vec, rows, lo, hi, z_lo, z_hi)
         marks["qp"] = time.perf_counter()
@@ -234,98 +227,58 @@ class MpcFollower:
                              plan=plan, breakdown=breakdown, current_estimate=current)
 
     # ------------------------------------------------------------------------------------------------------------
-    @staticmethod
-    def _water_outputs(free: np.ndarray, sens: np.ndarray, current: np.ndarray):
-        """Course, speed and flight-path angle through the water along the free response, with sensitivities.
-
-        Tracking these (rather than heading, surge and pitch) makes the references independent of the vehicle's
-        own sideslip and angle of attack: holding the slot and holding these references agree in steady state,
-        and no reference depends on the previous commands (which would feed back through the reference)."""
-        psi, theta = free[:, 5], free[:, 4]
-        c, s = np.cos(psi), np.sin(psi)
-        u_r = free[:, 6] - (c * current[0] + s * current[1])
-        v_r = free[:, 7] - (-s * current[0] + c * current[1])
-        w_r = free[:, 8] - current[2]
-        horiz2 = np.maximum(u_r**2 + v_r**2, 1e-6)
-        vert2 = np.maximum(u_r**2 + w_r**2, 1e-6)
-        course = psi + np.arctan2(v_r, u_r)
-        speed = np.sqrt(horiz2)
-        path = theta - np.arctan2(w_r, u_r)
-        s_u, s_v, s_w = sens[:, 6, :], sens[:, 7, :], sens[:, 8, :]
-        d_course = sens[:, 5, :] + (u_r[:, None] * s_v - v_r[:, None] * s_u) / horiz2[:, None]
-        d_speed = (u_r[:, None] * s_u + v_r[:, None] * s_v) / speed[:, None]
-        d_path = sens[:, 4, :] - (u_r[:, None] * s_w - w_r[:, None] * s_u) / vert2[:, None]
-        return (course, d_course), (speed, d_speed), (path, d_path)
-
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
         cfg = self.config
-        k = slice(1, cfg.n_p + 1)
-        w_pos = np.asarray(cfg.position_weight)
-        (course, d_course), (speed, d_speed), (path, d_path) = self._water_outputs(free[k], sens[k], current)
-        heading_w = cfg.heading_weight * ref.heading_valid[k]
-        decay = np.ones(cfg.n_p)
-        if cfg.horizon_decay > 0:
-            decay = np.exp(-cfg.ts * np.arange(cfg.n_p) / cfg.horizon_decay)
-        w_path, w_speed = cfg.pitch_weight * decay, cfg.surge_weight * decay
-        heading_w = heading_w * decay
-        blocks = [
-            (sens[k, 0:3, :] * (w_pos[None, :] * decay[:, None])[:, :, None],
-             (free[k, 0:3] - ref.position[k]) * w_pos[None, :] * decay[:, None]),
-            (d_course * heading_w[:, None], wrap(course - ref.heading[k]) * heading_w),
-            (d_path * w_path[:, None], (path - ref.pitch[k]) * w_path),
-            (d_speed * w_speed[:, None], (speed - ref.surge[k]) * w_speed),
-        ]
-        a_mat = np.concatenate([b[0].reshape(-1, n_dec) for b in blocks])
-        e_vec = np.concatenate([b[1].reshape(-1) for b in blocks])
+        h, g = tracking_cost(free, np.ascontiguousarray(sens), ref.position, ref.heading, ref.heading_valid,
+                             ref.pitch, ref.surge, np.asarray(current, dtype=float), self._w_position,
+                             cfg.heading_weight, cfg.pitch_weight, cfg.surge_weight, self._decay)
         n_z = n_dec + 3
         p_mat = np.zeros((n_z, n_z))
         c_vec = np.zeros(n_z)
-        p_mat[:n_dec, :n_dec] = 2.0 * (a_mat.T @ a_mat) + 2.0 * np.diag(self._increment_diag)
-        c_vec[:n_dec] = 2.0 * (a_mat.T @ e_vec)
+        p_mat[:n_dec, :n_dec] = h + 2.0 * np.diag(self._increment_diag)
+        c_vec[:n_dec] = g
         for i in range(3):
             p_mat[n_dec + i, n_dec + i] = 2.0 * cfg.slack_quadratic
             c_vec[n_dec + i] = cfg.slack_linear
         return p_mat, c_vec
 
     def _constraints(self, t: float, free: np.ndarray, sens: np.ndarray, ref: Reference,
-                     neighbours: Sequence[Plan], n_dec: int):
+                     neighbours: Sequence[Plan], n_dec: int, z_reach: np.ndarray):
         cfg, n_u, n_c = self.config, self.model.n_input, self.config.n_c
         n_z = n_dec + 3
         rows: list[np.ndarray] = []
         lows: list[np.ndarray] = []
         highs: list[np.ndarray] = []
 
-        def add(g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        def add(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray, slack: int) -> None:
+            g, g_lo, g_hi = reachable_rows(nominal, np.ascontiguousarray(grad), lo, hi, z_reach, n_dec + slack, n_z)
             rows.append(g)
-            lows.append(lo)
-            highs.append(hi)
+            lows.append(g_lo)
+            highs.append(g_hi)
 
-        # cumulative input bounds beyond the first increment (hard)
+        # cumulative input bounds beyond the first increment (hard, always in)
         for i in range(1, n_c):
             g = np.zeros((n_u, n_z))
             for j in range(i + 1):
                 g[:, j * n_u:(j + 1) * n_u] = np.diag(self.scale)
-            add(g, self.lower - self.u_prev, self.upper - self.u_prev)
+            rows.append(g)
+            lows.append(self.lower - self.u_prev)
+            highs.append(self.upper - self.u_prev)
 
         k = slice(1, cfg.n_p + 1)
         # yaw rate from the minimum turning radius, and pitch (soft, slack 0)
         speed = np.maximum(np.hypot(free[k, 6], free[k, 7]), 0.3)
         r_max = speed / max(cfg.min_turn_radius, 1e-3)
-        theta_max = math.radians(cfg.max_pitch_deg)
-        for index, limit in ((11, r_max), (4, np.full(cfg.n_p, theta_max))):
-            g_base = np.zeros((cfg.n_p, n_z))
-            g_base[:, :n_dec] = sens[k, index, :]
-            nominal = free[k, index]
-            g_up = g_base.copy()
-            g_up[:, n_dec] = -1.0
-            add(g_up, np.full(cfg.n_p, -INF), limit - nominal)
-            g_dn = g_base.copy()
-            g_dn[:, n_dec] = 1.0
-            add(g_dn, -limit - nominal, np.full(cfg.n_p, INF))
+        theta_max = np.full(cfg.n_p, math.radians(cfg.max_pitch_deg))
+        add(free[k, 11], sens[k, 11, :], -r_max, r_max, 0)
+        add(free[k, 4], sens[k, 4, :], -theta_max, theta_max, 0)
 
         # sensor cone: bearing to the leader relative to own heading within +-cone (slack 1)
         if cfg.cone_mode != "off":
-            self._cone_rows(free, sens, ref, n_dec, add)
+            cone = self._cone_terms(free, sens, ref)
+            if cone is not None:
+                angle, grad, limit = cone
+                add(angle, grad, -limit, limit, 1)
 
         # separation from the leader and neighbours (slack 2), linearised about the free response
         times = t + cfg.ts * np.arange(cfg.n_p + 1)
@@ -339,16 +292,18 @@ class MpcFollower:
             if not np.any(near):
                 continue
             normal = delta[near] / np.maximum(dist[near], 1e-6)[:, None]
-            g = np.zeros((int(near.sum()), n_z))
-            g[:, :n_dec] = np.einsum("ij,ijk->ik", normal, sens[k, 0:3, :][near])
-            g[:, n_dec + 2] = 1.0
-            add(g, cfg.min_separation - dist[near], np.full(int(near.sum()), INF))
+            grad = np.einsum("ij,ijk->ik", normal, sens[k, 0:3, :][near])
+            n_near = int(near.sum())
+            add(dist[near], grad, np.full(n_near, cfg.min_separation), np.full(n_near, INF), 2)
 
+        if sum(len(lo) for lo in lows) == 0:  # PIQP wants at least one row: a harmless one
+            return np.zeros((1, n_z)), np.array([-INF]), np.array([INF])
         return np.vstack(rows), np.concatenate(lows), np.concatenate(highs)
 
-    def _cone_rows(self, free: np.ndarray, sens: np.ndarray, ref: Reference, n_dec: int, add) -> None:
+    def _cone_terms(self, free: np.ndarray, sens: np.ndarray, ref: Reference):
+        """Bearing to the leader relative to own heading along the horizon, its gradient, and the cone's limit,
+        at the instants where the cone applies (None if at none)."""
         cfg = self.config
-        n_z = n_dec + 3
         k = slice(1, cfg.n_p + 1)
         cone = math.radians(cfg.sensor_cone_deg)
         rel = ref.leader_position[k, 0:2] - free[k, 0:2]
@@ -361,18 +316,10 @@ class MpcFollower:
             slot_angle = wrap(np.arctan2(slot_rel[:, 1], slot_rel[:, 0]) - ref.heading[k])
             use &= np.abs(slot_angle) <= cone
         if not np.any(use):
-            return
+            return None
         # d(angle)/d(own north, east, yaw)
         d_north = rel[use, 1] / dist2[use]
         d_east = -rel[use, 0] / dist2[use]
         s = sens[k][use]
         grad = d_north[:, None] * s[:, 0, :] + d_east[:, None] * s[:, 1, :] - s[:, 5, :]
-        n_rows = int(use.sum())
-        g_up = np.zeros((n_rows, n_z))
-        g_up[:, :n_dec] = grad
-        g_up[:, n_dec + 1] = -1.0
-        add(g_up, np.full(n_rows, -INF), cone - angle[use])
-        g_dn = np.zeros((n_rows, n_z))
-        g_dn[:, :n_dec] = grad
-        g_dn[:, n_dec + 1] = 1.0
-        add(g_dn, -cone - angle[use], np.full(n_rows, INF))
+        return np.ascontiguousarray(angle[use]), grad, np.full(int(use.sum()), cone)
