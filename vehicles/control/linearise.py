@@ -95,6 +95,18 @@ def _body_discretisation(model_id: int, x: np.ndarray, u: np.ndarray, env: np.nd
 
 
 @nb.njit(cache=True)
+def _propagate(phi: np.ndarray, s: np.ndarray, add: np.ndarray, out: np.ndarray) -> None:
+    """out = phi @ s + add, in explicit loops: faster than a BLAS call for these small matrices."""
+    n, m = s.shape
+    for i in range(n):
+        for j in range(m):
+            acc = add[i, j]
+            for q in range(n):
+                acc += phi[i, q] * s[q, j]
+            out[i, j] = acc
+
+
+@nb.njit(cache=True)
 def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.ndarray, p: np.ndarray,
                    ts: float, n_sub: int, n_p: int, n_c: int, eps_x: np.ndarray, eps_u: np.ndarray,
                    relinearise_every: int):
@@ -117,6 +129,8 @@ def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.nd
     e_k = np.zeros((nu, n_dec))
     r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
     vel_sens = np.zeros((3, n_dec))
+    vel_sens_next = np.zeros((3, n_dec))
+    s_next = np.zeros((nb_, n_dec))
     for k in range(n_p):
         if relinearise_every > 0 and k > 0 and k % relinearise_every == 0:
             phi_bb, gam_b = _body_discretisation(model_id, x, u_prev, env, p, eps_x, eps_u, h)
@@ -126,12 +140,17 @@ def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.nd
         gam_e = gam_b @ e_k
         for _ in range(n_sub):
             x = rk4(model_id, x, u_prev, env, p, h)
-            s_body = phi_bb @ s_body + gam_e
+            _propagate(phi_bb, s_body, gam_e, s_next)
+            s_body, s_next = s_next, s_body
             r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
-            vel_sens_next = r_rot @ np.ascontiguousarray(s_body[3:6, :]) + d_rot @ np.ascontiguousarray(
-                s_body[0:3, :])
-            s_pos += 0.5 * h * (vel_sens + vel_sens_next)
-            vel_sens = vel_sens_next
+            for i in range(3):  # velocity sensitivity: R d(nu_lin) + dR/d(angles) d(angles)
+                for j in range(n_dec):
+                    acc = 0.0
+                    for m in range(3):
+                        acc += r_rot[i, m] * s_body[3 + m, j] + d_rot[i, m] * s_body[m, j]
+                    vel_sens_next[i, j] = acc
+                    s_pos[i, j] += 0.5 * h * (vel_sens[i, j] + acc)
+            vel_sens, vel_sens_next = vel_sens_next, vel_sens
         free[k + 1] = x
         sens[k + 1, 0:3, :] = s_pos
         sens[k + 1, N_BODY_OFFSET:, :] = s_body
