@@ -23,10 +23,9 @@ from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
 from vehicles.control.qp import DenseQp
 from vehicles.control.reference import Plan, Reference, follower_reference
-from vehicles.control.rows import reachable_rows
+from vehicles.control.rows import cone_terms, reachable_rows, separation_terms
 from vehicles.control.tracking import tracking_cost
 from vehicles.formation import FormationSchedule
-from vehicles.frames import wrap
 from vehicles.models import VehicleModel, make_env
 
 CONE_MODES = ("when_consistent", "always", "off")
@@ -251,7 +250,8 @@ class MpcFollower:
         highs: list[np.ndarray] = []
 
         def add(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray, slack: int) -> None:
-            g, g_lo, g_hi = reachable_rows(nominal, np.ascontiguousarray(grad), lo, hi, z_reach, n_dec + slack, n_z)
+            g, g_lo, g_hi = reachable_rows(np.ascontiguousarray(nominal), np.ascontiguousarray(grad), lo, hi,
+                                           z_reach, n_dec + slack, n_z)
             rows.append(g)
             lows.append(g_lo)
             highs.append(g_hi)
@@ -270,56 +270,29 @@ class MpcFollower:
         speed = np.maximum(np.hypot(free[k, 6], free[k, 7]), 0.3)
         r_max = speed / max(cfg.min_turn_radius, 1e-3)
         theta_max = np.full(cfg.n_p, math.radians(cfg.max_pitch_deg))
+        sens = np.ascontiguousarray(sens)
         add(free[k, 11], sens[k, 11, :], -r_max, r_max, 0)
         add(free[k, 4], sens[k, 4, :], -theta_max, theta_max, 0)
 
         # sensor cone: bearing to the leader relative to own heading within +-cone (slack 1)
         if cfg.cone_mode != "off":
-            cone = self._cone_terms(free, sens, ref)
-            if cone is not None:
-                angle, grad, limit = cone
-                add(angle, grad, -limit, limit, 1)
+            cone = math.radians(cfg.sensor_cone_deg)
+            angles, grads = cone_terms(ref.leader_position, free, sens, ref.position, ref.heading, cone,
+                                       cfg.cone_mode == "when_consistent")
+            if len(angles):
+                add(angles, grads, np.full(len(angles), -cone), np.full(len(angles), cone), 1)
 
         # separation from the leader and neighbours (slack 2), linearised about the free response
         times = t + cfg.ts * np.arange(cfg.n_p + 1)
         others = [ref.leader_position] + [plan.sample(times)[:, 0:3] for plan in neighbours]
+        within = cfg.min_separation + cfg.separation_horizon
         for q in others:
             if q.shape != (cfg.n_p + 1, 3) or not np.all(np.isfinite(q)):
                 continue
-            delta = free[k, 0:3] - q[k]
-            dist = np.linalg.norm(delta, axis=1)
-            near = dist < cfg.min_separation + cfg.separation_horizon
-            if not np.any(near):
-                continue
-            normal = delta[near] / np.maximum(dist[near], 1e-6)[:, None]
-            grad = np.einsum("ij,ijk->ik", normal, sens[k, 0:3, :][near])
-            n_near = int(near.sum())
-            add(dist[near], grad, np.full(n_near, cfg.min_separation), np.full(n_near, INF), 2)
+            dists, grads = separation_terms(free, sens, np.ascontiguousarray(q), within)
+            if len(dists):
+                add(dists, grads, np.full(len(dists), cfg.min_separation), np.full(len(dists), INF), 2)
 
         if sum(len(lo) for lo in lows) == 0:  # PIQP wants at least one row: a harmless one
             return np.zeros((1, n_z)), np.array([-INF]), np.array([INF])
         return np.vstack(rows), np.concatenate(lows), np.concatenate(highs)
-
-    def _cone_terms(self, free: np.ndarray, sens: np.ndarray, ref: Reference):
-        """Bearing to the leader relative to own heading along the horizon, its gradient, and the cone's limit,
-        at the instants where the cone applies (None if at none)."""
-        cfg = self.config
-        k = slice(1, cfg.n_p + 1)
-        cone = math.radians(cfg.sensor_cone_deg)
-        rel = ref.leader_position[k, 0:2] - free[k, 0:2]
-        dist2 = np.sum(rel**2, axis=1)
-        bearing = np.arctan2(rel[:, 1], rel[:, 0])
-        angle = wrap(bearing - free[k, 5])
-        use = dist2 > 1.0
-        if cfg.cone_mode == "when_consistent":
-            slot_rel = ref.leader_position[k, 0:2] - ref.position[k, 0:2]
-            slot_angle = wrap(np.arctan2(slot_rel[:, 1], slot_rel[:, 0]) - ref.heading[k])
-            use &= np.abs(slot_angle) <= cone
-        if not np.any(use):
-            return None
-        # d(angle)/d(own north, east, yaw)
-        d_north = rel[use, 1] / dist2[use]
-        d_east = -rel[use, 0] / dist2[use]
-        s = sens[k][use]
-        grad = d_north[:, None] * s[:, 0, :] + d_east[:, None] * s[:, 1, :] - s[:, 5, :]
-        return np.ascontiguousarray(angle[use]), grad, np.full(int(use.sum()), cone)

@@ -42,3 +42,63 @@ def reachable_rows(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np
             row_hi[m] = np.inf
             m += 1
     return rows[:m], row_lo[:m], row_hi[:m]
+
+
+@nb.njit(cache=True)
+def _wrap(angle: float) -> float:
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@nb.njit(cache=True)
+def cone_terms(leader_position: np.ndarray, free: np.ndarray, sens: np.ndarray, slot: np.ndarray,
+               slot_course: np.ndarray, cone: float, only_when_consistent: bool):
+    """Bearing of the leader relative to own heading at instants 1..Np where the cone applies, its gradient
+    d(angle)/dz, as (angles, gradients). With ``only_when_consistent`` an instant counts only when the commanded
+    slot itself sees the leader inside the cone (docs/mpc.md)."""
+    n_p = free.shape[0] - 1
+    n_dec = sens.shape[2]
+    angles = np.empty(n_p)
+    grads = np.empty((n_p, n_dec))
+    m = 0
+    for k in range(1, n_p + 1):
+        rel_n = leader_position[k, 0] - free[k, 0]
+        rel_e = leader_position[k, 1] - free[k, 1]
+        dist2 = rel_n * rel_n + rel_e * rel_e
+        if dist2 <= 1.0:
+            continue
+        if only_when_consistent:
+            slot_angle = _wrap(np.arctan2(leader_position[k, 1] - slot[k, 1], leader_position[k, 0] - slot[k, 0])
+                               - slot_course[k])
+            if abs(slot_angle) > cone:
+                continue
+        angles[m] = _wrap(np.arctan2(rel_e, rel_n) - free[k, 5])
+        d_north = rel_e / dist2
+        d_east = -rel_n / dist2
+        for j in range(n_dec):
+            grads[m, j] = d_north * sens[k, 0, j] + d_east * sens[k, 1, j] - sens[k, 5, j]
+        m += 1
+    return angles[:m], grads[:m]
+
+
+@nb.njit(cache=True)
+def separation_terms(free: np.ndarray, sens: np.ndarray, other: np.ndarray, within: float):
+    """Distance to another vehicle's predicted positions at instants 1..Np where it is closer than ``within``,
+    and its gradient d(distance)/dz (linearised about the free response), as (distances, gradients)."""
+    n_p = free.shape[0] - 1
+    n_dec = sens.shape[2]
+    dists = np.empty(n_p)
+    grads = np.empty((n_p, n_dec))
+    m = 0
+    for k in range(1, n_p + 1):
+        d0 = free[k, 0] - other[k, 0]
+        d1 = free[k, 1] - other[k, 1]
+        d2 = free[k, 2] - other[k, 2]
+        dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if dist >= within:
+            continue
+        inv = 1.0 / max(dist, 1e-6)
+        dists[m] = dist
+        for j in range(n_dec):
+            grads[m, j] = (d0 * sens[k, 0, j] + d1 * sens[k, 1, j] + d2 * sens[k, 2, j]) * inv
+        m += 1
+    return dists[:m], grads[:m]
