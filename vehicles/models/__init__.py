@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from vehicles.models.base import ENV_SIZE, InputSpec, VehicleModel, make_env
+from vehicles.models.bluerov2 import bluerov2
 from vehicles.models.remus100 import remus100
 
-MODELS = {"remus100": remus100}
+MODELS = {"remus100": remus100, "bluerov2": bluerov2}
 
 
 def get_model(name: str, **overrides: float) -> VehicleModel:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from vehicles.models.bluerov2 import bluerov2_xdot
 from vehicles.models.remus100 import remus100_xdot
 
 
@@ -17,6 +18,8 @@ def xdot(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.nda
     """dx/dt of the model ``model_id``."""
     if model_id == 0:
         return remus100_xdot(x, u, env, p)
+    if model_id == 1:
+        return bluerov2_xdot(x, u, env, p)
     raise ValueError("unknown model id")
 
 
