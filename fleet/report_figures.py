@@ -1,0 +1,166 @@
+"""The report's PNG figures, drawn like the paper's: trajectories, velocities, and position errors per follower.
+
+Drawn with matplotlib's object API (``Figure``, Agg canvas): no pyplot state, no display needed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from fleet.report import Analysis
+
+DPI = 120
+LEADER_COLOUR = "black"
+
+
+def _save(fig: Figure, out: Path, name: str) -> str:
+    FigureCanvasAgg(fig)
+    fig.savefig(out / name, dpi=DPI)
+    return name
+
+
+def _colours(ids: list[str]) -> dict[str, str]:
+    return {vid: f"C{i}" for i, vid in enumerate(ids)}
+
+
+def _boundaries(ax, analysis: "Analysis") -> None:
+    """Formation phase starts as solid grey lines, the other part starts (leader program changes) dotted."""
+    phase_starts = {p.start for p in analysis.phases[1:]}
+    for t in sorted(phase_starts):
+        ax.axvline(t, color="0.4", lw=1.0)
+    for p in analysis.parts[1:]:
+        if p.start not in phase_starts:
+            ax.axvline(p.start, color="0.55", lw=0.9, ls=":")
+
+
+def _depth_changes(analysis: "Analysis") -> bool:
+    from fleet.report import DEPTH_CHANGE_M
+
+    depths = np.concatenate([tr.eta[:, 2] for tr in analysis.log.states.values()])
+    return float(np.ptp(depths)) > DEPTH_CHANGE_M
+
+
+def trajectories(analysis: "Analysis", out: Path) -> list[str]:
+    """Plan view (east right, north up), followers' commanded slots dashed; a 3D view too when depth changes."""
+    states, leader = analysis.log.states, analysis.ctx.leader
+    ids = [leader, *[v for v in sorted(states) if v != leader]]
+    colour = {leader: LEADER_COLOUR, **_colours([v for v in ids if v != leader])}
+    fig = Figure(figsize=(7, 6.5), layout="constrained")
+    ax = fig.add_subplot()
+    for vid in ids:
+        eta = states[vid].eta
+        ax.plot(eta[:, 1], eta[:, 0], color=colour[vid], lw=1.4, label=vid + (" (leader)" if vid == leader else ""))
+        ax.plot(eta[0, 1], eta[0, 0], "o", color=colour[vid], ms=5)
+        ax.plot(eta[-1, 1], eta[-1, 0], "s", color=colour[vid], ms=4)
+    for vid, d in analysis.followers.items():
+        ax.plot(d.slots[:, 1], d.slots[:, 0], color=colour[vid], lw=0.8, ls="--", alpha=0.7)
+    lt = states[leader]
+    for p in analysis.parts[1:]:
+        i = int(np.clip(np.searchsorted(lt.t, p.start), 0, len(lt.t) - 1))
+        ax.plot(lt.eta[i, 1], lt.eta[i, 0], "x", color="0.3", ms=7)
+        ax.annotate(f"{p.start:g} s", (lt.eta[i, 1], lt.eta[i, 0]), textcoords="offset points", xytext=(5, 5),
+                    fontsize=8, color="0.3")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Trajectories (dashed: commanded slots; o start, square end)")
+    names = [_save(fig, out, "trajectories.png")]
+    if _depth_changes(analysis):
+        fig = Figure(figsize=(8, 7), layout="constrained")
+        ax = fig.add_subplot(projection="3d")
+        for vid in ids:
+            eta = states[vid].eta
+            ax.plot(eta[:, 1], eta[:, 0], eta[:, 2], color=colour[vid], lw=1.3, label=vid)
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.set_zlabel("depth (m)")
+        ax.invert_zaxis()
+        ax.legend(fontsize=8)
+        ax.set_title("Trajectories in 3D")
+        names.append(_save(fig, out, "trajectories_3d.png"))
+    return names
+
+
+def velocities(analysis: "Analysis", out: Path) -> list[str]:
+    """Surge, sway (heave when depth changes) and yaw rate of every vehicle against time."""
+    states, leader = analysis.log.states, analysis.ctx.leader
+    ids = [leader, *[v for v in sorted(states) if v != leader]]
+    colour = {leader: LEADER_COLOUR, **_colours([v for v in ids if v != leader])}
+    rows = [("surge u (m/s)", 0, 1.0), ("sway v (m/s)", 1, 1.0)]
+    if _depth_changes(analysis):
+        rows.append(("heave w (m/s)", 2, 1.0))
+    rows.append(("yaw rate r (deg/s)", 5, math.degrees(1.0)))
+    fig = Figure(figsize=(9, 2.3 * len(rows) + 0.6), layout="constrained")
+    axes = fig.subplots(len(rows), 1, sharex=True)
+    for ax, (label, j, scale) in zip(axes, rows):
+        for vid in ids:
+            ax.plot(states[vid].t, scale * states[vid].nu[:, j], color=colour[vid], lw=1.1, label=vid)
+        _boundaries(ax, analysis)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8, ncol=len(ids))
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Velocities (body frame, over ground)")
+    return [_save(fig, out, "velocities.png")]
+
+
+def errors(analysis: "Analysis", out: Path) -> list[str]:
+    """One figure per follower: Err_x, Err_y, Err_z against time, the settling band shaded, parts marked."""
+    names = []
+    band = analysis.tolerance
+    for i, (vid, d) in enumerate(analysis.followers.items()):
+        fig = Figure(figsize=(9, 7), layout="constrained")
+        axes = fig.subplots(3, 1, sharex=True)
+        for ax, j, label in zip(axes, range(3), ("Err_x surge (m)", "Err_y sway (m)", "Err_z heave (m)")):
+            ax.axhspan(-band, band, color="0.85", lw=0)
+            ax.plot(d.t, d.errors[:, j], color=f"C{i}", lw=1.2)
+            ax.axhline(0.0, color="0.5", lw=0.6)
+            _boundaries(ax, analysis)
+            ax.set_ylabel(label)
+            ax.grid(True, alpha=0.3)
+        for part in analysis.parts:
+            if part.label:
+                axes[0].text((part.start + part.end) / 2, 1.02, part.label, transform=axes[0].get_xaxis_transform(),
+                             ha="center", va="bottom", fontsize=8, color="0.3")
+        axes[-1].set_xlabel("time (s)")
+        fig.suptitle(f"{vid}: position error in {analysis.ctx.leader}'s level frame (band +-{band:g} m)")
+        names.append(_save(fig, out, f"errors_{vid}.png"))
+    return names
+
+
+def pool(analysis: "Analysis", out: Path) -> list[str]:
+    """Pool runs: depth and heading error against time, with when each was acquired."""
+    if analysis.pool is None:
+        return []
+    vid = next(iter(analysis.followers))
+    p = analysis.pool
+    fig = Figure(figsize=(9, 5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, key, label in zip(axes, ("depth", "heading_deg"), ("depth error (m)", "heading error (deg)")):
+        ax.plot(p["t"], p[key], color="C0", lw=1.2)
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        if p["acquired_s"][key] is not None:
+            ax.axvline(p["acquired_s"][key], color="C2", lw=1.0, ls="--", label="acquired")
+            ax.legend(loc="best", fontsize=8)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"{vid} tracking {analysis.ctx.leader}")
+    return [_save(fig, out, f"pool_{vid}.png")]
+
+
+def draw_all(analysis: "Analysis", out: Path) -> list[str]:
+    """Every figure into ``out``; returns the file names (relative to ``out``)."""
+    names: list[str] = []
+    for draw in (trajectories, velocities, errors, pool):
+        names += draw(analysis, out)
+    return names

@@ -1,0 +1,319 @@
+"""fleet report: on a real case 1 log (real OS processes) and on small synthetic logs whose answers are known."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fleet import keys
+from fleet import messages as m
+from fleet.mcaplog import McapLogger
+from fleet.report import ReportError, build_report, main, settling_time
+
+ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """``fleet demo`` for 120 s of case 1: the supervisor, a router and one process per vehicle."""
+    out = tmp_path_factory.mktemp("demo")
+    done = subprocess.run([sys.executable, "-m", "fleet", "demo", "--out", str(out), "--duration", "120",
+                           "--no-progress"], capture_output=True, text=True, env=ENV, timeout=180, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def demo_report(demo):
+    return build_report(demo)
+
+
+def test_case1_report_has_sane_tracking_and_no_hard_violations(demo, demo_report):
+    s = demo_report
+    assert set(s) >= {"source", "settings", "vehicles", "phases", "parts", "tracking", "constraints", "separation",
+                      "solve", "pool", "figures", "warnings"}
+    assert s["vehicles"] == {"leader": "auv0", "followers": ["auv1", "auv2"], "all": ["auv0", "auv1", "auv2"]}
+    assert s["time_s"] == [0.0, 120.0] and s["pool"] is None and not s["source"]["truncated"]
+    assert len(s["phases"]) == 1 and s["phases"][0]["offsets"]["auv1"] == [-10.0, 10.0, 0.0]
+    # the leader's program changes at 300 and 500 s, after this short run: one part, flown straight
+    assert [(p["start_s"], p["end_s"], p["label"]) for p in s["parts"]] == [(0.0, 120.0, "straight")]
+    assert s["parts"][0]["leader_program"] == {"rpm": 896.0, "rudder": 0.0, "stern": 0.0}
+    for vid in ("auv1", "auv2"):
+        (part,) = s["tracking"][vid]
+        assert part["samples"] == 120
+        assert part["max_abs_m"][1] >= 9.9  # starts 20 m abeam of its slot's 10 m: a 10 m sway error
+        assert part["settling_time_s"] is not None and 10 < part["settling_time_s"] < 100
+        assert max(part["steady_state_m"]) < 0.1  # the last quarter, well after settling
+        c = s["constraints"][vid]
+        for name, checks in c["actuators"].items():
+            assert checks["bounds"]["count"] == 0 and checks["rate"]["count"] == 0, (vid, name)
+        assert c["pitch"]["count"] == 0 and c["turn_radius"]["count"] == 0
+        # every state counts: 10 m astern as well as abeam, the slot sees the leader at 45 degrees, inside the cone
+        assert c["sensor_cone"]["slot_inside"]["samples"] == 121
+        solve = s["solve"][vid]["solve_ms"]
+        assert solve["n"] == 120 and 0 < solve["p50"] <= solve["p99"] <= solve["max"]
+    assert s["solve"]["overall"]["solve_ms"]["n"] == 240
+    assert s["separation"]["min_m"] > 3.0 and len(s["separation"]["pairs"]) == 3
+    assert json.loads((demo / "report" / "summary.json").read_text())["tracking"] == s["tracking"]
+    text = (demo / "report" / "report.md").read_text()
+    assert "| auv1 | 0 | 0 straight | 0-120 |" in text and "## Constraints" in text
+
+
+def test_figures_are_non_empty_pngs(demo, demo_report):
+    expected = ["trajectories.png", "velocities.png", "errors_auv1.png", "errors_auv2.png"]
+    assert [f for f in demo_report["figures"] if f != "trajectories_3d.png"] == expected  # 3D if depth varies > 1 m
+    for name in demo_report["figures"]:
+        data = (demo / "report" / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 10_000, name
+
+
+def test_json_flag_prints_the_summary(demo, tmp_path, capsys):
+    assert main([str(demo / "run.mcap"), "--json", "--no-figures", "--out", str(tmp_path)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["tracking"]["auv2"][0]["samples"] == 120 and printed["figures"] == []
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "report.md").exists()
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_python_m_fleet_report_runs(demo, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "fleet.report", str(demo), "--no-figures", "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=ENV, timeout=60, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("# Run report: case1") and "| auv2 |" in done.stdout
+
+
+def test_a_truncated_log_is_refused_clearly_unless_partial(demo, tmp_path, capsys):
+    data = (demo / "run.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.raises(ReportError, match="truncated"):
+        build_report(cut, tmp_path / "r1", figures=False)
+    assert main([str(cut), "--no-figures"]) == 2
+    assert "truncated" in capsys.readouterr().err
+    s = build_report(cut, tmp_path / "r2", figures=False, partial=True)
+    assert s["source"]["truncated"] and 0 < s["time_s"][1] < 120
+
+
+# --- errors -----------------------------------------------------------------------------------------------------------
+def test_missing_and_unreadable_files_are_clear_errors(tmp_path, capsys):
+    assert main([str(tmp_path / "nope")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    with pytest.raises(ReportError, match="no run.mcap in this directory"):
+        build_report(tmp_path)
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(ReportError, match="not an MCAP file"):
+        build_report(tmp_path / "junk.mcap")
+
+
+# --- synthetic logs with known answers --------------------------------------------------------------------------------
+def _scenario(fleet: str, leader: str, offset: list[float], program: str, extra: str = "") -> str:
+    """A scenario with a leader and one follower ``auv1`` at ``offset``, as TOML text."""
+    return f"""
+name = "{fleet}"
+fleet = "{fleet}"
+duration = 20.0
+{extra}
+[formation]
+[[formation.phases]]
+t = 0.0
+offsets = {{ auv1 = {offset} }}
+[[vehicles]]
+id = "{leader}"
+role = "leader"
+program = {program}
+[[vehicles]]
+id = "auv1"
+role = "follower"
+"""
+
+
+def _formation(offset: list[float]) -> dict:
+    return {"transition": "instant", "blend_time": 60.0, "phases": [{"t": 0.0, "offsets": {"auv1": list(offset)}}]}
+
+
+PROGRAM = "[ { t = 0.0, rpm = 896.0 }, { t = 10.0, rpm = 896.0, rudder_deg = 4.0 } ]"
+OFFSET = np.array([-10.0, 10.0, 0.0])
+SWAY_ERROR = 0.5
+SURGE_ERROR = 2.0  # until t = 4 s, then 0
+
+
+def _leader_eta(t: float) -> np.ndarray:
+    yaw = 0.0 if t < 10 else 0.02 * (t - 10)  # straight, then turning right
+    return np.array([1.5 * t, 0.1 * t, 20.0, 0.0, 0.0, yaw])
+
+
+def _level_to_ned(yaw: float, v: np.ndarray) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+
+
+def _state(vid: str, k: int, t: float, eta: np.ndarray, nu: np.ndarray) -> dict:
+    return m.decode(m.encode("state", id=vid, k=k, t=t, eta=eta, nu=nu, act=[896.0, 0.0, 0.0]))
+
+
+def _write(path: Path, scenario: str, fleet: str, samples: list[tuple[float, dict[str, tuple]]],
+           offset: list[float], extra=()) -> None:
+    with McapLogger(path, fleet, scenario, "synthetic") as log:
+        log.log(keys.formation(fleet), m.decode(m.encode("formation", seq=0, **_formation(offset))), 0.0)
+        for k, (t, vehicles) in enumerate(samples):
+            for vid, (eta, nu) in vehicles.items():
+                log.log(keys.state(fleet, vid), _state(vid, k, t, eta, nu), t)
+        for key, msg, t in extra:
+            log.log(key, msg, t)
+        log.close({"outcome": "completed"})
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    """A leader and one follower exactly 0.5 m starboard of its slot (and 2 m ahead of it until 4 s), logged at
+    1 Hz for 0-20 s, with a few planted constraint violations and known solve times."""
+    samples = []
+    for k in range(21):
+        t = float(k)
+        leader = _leader_eta(t)
+        error = np.array([SURGE_ERROR if t < 4 else 0.0, SWAY_ERROR, 0.0])
+        position = leader[0:3] + _level_to_ned(leader[5], OFFSET + error)
+        follower = np.concatenate([position, [0.0, math.radians(35.0) if k == 7 else 0.0, leader[5]]])
+        if k == 12:
+            follower[5] += math.radians(100.0)  # looks away: the leader is outside its 60 degree cone
+        r = 0.5 if k == 15 else (0.02 if t >= 10 else 0.0)  # at 15 s: a 3 m turning radius at 1.5 m/s
+        samples.append((t, {"auv0": (leader, [1.5, 0, 0, 0, 0, 0.02 if t >= 10 else 0.0]),
+                            "auv1": (follower, [1.5, 0, 0, 0, 0, r])}))
+    extra = []
+    for k in range(20):
+        u = [900.0, 0.6 if k == 5 else 0.0, 0.0]  # rudder 0.6 rad > 30 deg once: a bound and two rate violations
+        extra.append((keys.cmd("syn", "auv1"), m.decode(m.encode("cmd", id="auv1", k=k, t=float(k), u=u)), float(k)))
+        status = m.encode("status", id="auv1", k=k, t=float(k), solve_ms=float(k + 1), qp_ms=0.5, status="solved",
+                          mode="mpc", iterations=3, slack={"cone": 0.0}, rejected=0)
+        extra.append((keys.status("syn", "auv1"), m.decode(status), float(k)))
+    path = tmp_path / "run.mcap"
+    _write(path, _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM), "syn", samples, OFFSET.tolist(), extra)
+    return path
+
+
+def test_a_known_constant_offset_error_is_reported_exactly(synthetic, tmp_path):
+    s = build_report(synthetic, tmp_path / "out", figures=False, tolerance=0.6)
+    assert [(p["start_s"], p["end_s"], p["label"]) for p in s["parts"]] == \
+        [(0.0, 10.0, "straight"), (10.0, 20.0, "turning right")]  # split where the leader's program changes
+    first, second = s["tracking"]["auv1"]
+    assert first["samples"] == 10 and second["samples"] == 10  # [start, end): t = 20 ends the run
+    np.testing.assert_allclose(first["steady_state_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
+    np.testing.assert_allclose(second["steady_state_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
+    np.testing.assert_allclose(first["max_abs_m"], [SURGE_ERROR, SWAY_ERROR, 0.0], atol=1e-12)
+    assert first["t_max_s"][0] == 0.0
+    np.testing.assert_allclose(first["rms_m"], [math.sqrt(4 * SURGE_ERROR**2 / 10), SWAY_ERROR, 0.0], atol=1e-12)
+    np.testing.assert_allclose(second["rms_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
+    assert first["settling_time_s"] == 4.0 and second["settling_time_s"] == 0.0  # within 0.6 m from 4 s on
+    # a 0.4 m band never holds the 0.5 m sway error
+    tight = build_report(synthetic, tmp_path / "c", figures=False, tolerance=0.4)["tracking"]["auv1"]
+    assert tight[0]["settling_time_s"] is None and tight[0]["first_within_s"] is None
+    whole = build_report(synthetic, tmp_path / "d", figures=False, parts="phases", tolerance=0.6)
+    assert [(p["start_s"], p["end_s"]) for p in whole["parts"]] == [(0.0, 20.0)]
+    np.testing.assert_allclose(whole["tracking"]["auv1"][0]["steady_state_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
+
+
+def test_planted_constraint_violations_are_counted_with_their_worst_values(synthetic, tmp_path):
+    s = build_report(synthetic, tmp_path, figures=False)
+    c = s["constraints"]["auv1"]
+    rudder = c["actuators"]["rudder"]
+    assert rudder["bounds"]["count"] == 1 and rudder["bounds"]["worst"] == 0.6 and rudder["bounds"]["t_worst_s"] == 5.0
+    assert rudder["rate"]["count"] == 2 and rudder["rate"]["worst"] == pytest.approx(0.6)
+    assert c["actuators"]["rpm"]["bounds"]["count"] == 0 and c["actuators"]["rpm"]["rate"]["count"] == 0
+    assert c["pitch"]["count"] == 1 and c["pitch"]["worst"] == pytest.approx(35.0) and c["pitch"]["t_worst_s"] == 7.0
+    assert c["turn_radius"]["count"] == 1 and c["turn_radius"]["worst_radius_m"] == pytest.approx(3.0)
+    cone = c["sensor_cone"]
+    assert cone["all"]["count"] == 1 and cone["all"]["t_worst_s"] == 12.0 and cone["all"]["samples"] == 21
+    assert cone["slot_inside"]["count"] == 1 and cone["slot_inside"]["samples"] == 21
+    assert cone["all"]["fraction"] == pytest.approx(1 / 21)
+    sep = s["separation"]
+    assert sep["pair"] == ["auv0", "auv1"] and sep["t_s"] == 0.0  # 2 m closer in surge until 4 s
+    assert sep["min_m"] == pytest.approx(math.hypot(-10 + SURGE_ERROR, 10 + SWAY_ERROR))
+    solve = s["solve"]["auv1"]["solve_ms"]
+    assert solve["n"] == 20 and solve["p50"] == 10.5 and solve["max"] == 20.0 and solve["first"] == 1.0
+    assert s["solve"]["auv1"]["status"] == {"solved": 20}
+
+
+def test_the_cone_is_counted_apart_when_the_slot_itself_is_outside_it(tmp_path):
+    """A slot abreast of the leader sees it at 90 degrees: every sample is outside the cone, none counts as a
+    violation of a cone the formation allows."""
+    samples = []
+    for k in range(11):
+        leader = _leader_eta(float(k))
+        follower = np.concatenate([leader[0:3] + _level_to_ned(leader[5], np.array([0.0, 10.0, 0.0])),
+                                   [0.0, 0.0, leader[5]]])
+        samples.append((float(k), {"auv0": (leader, [1.5, 0, 0, 0, 0, 0]), "auv1": (follower, [1.5, 0, 0, 0, 0, 0])}))
+    _write(tmp_path / "run.mcap", _scenario("syn", "auv0", [0.0, 10.0, 0.0], PROGRAM), "syn", samples, [0.0, 10.0, 0.0])
+    cone = build_report(tmp_path, figures=False)["constraints"]["auv1"]["sensor_cone"]
+    assert cone["all"]["count"] == 11 and cone["all"]["worst"] == pytest.approx(90.0)
+    assert cone["slot_inside"] == {**cone["slot_inside"], "count": 0, "samples": 0}
+
+
+def test_pool_run_depth_and_heading_error_after_acquisition(tmp_path):
+    """A [pool] table (which this build's scenario loader may not know: read as plain TOML): depth error 0.3 m
+    until 5 s then 0.05 m; heading error 10 degrees until 3 s then 2 degrees."""
+    samples = []
+    for k in range(11):
+        t = float(k)
+        target = np.array([0.5 * t, 0.0, 2.33, 0.0, 0.0, 0.0])
+        depth_error = 0.3 if t < 5 else 0.05
+        heading_error = math.radians(10.0 if t < 3 else 2.0)
+        follower = np.array([0.5 * t - 3.0, 0.0, 2.33 + depth_error, 0.0, 0.0, heading_error])
+        samples.append((t, {"target": (target, [0.5, 0, 0, 0, 0, 0]), "auv1": (follower, [0.5, 0, 0, 0, 0, 0])}))
+    scenario = _scenario("pool", "target", [-3.0, 0.0, 0.0], "[ { t = 0.0, rpm = 300.0 } ]",
+                         "[pool]\nheading_tolerance_deg = 2.5")
+    _write(tmp_path / "run.mcap", scenario, "pool", samples, [-3.0, 0.0, 0.0])
+    s = build_report(tmp_path)
+    pool = s["pool"]
+    assert pool["follower"] == "auv1" and pool["target"] == "target"
+    assert pool["depth"]["acquired_s"] == 5.0 and pool["depth"]["tolerance"] == 0.1
+    assert pool["depth"]["max_abs"] == pytest.approx(0.05) and pool["depth"]["rms"] == pytest.approx(0.05)
+    assert pool["heading"]["acquired_s"] == 3.0 and pool["heading"]["tolerance"] == 2.5
+    assert pool["heading"]["max_abs"] == pytest.approx(2.0) and pool["heading"]["rms"] == pytest.approx(2.0)
+    assert "pool_auv1.png" in s["figures"] and (tmp_path / "report" / "pool_auv1.png").read_bytes().startswith(PNG)
+    assert "## Pool tracking" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_settling_time_definition():
+    t = np.arange(6.0)
+    e = np.zeros((6, 3))
+    assert settling_time(t, e, 0.0) == 0.0
+    e[2, 1] = 0.6  # out at 2 s, back at 3 s
+    assert settling_time(t, e, 0.0) == 3.0 and settling_time(t + 10, e, 10.0) == 3.0
+    e[5, 2] = -0.51  # out at the last sample: never settled
+    assert settling_time(t, e, 0.0) is None
+
+
+def test_a_formation_change_in_the_log_starts_a_new_phase(tmp_path):
+    """A second formation message (seq 1) at 6 s: the errors after it are measured against the new slot."""
+    samples = []
+    for k in range(13):
+        t = float(k)
+        leader = _leader_eta(t)
+        offset = OFFSET if t < 6 else np.array([-5.0, 0.0, 0.0])
+        follower = np.concatenate([leader[0:3] + _level_to_ned(leader[5], offset + [0.0, 0.0, 1.0]),
+                                   [0.0, 0.0, leader[5]]])
+        samples.append((t, {"auv0": (leader, [1.5, 0, 0, 0, 0, 0]), "auv1": (follower, [1.5, 0, 0, 0, 0, 0])}))
+    extra = [(keys.formation("syn"), m.decode(m.encode("formation", seq=1, **_formation([-5.0, 0.0, 0.0]))), 6.0)]
+    _write(tmp_path / "run.mcap", _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM), "syn", samples, OFFSET.tolist(),
+           extra)
+    s = build_report(tmp_path, figures=False, parts="phases")
+    assert [(p["seq"], p["start_s"], p["end_s"]) for p in s["phases"]] == [(0, 0.0, 6.0), (1, 6.0, 12.0)]
+    for part in s["tracking"]["auv1"]:
+        np.testing.assert_allclose(part["max_abs_m"], [0.0, 0.0, 1.0], atol=1e-12)  # 1 m deep of each slot
+
+
+def test_report_directory_can_be_elsewhere_and_is_made(synthetic, tmp_path):
+    out = tmp_path / "a" / "b"
+    s = build_report(synthetic, out, figures=False)
+    assert Path(s["output_dir"]) == out and (out / "summary.json").exists()
+    shutil.rmtree(out)
