@@ -47,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     sup.add_argument("--duration", type=float)
     _session_args(sup, listen=True)
 
+    sub.add_parser("report", help="measure a run from its log: errors, constraints, separation, solve times, figures",
+                   add_help=False)
+
     form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
     form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
     form.add_argument("--fleet", required=True)
@@ -125,6 +128,11 @@ def _formation(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["report"]:  # the report has its own options (fleet report --help)
+        from fleet.report import main as report_main
+
+        return report_main(argv[1:])
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -1,7 +1,9 @@
 """The baseline of the paper's case 3: guidance toward the slot plus speed, heading and depth PID loops.
 
 Guidance: along-track error sets the speed (slot speed plus a proportional correction), cross-track error sets the
-heading by line-of-sight with a look-ahead distance, the slot depth sets a pitch command. Inner loops: surge speed
+heading by integral line-of-sight (a look-ahead distance plus an integral of the cross-track error, so that a
+cross current is crabbed into without a standing offset), the slot depth sets a pitch command. Another vehicle
+closer than ``avoid_distance`` (the leader, or a neighbour whose plan is known) bends the heading away from it. Inner loops: surge speed
 to rpm (feed-forward from the steady speed map plus PI), heading to rudder (PID with yaw-rate damping), pitch to
 stern plane (PD). The same actuator bounds and rates as the MPC are enforced on every command.
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -28,6 +31,9 @@ class PidConfig:
     k_speed_p: float = 300.0  # rpm per m/s
     k_speed_i: float = 30.0  # rpm per m/s s
     rpm_per_speed: float = 1525.0 / 2.554  # steady map of the REMUS 100 (rpm per m/s)
+    k_cross_i: float = 0.02  # integral line-of-sight: 1/s on the cross-track error
+    avoid_distance: float = 6.0  # m: closer than this, steer away from the other vehicle
+    k_avoid: float = 0.6  # rad of heading at zero distance
     k_heading_p: float = 1.2  # rad rudder per rad
     k_heading_i: float = 0.02
     k_yaw_rate: float = 1.5  # rad rudder per rad/s
@@ -50,12 +56,13 @@ class PidFollower:
         self.u_prev = model.clip_input(model.neutral_input.copy())
         self._speed_integral = 0.0
         self._heading_integral = 0.0
+        self._cross_integral = 0.0
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
-        self._speed_integral = self._heading_integral = 0.0
+        self._speed_integral = self._heading_integral = self._cross_integral = 0.0
 
-    def step(self, t: float, x: np.ndarray, leader: Plan, *_: object) -> ControlOutput:
+    def step(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan] = ()) -> ControlOutput:
         cfg, model = self.config, self.model
         x = np.asarray(x, dtype=float)
         if x.shape != (model.n_state,) or not np.all(np.isfinite(x)) or not math.isfinite(t):
@@ -69,7 +76,9 @@ class PidFollower:
         course = math.atan2(slot_vel[1], slot_vel[0]) if slot_speed > 0.05 else float(lead_now[5])
         err = level_frame_error(x[0:3], slot, course)  # along, cross, down in the slot's track frame
 
-        heading_d = course - math.atan2(err[1], cfg.lookahead)
+        self._cross_integral = float(np.clip(self._cross_integral + err[1] * cfg.ts, -200.0, 200.0))
+        heading_d = course - math.atan2(err[1] + cfg.k_cross_i * self._cross_integral, cfg.lookahead)
+        heading_d += self._avoidance(t, x, [leader, *neighbours])
         heading_err = float(wrap(x[5] - heading_d))
         speed_d = slot_speed - cfg.k_along * err[0]
         speed_d = min(max(speed_d, slot_speed - cfg.max_speed_delta, 0.2), slot_speed + cfg.max_speed_delta)
@@ -85,7 +94,26 @@ class PidFollower:
         stern = cfg.k_pitch_p * (x[4] - pitch_d) + cfg.k_pitch_rate * x[10]
 
         u = np.array([rpm, rudder, stern])
+        if not np.all(np.isfinite(u)):
+            self.u_prev = safe_command(model, self.u_prev, cfg.ts)
+            return ControlOutput(self.u_prev, "non_finite_command", "fallback")
         step = model.input_rate * cfg.ts
         u = model.clip_input(self.u_prev + np.clip(u - self.u_prev, -step, step))
         self.u_prev = u
         return ControlOutput(u, "solved", "pid")
+
+    def _avoidance(self, t: float, x: np.ndarray, others: Sequence[Plan]) -> float:
+        """Heading change away from the nearest other vehicle inside ``avoid_distance`` (0 if none)."""
+        cfg = self.config
+        best = 0.0
+        for plan in others:
+            other = plan.sample(np.array([t]))[0]
+            rel_n, rel_e = other[0] - x[0], other[1] - x[1]
+            dist = math.hypot(rel_n, rel_e)
+            if dist >= cfg.avoid_distance:
+                continue
+            side = float(wrap(math.atan2(rel_e, rel_n) - x[5]))  # bearing of the other vehicle, own frame
+            push = -math.copysign(cfg.k_avoid * (1.0 - dist / cfg.avoid_distance), side if side != 0 else 1.0)
+            if abs(push) > abs(best):
+                best = push
+        return best
