@@ -206,8 +206,19 @@ class VehicleProcess:
         self._publish_state(k + 1, t + self.scenario.ts, x_next)
 
     # --- the loop ----------------------------------------------------------------------------------------------
+    def warm_up(self) -> None:
+        """One throwaway tick on a fresh copy of the controller, before reporting ready: the first call of the
+        compiled code loads and specialises it (about 0.6 s), which must not land in the first real period."""
+        spare = VehicleAgent(self.spec, self.scenario)
+        x = self.backend.state()
+        ts = self.scenario.ts
+        lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
+        spare.tick(0.0, x, lead, [lead] if lead is not None else [])
+        spare.plan(ts, x)
+
     def run(self) -> int:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
+        self.warm_up()
         self._publish_state(0, 0.0, self.backend.state())  # "ready": the supervisor starts when all are
         last_tick = time.monotonic()
         try:
