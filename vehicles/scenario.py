@@ -129,6 +129,11 @@ class _Reader:
             raise self.fail(f"{path}.{key}", f"one of {list(choices)}", value)
         return value
 
+    def _numbers(self, values: list, path: str) -> tuple[float, ...]:
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+            raise self.fail(path, "a list of finite numbers", values)
+        return tuple(float(v) for v in values)
+
     def dataclass_overrides(self, cls: type, data: Any, path: str) -> Any:
         known = {f.name: f for f in fields(cls)}
         table = self.table(data, path, set(known))
@@ -141,13 +146,15 @@ class _Reader:
             elif isinstance(default, int) and not isinstance(default, bool):
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise self.fail(f"{path}.{key}", "an integer", value)
+            elif isinstance(default, float) and isinstance(value, list):  # per-input values, e.g. trust_region
+                value = self._numbers(value, f"{path}.{key}")
             elif isinstance(default, float):
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                     raise self.fail(f"{path}.{key}", "a finite number", value)
                 value = float(value)
             elif isinstance(default, tuple) or default is None:
                 if isinstance(value, list):
-                    value = tuple(float(v) for v in value)
+                    value = self._numbers(value, f"{path}.{key}")
             elif isinstance(default, str) and not isinstance(value, str):
                 raise self.fail(f"{path}.{key}", "a string", value)
             values[key] = value

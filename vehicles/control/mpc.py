@@ -58,7 +58,8 @@ class MpcConfig:
     min_input: tuple[float, ...] | None = None  # raise input lower bounds (e.g. a minimum rpm)
     preview: bool = True  # leader plan and schedule over the horizon (False: the paper's fixed reference)
     schedule_preview: float | None = 0.0  # s of the formation schedule to look ahead (None: the whole horizon)
-    trust_region: float = 0.065  # largest increment per period, as a fraction of each input's range (0: rate only)
+    trust_region: float | tuple[float, ...] = 0.065  # largest increment per period, as a fraction of each
+    # input's range (one number for all inputs, or one per input; 0: the actuator rate only)
     horizon_decay: float = 10.0  # s: tracking weights decay as exp(-t/decay) along the horizon (0: uniform)
     estimate_current: bool = True
 
@@ -72,6 +73,9 @@ class MpcConfig:
                    *self.position_weight]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights and limits must be finite and >= 0")
+        trust = np.atleast_1d(np.asarray(self.trust_region, dtype=float))
+        if not (np.all(np.isfinite(trust)) and np.all(trust >= 0)):
+            raise ValueError(f"mpc: trust_region must be fractions >= 0, got {self.trust_region!r}")
 
 
 @dataclass
@@ -129,8 +133,12 @@ class MpcFollower:
             self._decay = np.exp(-cfg.ts * np.arange(cfg.n_p) / cfg.horizon_decay)
         self.scale = self.upper - model.input_lower
         self.rate_step = model.input_rate * cfg.ts
-        if cfg.trust_region > 0:
-            self.rate_step = np.minimum(self.rate_step, cfg.trust_region * (self.upper - model.input_lower))
+        trust = np.broadcast_to(np.asarray(cfg.trust_region, dtype=float), (model.n_input,)) \
+            if np.ndim(cfg.trust_region) == 0 or len(cfg.trust_region) == model.n_input else None
+        if trust is None or not np.all(np.isfinite(trust)) or np.any(trust < 0):
+            raise ValueError(f"mpc: trust_region needs one fraction >= 0 or {model.n_input} of them")
+        self.rate_step = np.where(trust > 0, np.minimum(self.rate_step, trust * (self.upper - model.input_lower)),
+                                  self.rate_step)
         self.u_prev = model.clip_input(model.neutral_input.copy())
         self.estimator = CurrentEstimator(model, cfg.ts)
         self.qp = DenseQp()
