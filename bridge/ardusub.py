@@ -1,0 +1,118 @@
+"""What ArduSub does with MANUAL_CONTROL on a BlueROV2 Heavy, as pure functions (no I/O, no pymavlink).
+
+Source: ``shared/reference/bluerov2.md`` section 7 (ArduSub's joystick.cpp, mode_manual.cpp, AP_Motors6DOF.cpp) and
+``shared/notes/mavlink-ardusub.md``. The chain, in MANUAL mode:
+
+1. sticks x (forward), y (lateral), r (yaw) in -1000..1000 and z (throttle) in 0..1000, 500 neutral;
+2. with the pilot gain g (JS_GAIN_DEFAULT at boot, 0.5 by default) and the throttle gain k (JS_THR_GAIN, 1.0):
+   forward = g x / 1000, lateral = g y / 1000, yaw = g r / 1000, throttle = 2 g k (z - 500) / 1000 (positive up),
+   each clamped to [-1, 1];
+3. the Vectored_6DOF mix: each motor's command is the sum of the axes times its factors; the horizontal and the
+   vertical sums are each divided by max(1, largest |sum|), then clamped to [-1, 1];
+4. motor command c in [-1, 1] -> PWM 1500 + 400 c. Thrust is taken linear in c, with the T200's asymmetric
+   maxima (forward f_max, reverse f_min): the documented approximation of this project (docs/bridge.md).
+
+The bridge inverts this chain (``bridge.convert``); the test vehicle runs it forward.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+# flight modes (HEARTBEAT custom_mode, MAV_CMD_DO_SET_MODE param 2)
+MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "CIRCLE": 7, "SURFACE": 9,
+         "POSHOLD": 16, "MANUAL": 19}
+MODE_NAMES = {number: name for name, number in MODES.items()}
+FRAME_VECTORED_6DOF = 2  # FRAME_CONFIG of the Heavy
+
+STICK_MIN, STICK_MAX = -1000, 1000
+THROTTLE_MIN, THROTTLE_NEUTRAL, THROTTLE_MAX = 0, 500, 1000
+
+# AP_Motors6DOF, Vectored_6DOF: factors (roll, pitch, yaw, throttle, forward, lateral) of motors 1..8
+HEAVY_FACTORS = np.array([
+    [0, 0, 1, 0, -1, 1],
+    [0, 0, -1, 0, -1, -1],
+    [0, 0, -1, 0, 1, 1],
+    [0, 0, 1, 0, 1, -1],
+    [1, -1, 0, -1, 0, 0],
+    [-1, -1, 0, -1, 0, 0],
+    [1, 1, 0, -1, 0, 0],
+    [-1, 1, 0, -1, 0, 0],
+], dtype=float)
+HORIZONTAL_MOTORS = slice(0, 4)
+VERTICAL_MOTORS = slice(4, 8)
+
+
+class Sticks(NamedTuple):
+    """One MANUAL_CONTROL: x forward, y lateral (starboard), r yaw (clockwise) in -1000..1000; z throttle 0..1000."""
+
+    x: int
+    y: int
+    z: int
+    r: int
+
+    def within_limits(self) -> bool:
+        return (STICK_MIN <= self.x <= STICK_MAX and STICK_MIN <= self.y <= STICK_MAX
+                and STICK_MIN <= self.r <= STICK_MAX and THROTTLE_MIN <= self.z <= THROTTLE_MAX)
+
+
+NEUTRAL = Sticks(0, 0, THROTTLE_NEUTRAL, 0)
+
+
+class Axes(NamedTuple):
+    """ArduSub's normalised pilot axes, each in [-1, 1]; throttle positive is up (ascend)."""
+
+    forward: float
+    lateral: float
+    throttle: float
+    yaw: float
+
+
+def axes_from_sticks(sticks: Sticks, gain: float, throttle_gain: float = 1.0) -> Axes:
+    """Step 2 of the chain (see the module docstring)."""
+    def clamp(v: float) -> float:
+        return min(max(v, -1.0), 1.0)
+
+    return Axes(clamp(gain * sticks.x / 1000.0), clamp(gain * sticks.y / 1000.0),
+                clamp(2.0 * gain * throttle_gain * (sticks.z - THROTTLE_NEUTRAL) / 1000.0),
+                clamp(gain * sticks.r / 1000.0))
+
+
+def motor_commands(axes: Axes, roll: float = 0.0, pitch: float = 0.0) -> np.ndarray:
+    """Step 3: the eight motor commands in [-1, 1] (roll and pitch are zero in MANUAL)."""
+    demand = np.array([roll, pitch, axes.yaw, axes.throttle, axes.forward, axes.lateral])
+    sums = HEAVY_FACTORS @ demand
+    out = np.empty(8)
+    for group in (HORIZONTAL_MOTORS, VERTICAL_MOTORS):
+        part = sums[group]
+        out[group] = part / max(1.0, float(np.max(np.abs(part))))
+    return np.clip(out, -1.0, 1.0)
+
+
+def thrust_from_commands(commands: np.ndarray, f_max: float, f_min: float) -> np.ndarray:
+    """Step 4: thrust (N, along each thruster's positive-command direction) linear in the command, asymmetric."""
+    c = np.asarray(commands, dtype=float)
+    return np.where(c >= 0.0, c * f_max, -c * f_min)
+
+
+def pwm_from_commands(commands: np.ndarray) -> np.ndarray:
+    """Motor PWM (microseconds) as ArduSub writes it (MOT_n_DIRECTION = 1)."""
+    return np.rint(1500.0 + 400.0 * np.clip(commands, -1.0, 1.0)).astype(int)
+
+
+def force_demand_from_axes(axes: Axes, tcm: np.ndarray, f_max: float, f_min: float) -> np.ndarray:
+    """The generalised force [X, Y, Z, N] that the axes produce through the mix and the thrusters.
+
+    ``tcm`` is the 6 x 8 thrust configuration matrix of the vehicle (T1..T8 as ArduSub numbers its motors).
+    The roll and pitch moments of the mix are not returned: the vehicle's levelling takes them (docs/bluerov2.md).
+    """
+    w = np.asarray(tcm) @ thrust_from_commands(motor_commands(axes), f_max, f_min)
+    return np.array([w[0], w[1], w[2], w[5]])
+
+
+def force_demand_from_sticks(sticks: Sticks, gain: float, throttle_gain: float, tcm: np.ndarray,
+                             f_max: float, f_min: float) -> np.ndarray:
+    """The whole MANUAL chain: a MANUAL_CONTROL to the force demand [X, Y, Z, N] it produces."""
+    return force_demand_from_axes(axes_from_sticks(sticks, gain, throttle_gain), tcm, f_max, f_min)
