@@ -1,0 +1,163 @@
+"""The MAVLink link: the one module of the project that imports pymavlink's connection code.
+
+``Link.open(connection, source_system, source_component)`` takes any connection string pymavlink accepts:
+``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send to), ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, a serial
+device (``/dev/ttyACM0`` or ``/dev/serial0,115200``). It always speaks MAVLink 2.
+
+A ``udpin`` link in pymavlink answers every address that ever sent it a datagram, so anyone on the network who
+sends one byte would receive the commands meant for the vehicle. Here a listening link answers every sender only
+until :meth:`Link.pin` names one (the bridge pins the address its vehicle's heartbeat came from); after that it
+sends to that address only, and follows the vehicle if the vehicle's address changes.
+
+Receiving never raises on bad bytes: pymavlink's robust parser turns them into BAD_DATA messages, which the caller
+counts; on UDP the parser is reset after every datagram, so that a truncated packet cannot swallow the next
+datagram's (its bytes come back as BAD_DATA too). Socket errors are counted in ``errors`` and the link carries on.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import socket
+import threading
+import time
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink chooses the wire protocol from this variable
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":  # mavutil imported before us without it
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("ardupilotmega")
+
+Address = tuple[str, int]
+MAX_DATAGRAM = 65535
+
+
+class LinkError(ConnectionError):
+    """The link cannot be opened (bad connection string, port in use, device missing)."""
+
+
+class Link:
+    """A MAVLink connection: receive messages with their source address, send encoded messages from any thread."""
+
+    def __init__(self, conn: Any, connection: str) -> None:
+        self._conn = conn
+        self.connection = connection
+        self.mav = conn.mav  # encoders: self.mav.heartbeat_encode(...)
+        self._write_lock = threading.Lock()
+        self._listening = isinstance(conn, mavutil.mavudp) and conn.udp_server
+        self._pinned: Address | None = None
+        self.errors = 0
+        if self._listening:
+            conn.clients.clear()
+
+    @classmethod
+    def open(cls, connection: str, source_system: int, source_component: int) -> "Link":
+        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
+            raise LinkError(f"MAVLink system id must be 1..255 and component id 0..255, "
+                            f"not {source_system}, {source_component}")
+        try:
+            conn = mavutil.mavlink_connection(connection, source_system=source_system,
+                                              source_component=source_component, autoreconnect=True)
+        except Exception as exc:  # pymavlink raises whatever the socket or serial layer raises
+            raise LinkError(f"cannot open MAVLink link {connection!r}: {exc}") from exc
+        conn.mav.robust_parsing = True
+        return cls(conn, connection)
+
+    @property
+    def local_address(self) -> Address | None:
+        """The local socket address (UDP and TCP links), e.g. to reach the link in a test."""
+        port = getattr(self._conn, "port", None)
+        try:
+            return port.getsockname() if isinstance(port, socket.socket) else None
+        except OSError:
+            return None
+
+    @property
+    def listening(self) -> bool:
+        return self._listening
+
+    def pin(self, address: Address | None) -> None:
+        """Send only to ``address`` from now on (listening UDP links; a no-op for the others)."""
+        if self._listening and address is not None and address != self._pinned:
+            self._pinned = address
+            with self._write_lock:
+                self._conn.clients = {address}
+                self._conn.clients_last_alive = {address: time.time()}
+
+    def receive(self, timeout: float, limit: int = 200) -> list[tuple[Any, Address | None]]:
+        """Messages that arrive within ``timeout`` seconds (at most ``limit``), each with its source address."""
+        try:
+            if self._listening:
+                return self._receive_datagrams(timeout, limit)
+            out = self._drain(limit)
+            if not out and self._conn.select(timeout):
+                out = self._drain(limit)
+            return out
+        except OSError:
+            self.errors += 1
+            time.sleep(min(timeout, 0.05))
+            return []
+
+    def _drain(self, limit: int) -> list[tuple[Any, Address | None]]:
+        out: list[tuple[Any, Address | None]] = []
+        while len(out) < limit:
+            msg = self._conn.recv_msg()
+            if msg is None:
+                break
+            out.append((msg, None))
+        return out
+
+    def _receive_datagrams(self, timeout: float, limit: int) -> list[tuple[Any, Address | None]]:
+        port = self._conn.port
+        out: list[tuple[Any, Address | None]] = []
+        if not self._conn.select(timeout):
+            return out
+        while len(out) < limit:
+            try:
+                data, address = port.recvfrom(MAX_DATAGRAM)
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    break
+                raise
+            if self._pinned is None:
+                with self._write_lock:
+                    self._conn.clients.add(address)
+                    self._conn.clients_last_alive[address] = time.time()
+            for msg in self._conn.mav.parse_buffer(data) or ():
+                out.append((msg, address))
+            leftover = self._reset_parser()
+            if leftover:
+                out.append((mavlink.MAVLink_bad_data(leftover, "truncated datagram"), address))
+        return out
+
+    def _reset_parser(self) -> bytes:
+        """Drop what the parser holds after a datagram: a UDP datagram carries whole packets, and a partial one
+        would otherwise swallow the next datagram's. Returns the dropped bytes."""
+        mav = self._conn.mav
+        leftover = bytes(mav.buf[mav.buf_index:])
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return leftover
+
+    def send(self, message: Any) -> None:
+        """Send one encoded message (thread-safe: sequence numbers and the socket are shared)."""
+        with self._write_lock:
+            try:
+                self._conn.mav.send(message)
+            except OSError:
+                self.errors += 1
+
+    def close(self) -> None:
+        with self._write_lock:
+            try:
+                self._conn.close()
+            except OSError:
+                pass
+
+
+__all__ = ["Address", "Link", "LinkError", "mavlink"]

@@ -1,0 +1,592 @@
+"""The MAVLink backend: a vehicle process owns a real ArduSub BlueROV2 Heavy (or the test vehicle) through it.
+
+Contract (the Backend interface of ``fleet/backend.py``)::
+
+    backend = MavlinkBackend(model, "udpin:0.0.0.0:14550")  # blocks until the vehicle is ready, or raises
+    x = backend.state()                     # the model's state layout, from telemetry
+    x = backend.apply(u, env, period)       # u: force demand [X, Y, Z, N] within the model's bounds
+    backend.faults, backend.status_text     # what is wrong now (empty / "ok" when nothing); backend.status()
+    backend.close()                         # neutral commands first, then disarm (disarm_on_close)
+
+``model`` must be the BlueROV2 model (``get_model("bluerov2")``): its inputs are the force demand the bridge turns
+into MANUAL_CONTROL sticks, its state layout is what ``state()`` returns.
+
+Construction, in order, each step logged, each with a timeout and a clear ``BridgeError`` when it fails:
+
+1. open the link (any pymavlink connection string) as a ground station (``source_system``, 255 by default) and
+   send HEARTBEAT at ``heartbeat_rate`` (>= 1 Hz) from a background thread, until ``close()``;
+2. wait for the vehicle's heartbeat (MAV_TYPE_SUBMARINE; ``target_system`` or the first one heard);
+3. read SYSID_MYGCS (refuse if it is not our system id: ArduSub would ignore our MANUAL_CONTROL), FRAME_CONFIG
+   (refuse unless the Heavy's Vectored_6DOF), JS_GAIN_DEFAULT and JS_THR_GAIN (the pilot gains; a live
+   NAMED_VALUE_FLOAT "PilotGain" overrides them at any time);
+4. request telemetry at ``telemetry_rate`` with MAV_CMD_SET_MESSAGE_INTERVAL (REQUEST_DATA_STREAM if none is
+   accepted) and wait for attitude and depth;
+5. wait up to ``position_timeout`` for a position estimate and velocity (``require_position``);
+6. set the flight mode (MANUAL, STABILIZE or ALT_HOLD) and arm (``arm``), confirmed by the vehicle's heartbeat.
+
+From step 2 on, MANUAL_CONTROL goes out at ``command_rate`` (neutral until the vehicle is ready): ArduSub disarms
+after FS_PILOT_TIMEOUT (3 s) without pilot input.
+
+``apply`` clips the demand to the model's bounds, maps it to sticks (``bridge.convert.sticks_from_force``: pilot
+gain accounted for, every stick within MANUAL_CONTROL's range), sends it and, with ``pace``, returns at the end of
+the control period (deadlines advance by ``period``, so the loop does not drift). The background thread repeats the
+last command until the next ``apply``.
+
+Watchdog (background thread): telemetry older than ``telemetry_timeout`` (the fields the controller needs), no
+vehicle heartbeat for ``heartbeat_timeout``, no ``apply`` for ``command_timeout``, the vehicle disarmed or in
+another mode: the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm, change mode or
+disarm: the vehicle's own failsafes decide. Each fault clears by itself when its cause does: telemetry only once
+every needed field is fresh again, the command fault at the next ``apply``.
+
+Traffic that is not the vehicle's or not understood (bad bytes, other systems, unknown or invalid messages) is
+ignored and counted in ``counters``; nothing on the link can raise in the background thread.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter, deque
+from typing import Any, Callable
+
+import numpy as np
+
+from bridge import ardusub
+from bridge.ardusub import NEUTRAL, Sticks
+from bridge.convert import StickMap, sticks_from_force
+from bridge.link import Address, Link, LinkError, mavlink
+from bridge.telemetry import InvalidMessage, Telemetry
+from vehicles.models import VehicleModel
+from vehicles.models.bluerov2 import BlueROV2Params, allocate
+
+log = logging.getLogger("bridge.mavlink")
+
+COMMAND_MODES = ("MANUAL", "STABILIZE", "ALT_HOLD")
+TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE",
+                      "SCALED_PRESSURE2")
+PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_THR_GAIN")
+DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
+GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+
+class BridgeError(RuntimeError):
+    """The bridge cannot start: what did not come, and what to check."""
+
+
+class MavlinkBackend:
+    """A BlueROV2 Heavy under ArduSub over MAVLink, behind the vehicle process's Backend interface."""
+
+    def __init__(self, model: VehicleModel, connection: str, *, source_system: int = 255,
+                 source_component: int = GCS_COMPONENT, target_system: int | None = None, mode: str = "MANUAL",
+                 arm: bool = True, disarm_on_close: bool = True, require_position: bool = True,
+                 connect_timeout: float = 10.0, position_timeout: float = 60.0, telemetry_timeout: float = 1.0,
+                 heartbeat_timeout: float = 3.0, command_timeout: float = 3.0, pilot_gain: float | None = None,
+                 throttle_gain: float | None = None, telemetry_rate: float = 10.0, command_rate: float = 10.0,
+                 heartbeat_rate: float = 2.0, pace: bool = True, surface_pressure: float = 1013.25,
+                 water_density: float = 1000.0, origin: tuple[int, int] | None = None) -> None:
+        if model.name != "bluerov2" or not isinstance(model.description, BlueROV2Params):
+            raise ValueError(f"MAVLink bridge: drives the BlueROV2 model (force demand [X, Y, Z, N]), "
+                             f"not {model.name!r}")
+        if mode not in COMMAND_MODES:
+            raise ValueError(f"MAVLink bridge: mode must be one of {COMMAND_MODES}, not {mode!r}")
+        rates = {"telemetry_rate": telemetry_rate, "command_rate": command_rate, "heartbeat_rate": heartbeat_rate}
+        if any(not r > 0 for r in rates.values()) or heartbeat_rate < 1.0:
+            raise ValueError(f"MAVLink bridge: rates must be > 0 and the heartbeat >= 1 Hz, not {rates}")
+        timeouts = {"connect_timeout": connect_timeout, "position_timeout": position_timeout,
+                    "telemetry_timeout": telemetry_timeout, "heartbeat_timeout": heartbeat_timeout,
+                    "command_timeout": command_timeout}
+        if any(not t > 0 for t in timeouts.values()):
+            raise ValueError(f"MAVLink bridge: timeouts must be > 0, not {timeouts}")
+        self.model = model
+        self.connection = connection
+        self.source_system = source_system
+        self.target_system = target_system
+        self.mode = mode
+        self.arm = arm
+        self.disarm_on_close = disarm_on_close
+        self.required = ("attitude", "rates", "depth") + (("position", "velocity") if require_position else ())
+        self.timeouts = timeouts
+        self.rates = rates
+        self.pace = pace
+        params = model.description
+        self._tcm = params.thruster_matrix()
+        self._f_max, self._f_min = params.thrust_forward, -params.thrust_reverse
+        self._requested_gains = (pilot_gain, throttle_gain)
+        self._stick_map = StickMap.for_vehicle(self._tcm, self._f_max, self._f_min,
+                                               pilot_gain or DEFAULT_PILOT_GAIN, throttle_gain or 1.0)
+        self.telemetry = Telemetry(telemetry_timeout, surface_pressure, water_density, origin)
+
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._vehicle: tuple[int, int] | None = None
+        self._heard: dict[int, str] = {}  # other systems' heartbeats, for the error message
+        self._armed: bool | None = None
+        self._mode_now: int | None = None
+        self._vehicle_heartbeat = -np.inf
+        self._acks: dict[int, int] = {}
+        self._params: dict[str, float] = {}
+        self._live_gain: float | None = None
+        self._gains_noted: tuple[float, float] | None = None
+        self._texts: deque[str] = deque(maxlen=10)
+        self._counters: Counter[str] = Counter()
+        self._sticks = NEUTRAL
+        self._sent = NEUTRAL
+        self._last_apply: float | None = None
+        self._active = False
+        self._we_armed = False
+        self._faults: dict[str, str] = {}
+        self._deadline: float | None = None
+        self._closed = False
+
+        try:
+            self.link = Link.open(connection, source_system, source_component)
+        except LinkError as exc:
+            raise BridgeError(str(exc)) from exc
+        self._thread = threading.Thread(target=self._io_loop, name=f"mavlink {connection}", daemon=True)
+        self._thread.start()
+        try:
+            self._start()
+        except BaseException:
+            self._shutdown()
+            raise
+
+    # --- the Backend interface ---------------------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """eta and nu from telemetry (the newest readings, stale or not: see ``faults``); the thruster states are
+        the thrust the command being sent asks for (not measured)."""
+        with self._lock:
+            eta, nu = self.telemetry.eta_nu(time.monotonic())
+            sticks = NEUTRAL if self._faults or not self._active else self._sticks
+        demand = ardusub.force_demand_from_sticks(sticks, self._stick_map.gain, self._stick_map.throttle_gain,
+                                                  self._tcm, self._f_max, self._f_min)
+        x = self.model.initial_state(eta=eta, nu=nu)
+        x[self.model.actuator_slice] = allocate(demand, self.model.params, x)
+        return x
+
+    def apply(self, command: np.ndarray, env: np.ndarray, period: float) -> np.ndarray:
+        """Send the force demand (held until the next call); with ``pace``, return at the end of the period."""
+        u = np.asarray(command, dtype=float)
+        if u.shape != (self.model.n_input,) or not np.all(np.isfinite(u)):
+            log.error("bridge: unusable command %r; sending neutral", command)
+            self._count("rejected_commands")
+            u = self.model.neutral_input.copy()
+        sticks, cut = sticks_from_force(self.model.clip_input(u), self._stick_map)
+        if cut:
+            self._count("cut_commands")
+        with self._lock:
+            self._sticks = sticks
+            self._last_apply = time.monotonic()
+        self._watchdog(time.monotonic())
+        self._send_command()
+        if self.pace:
+            self._wait_period(period)
+        return self.state()
+
+    def close(self) -> None:
+        """Neutral commands first, then disarm if ``disarm_on_close`` and the bridge armed the vehicle."""
+        if self._closed:
+            return
+        log.info("bridge: closing: neutral commands%s", ", then disarm" if self.disarm_on_close else "")
+        self._shutdown()
+
+    def __enter__(self) -> "MavlinkBackend":
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    # --- status ------------------------------------------------------------------------------------------------
+    @property
+    def faults(self) -> tuple[str, ...]:
+        with self._lock:
+            return tuple(self._faults.values())
+
+    @property
+    def status_text(self) -> str:
+        faults = self.faults
+        return "ok" if not faults else "; ".join(faults)
+
+    @property
+    def counters(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._counters)
+
+    @property
+    def last_sent(self) -> Sticks:
+        """The last MANUAL_CONTROL sticks sent."""
+        with self._lock:
+            return self._sent
+
+    @property
+    def stick_map(self) -> StickMap:
+        return self._stick_map
+
+    @property
+    def reachable(self) -> tuple[np.ndarray, np.ndarray]:
+        """Force-demand bounds the sticks can give at the vehicle's pilot gain, within the model's bounds."""
+        lower, upper = self._stick_map.reachable()
+        return np.maximum(lower, self.model.input_lower), np.minimum(upper, self.model.input_upper)
+
+    @property
+    def local_address(self) -> Address | None:
+        return self.link.local_address
+
+    def status(self) -> dict[str, Any]:
+        """Everything the vehicle process may publish: state, faults, vehicle mode, field sources and ages."""
+        now = time.monotonic()
+        with self._lock:
+            state = "closed" if self._closed else ("starting" if not self._active else
+                                                   ("fault" if self._faults else "active"))
+            return {
+                "state": state, "faults": list(self._faults.values()), "vehicle": self._vehicle,
+                "armed": self._armed, "mode": ardusub.MODE_NAMES.get(self._mode_now, self._mode_now),
+                "pilot_gain": self._stick_map.gain, "sticks": tuple(self._sent),
+                "fields": self.telemetry.describe(now), "counters": dict(self._counters),
+                "link_errors": self.link.errors, "messages": list(self._texts),
+            }
+
+    # --- start-up ----------------------------------------------------------------------------------------------
+    def _start(self) -> None:
+        t = self.timeouts
+        log.info("bridge: %s as system %d", self.connection, self.source_system)
+        self._wait(lambda: self._vehicle is not None, t["connect_timeout"], "an ArduSub heartbeat",
+                   self._heartbeat_hint)
+        log.info("bridge: vehicle system %d component %d", *self._vehicle)
+        self._read_parameters()
+        self._request_telemetry()
+        basic = ("attitude", "rates", "depth")
+        self._wait(lambda: not self._not_fresh(basic), t["connect_timeout"],
+                   "attitude and depth telemetry", lambda: self._missing(basic))
+        if "position" in self.required:
+            self._wait(lambda: not self._not_fresh(("position", "velocity")),
+                       t["position_timeout"], "a position estimate", lambda: self._missing(("position", "velocity"))
+                       + "; ArduSub sends LOCAL_POSITION_NED only once its EKF has a position (about 40 s after "
+                         "boot in simulation), and a BlueROV2 without a DVL or GPS never has one")
+        self._set_mode()
+        if self.arm:
+            self._arm()
+        with self._lock:
+            self._last_apply = time.monotonic()  # the controller has command_timeout for its first command
+            self._active = True
+        log.info("bridge: ready: %s, %s, pilot gain %.2f", self.mode, "armed" if self._armed else "disarmed",
+                 self._stick_map.gain)
+
+    def _wait(self, done: Callable[[], bool], timeout: float, what: str, detail: Callable[[], str]) -> None:
+        start = time.monotonic()
+        next_note = start + 5.0
+        if not done():
+            log.info("bridge: waiting for %s (up to %.0f s)", what, timeout)
+        while not done():
+            now = time.monotonic()
+            if now - start > timeout:
+                raise BridgeError(f"MAVLink bridge on {self.connection!r}: {what} did not come within "
+                                  f"{timeout:.0f} s: {detail()}")
+            if now >= next_note:
+                log.info("bridge: waiting for %s (%.0f of %.0f s): %s", what, now - start, timeout, detail())
+                next_note += 5.0
+            time.sleep(0.02)
+
+    def _heartbeat_hint(self) -> str:
+        heard = ", ".join(f"system {s} ({kind})" for s, kind in sorted(self._heard.items())) or "nothing"
+        return (f"heard {heard}; is the vehicle's MAVLink endpoint sending to this address (BlueOS: a UDP client "
+                f"endpoint to this computer; see docs/bridge.md)?")
+
+    def _not_fresh(self, names: tuple[str, ...]) -> list[str]:
+        with self._lock:
+            return self.telemetry.not_fresh(names, time.monotonic())
+
+    def _missing(self, names: tuple[str, ...]) -> str:
+        missing = self._not_fresh(names)
+        return "missing " + ", ".join(missing) if missing else "all there"
+
+    def _command_long(self, command: int, *params: float, timeout: float = 1.0, attempts: int = 3) -> int | None:
+        """Send COMMAND_LONG until acknowledged; the MAV_RESULT, or None when no ACK came."""
+        target = self._vehicle
+        args = (list(params) + [0.0] * 7)[:7]
+        for attempt in range(attempts):
+            with self._lock:
+                self._acks.pop(command, None)
+            self.link.send(self.link.mav.command_long_encode(target[0], target[1], command, attempt, *args))
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                with self._lock:
+                    if command in self._acks:
+                        return self._acks[command]
+                time.sleep(0.01)
+        return None
+
+    def _read_parameters(self) -> None:
+        target = self._vehicle
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and not all(p in self._params for p in PARAMETERS):
+            for name in PARAMETERS:
+                if name not in self._params:
+                    self.link.send(self.link.mav.param_request_read_encode(target[0], target[1],
+                                                                           name.encode(), -1))
+            time.sleep(0.5)
+        params = dict(self._params)
+        missing = [p for p in PARAMETERS if p not in params]
+        if missing:
+            log.warning("bridge: the vehicle did not report %s; assuming ArduSub's defaults", ", ".join(missing))
+        gcs = params.get("SYSID_MYGCS")
+        if gcs is not None and int(gcs) != self.source_system:
+            raise BridgeError(f"the vehicle accepts MANUAL_CONTROL only from system id {int(gcs)} (SYSID_MYGCS); "
+                              f"this bridge is system {self.source_system}: set source_system={int(gcs)} or change "
+                              f"SYSID_MYGCS")
+        frame = params.get("FRAME_CONFIG")
+        if frame is not None and int(frame) != ardusub.FRAME_VECTORED_6DOF:
+            raise BridgeError(f"the vehicle's FRAME_CONFIG is {int(frame)}; the force-to-stick mapping is for the "
+                              f"BlueROV2 Heavy (Vectored_6DOF, FRAME_CONFIG {ardusub.FRAME_VECTORED_6DOF})")
+        self._set_gains(params.get("JS_GAIN_DEFAULT"), params.get("JS_THR_GAIN"), "parameters")
+
+    def _set_gains(self, gain: float | None, throttle_gain: float | None, source: str) -> None:
+        asked_gain, asked_throttle = self._requested_gains
+        old = self._stick_map
+        gain = self._live_gain or gain
+        if gain is None:
+            gain = asked_gain or DEFAULT_PILOT_GAIN
+            log.warning("bridge: pilot gain unknown; assuming %.2f", gain)
+        elif asked_gain is not None and abs(asked_gain - gain) > 1e-6:
+            log.warning("bridge: pilot_gain=%.2f asked, the vehicle uses %.2f (%s): using the vehicle's",
+                        asked_gain, gain, source)
+        throttle_gain = throttle_gain or asked_throttle or old.throttle_gain
+        self._stick_map = old.with_gains(min(max(float(gain), 0.01), 1.0), float(throttle_gain))
+        if (self._stick_map.gain, self._stick_map.throttle_gain) == self._gains_noted:
+            return
+        self._gains_noted = (self._stick_map.gain, self._stick_map.throttle_gain)
+        lower, upper = self._stick_map.reachable()
+        share = float(np.min(np.minimum(upper / self.model.input_upper, lower / self.model.input_lower)))
+        if share < 1.0 - 1e-9:
+            log.warning("bridge: at pilot gain %.2f full stick gives %.0f %% of the force the model allows; demands "
+                        "beyond are cut (JS_GAIN_DEFAULT 1.0 and a reboot give all of it)",
+                        self._stick_map.gain, 100 * share)
+
+    def _request_telemetry(self) -> None:
+        interval_us = 1e6 / self.rates["telemetry_rate"]
+        accepted = []
+        for name in TELEMETRY_MESSAGES:
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            result = self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, attempts=2)
+            if result == mavlink.MAV_RESULT_ACCEPTED:
+                accepted.append(name)
+            else:
+                log.info("bridge: SET_MESSAGE_INTERVAL %s: %s", name, _result_name(result))
+        if not accepted:
+            log.warning("bridge: no SET_MESSAGE_INTERVAL accepted; asking with REQUEST_DATA_STREAM")
+            target = self._vehicle
+            self.link.send(self.link.mav.request_data_stream_encode(target[0], target[1],
+                                                                    mavlink.MAV_DATA_STREAM_ALL,
+                                                                    round(self.rates["telemetry_rate"]), 1))
+        else:
+            log.info("bridge: telemetry at %.0f Hz: %s", self.rates["telemetry_rate"], ", ".join(accepted))
+
+    def _set_mode(self) -> None:
+        number = ardusub.MODES[self.mode]
+        end = time.monotonic() + 5.0
+        while self._mode_now != number:
+            if time.monotonic() > end:
+                raise BridgeError(f"the vehicle did not enter {self.mode} (it reports "
+                                  f"{ardusub.MODE_NAMES.get(self._mode_now, self._mode_now)}); {self._last_texts()}")
+            result = self._command_long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                        number)
+            if result not in (None, mavlink.MAV_RESULT_ACCEPTED):
+                raise BridgeError(f"the vehicle refused mode {self.mode}: {_result_name(result)}; "
+                                  f"{self._last_texts()}")
+            self._wait_heartbeat_change(lambda: self._mode_now == number, 1.5)
+        log.info("bridge: mode %s", self.mode)
+
+    def _arm(self) -> None:
+        if self._armed:
+            log.info("bridge: the vehicle is already armed")
+            return
+        result = self._command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise BridgeError(f"the vehicle refused to arm: {_result_name(result)}; {self._last_texts()}")
+        if not self._wait_heartbeat_change(lambda: bool(self._armed), 3.0):
+            raise BridgeError(f"the vehicle acknowledged arming but does not report armed; {self._last_texts()}")
+        self._we_armed = True
+        log.info("bridge: armed")
+
+    def _wait_heartbeat_change(self, done: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if done():
+                return True
+            time.sleep(0.02)
+        return done()
+
+    def _last_texts(self) -> str:
+        with self._lock:
+            texts = list(self._texts)[-3:]
+        return "vehicle says: " + " | ".join(texts) if texts else "no STATUSTEXT from the vehicle"
+
+    # --- background thread -------------------------------------------------------------------------------------
+    def _io_loop(self) -> None:
+        next_heartbeat = next_command = 0.0
+        while not self._stop.is_set():
+            try:
+                now = time.monotonic()
+                if now >= next_heartbeat:
+                    self.link.send(self.link.mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+                    next_heartbeat = now + 1.0 / self.rates["heartbeat_rate"]
+                for msg, address in self.link.receive(0.01):
+                    self._handle(msg, address, time.monotonic())
+                now = time.monotonic()
+                self._watchdog(now)
+                if self._vehicle is not None and now >= next_command:
+                    self._send_command()
+                    next_command = now + 1.0 / self.rates["command_rate"]
+            except Exception:  # the link must outlive any single bad message or bug in a handler
+                self._count("internal_errors")
+                log.exception("bridge: error in the MAVLink thread (counted, carrying on)")
+                time.sleep(0.01)
+
+    def _count(self, what: str) -> None:
+        with self._lock:
+            self._counters[what] += 1
+
+    def _handle(self, msg: Any, address: Address | None, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self._count("bad_data")
+            return
+        if kind.startswith("UNKNOWN"):
+            self._count("unknown")
+            return
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._vehicle is None and kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_SUBMARINE and self.target_system in (None, source[0]):
+                with self._lock:
+                    self._vehicle = source
+            else:
+                self._heard[source[0]] = f"type {msg.type}"
+        if source != self._vehicle:
+            self._count("foreign")
+            return
+        if kind == "HEARTBEAT":
+            self.link.pin(address)  # answer the address the vehicle's heartbeats come from (listening UDP links)
+        handler = self._HANDLERS.get(kind)
+        if handler is not None:
+            handler(self, msg, now)
+            return
+        try:
+            with self._lock:
+                used = self.telemetry.ingest(msg, now)
+        except InvalidMessage as exc:
+            self._count("invalid")
+            log.debug("bridge: %s", exc)
+            return
+        if not used:
+            self._count("unhandled")
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        with self._lock:
+            self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self._mode_now = int(msg.custom_mode)
+            self._vehicle_heartbeat = now
+
+    def _on_command_ack(self, msg: Any, now: float) -> None:
+        with self._lock:
+            self._acks[int(msg.command)] = int(msg.result)
+
+    def _on_param_value(self, msg: Any, now: float) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        with self._lock:
+            self._params[name] = float(msg.param_value)
+
+    def _on_named_value_float(self, msg: Any, now: float) -> None:
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+        if name.rstrip("\x00") == "PilotGain" and np.isfinite(msg.value) and 0.0 < msg.value <= 1.0:
+            if self._live_gain is None or abs(self._live_gain - msg.value) > 1e-4:
+                log.info("bridge: the vehicle's pilot gain is %.2f", msg.value)
+                self._live_gain = float(msg.value)
+                self._set_gains(self._live_gain, None, "PilotGain")
+
+    def _on_statustext(self, msg: Any, now: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        text = text.rstrip("\x00")
+        with self._lock:
+            self._texts.append(text)
+        log.info("bridge: vehicle: %s", text)
+
+    _HANDLERS = {"HEARTBEAT": _on_heartbeat, "COMMAND_ACK": _on_command_ack, "PARAM_VALUE": _on_param_value,
+                 "NAMED_VALUE_FLOAT": _on_named_value_float, "STATUSTEXT": _on_statustext}
+
+    def _watchdog(self, now: float) -> None:
+        with self._lock:
+            if not self._active:
+                return
+            faults: dict[str, str] = {}
+            missing = self.telemetry.not_fresh(self.required, now)
+            if missing:
+                faults["telemetry"] = "telemetry stale: " + ", ".join(missing)
+            silent = now - self._vehicle_heartbeat
+            if silent > self.timeouts["heartbeat_timeout"]:
+                faults["heartbeat"] = f"no vehicle heartbeat for {silent:.1f} s"
+            idle = now - (self._last_apply or now)
+            if idle > self.timeouts["command_timeout"]:
+                faults["command"] = f"no command from the controller for {idle:.1f} s"
+            if self.arm and self._armed is False:
+                faults["disarmed"] = "the vehicle is disarmed"
+            if self._mode_now != ardusub.MODES[self.mode]:
+                faults["mode"] = (f"the vehicle is in {ardusub.MODE_NAMES.get(self._mode_now, self._mode_now)}, "
+                                  f"not {self.mode}")
+            raised = set(faults) - set(self._faults)
+            cleared = set(self._faults) - set(faults)
+            self._faults = faults
+        for name in sorted(raised):
+            log.warning("bridge: fault: %s; sending neutral", faults[name])
+        for name in sorted(cleared):
+            log.info("bridge: cleared: %s", name)
+
+    def _send_command(self) -> None:
+        with self._lock:
+            if self._vehicle is None or self._closed:
+                return
+            sticks = self._sticks if self._active and not self._faults else NEUTRAL
+            if not sticks.within_limits():  # sticks_from_force never produces these; a last guard
+                self._counters["out_of_limits"] += 1
+                sticks = NEUTRAL
+            self._sent = sticks
+            target = self._vehicle[0]
+        self.link.send(self.link.mav.manual_control_encode(target, sticks.x, sticks.y, sticks.z, sticks.r, 0))
+
+    def _wait_period(self, period: float) -> None:
+        now = time.monotonic()
+        if self._deadline is None or now - self._deadline > period:
+            self._deadline = now + period
+        else:
+            self._deadline += period
+        time.sleep(max(0.0, self._deadline - time.monotonic()))
+
+    # --- shutdown ----------------------------------------------------------------------------------------------
+    def _shutdown(self) -> None:
+        with self._lock:
+            self._active = False
+            self._sticks = NEUTRAL
+        if self._vehicle is not None:
+            for _ in range(3):
+                self._send_command()
+                time.sleep(0.05)
+            if self.disarm_on_close and self._we_armed and self._armed:
+                result = self._command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, attempts=2)
+                if self._wait_heartbeat_change(lambda: self._armed is False, 2.0):
+                    log.info("bridge: disarmed")
+                else:
+                    log.warning("bridge: disarm not confirmed (%s)", _result_name(result))
+        with self._lock:
+            self._closed = True
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=2.0)
+        self.link.close()
+
+
+def _result_name(result: int | None) -> str:
+    if result is None:
+        return "no COMMAND_ACK"
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT {result}"

@@ -1,0 +1,399 @@
+"""A MAVLink test vehicle: a BlueROV2 Heavy under the project's model that speaks ArduSub's messages by its rules.
+
+    python -m bridge.testvehicle --link udpout:127.0.0.1:14550 [--position-delay 40] [--events FILE]
+
+``--link`` is any pymavlink connection string. ``udpout:HOST:PORT`` sends to a ground station listening there (as
+BlueOS's default endpoint sends to a topside computer; the bridge then uses ``udpin:HOST:PORT``); ``udpin:HOST:PORT``
+listens and answers whoever sends to it (the bridge then uses ``udpout:HOST:PORT``).
+
+ArduSub's rules it keeps (``shared/notes/mavlink-ardusub.md``, ArduSub's Parameters.cpp):
+
+* MANUAL_CONTROL is obeyed only from system id SYSID_MYGCS (``--gcs-sysid``, 255) with target = its own id
+  (``--sysid``, 1); any other is ignored (and logged as an event). z is neutral at 500.
+* Without a GCS heartbeat (HEARTBEAT or MANUAL_CONTROL from SYSID_MYGCS) for ``--gcs-timeout`` s while armed, the
+  GCS failsafe acts (FS_GCS_ENABLE 2: disarm). Without MANUAL_CONTROL for FS_PILOT_TIMEOUT (3 s), the pilot-input
+  failsafe sets neutral and disarms (FS_PILOT_INPUT 2).
+* LOCAL_POSITION_NED and a GLOBAL_POSITION_INT fix only after ``--position-delay`` s (the EKF's position
+  estimate); before that GLOBAL_POSITION_INT has lat = lon = 0 and only the depth. GUIDED is refused (UNSUPPORTED)
+  until then.
+* Only HEARTBEAT (1 Hz) and NAMED_VALUE_FLOAT "PilotGain" are sent unasked; other telemetry after
+  MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM.
+* Arming, disarming (MAV_CMD_COMPONENT_ARM_DISARM) and modes MANUAL, STABILIZE, ALT_HOLD (holds depth while the
+  throttle is neutral), GUIDED (neutral thrust: no guidance here) by MAV_CMD_DO_SET_MODE or SET_MODE. Parameters
+  SYSID_MYGCS, SYSID_THISMAV, FRAME_CONFIG, JS_GAIN_DEFAULT, JS_THR_GAIN, FS_GCS_ENABLE, FS_PILOT_INPUT,
+  FS_PILOT_TIMEOUT answer PARAM_REQUEST_READ.
+
+Sticks become a force demand through ArduSub's MANUAL chain (``bridge.ardusub``), which drives the BlueROV2 model
+(``vehicles.models.dynamics.advance``, model id 1) in real time.
+
+Test hooks: SIGUSR1 toggles all outgoing traffic off and on (a telemetry cut while the vehicle keeps listening);
+``--events FILE`` writes one JSON object per line: every MANUAL_CONTROL (accepted or not), arming, modes, failsafes,
+and the true state twice a second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+
+from bridge import ardusub, convert
+from bridge.ardusub import NEUTRAL, Sticks
+from bridge.link import Address, Link, mavlink
+from vehicles.models import get_model, make_env
+from vehicles.models.dynamics import advance
+
+log = logging.getLogger("bridge.testvehicle")
+
+STREAMED = {mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+            mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE2,
+            mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}
+ACCEPTED_MODES = {"MANUAL", "STABILIZE", "ALT_HOLD", "GUIDED"}
+THROTTLE_DEADZONE = 50  # z units around 500 treated as neutral in ALT_HOLD
+
+
+@dataclass
+class VehicleConfig:
+    link: str
+    sysid: int = 1
+    gcs_sysid: int = 255  # SYSID_MYGCS
+    position_delay: float = 40.0  # s after start until the EKF has a position
+    gcs_timeout: float = 5.0  # s without a GCS heartbeat before the GCS failsafe
+    fs_gcs: int = 2  # FS_GCS_ENABLE: 0 off, 1 warn, 2 disarm
+    pilot_timeout: float = 3.0  # FS_PILOT_TIMEOUT
+    fs_pilot: int = 2  # FS_PILOT_INPUT: 0 off, 1 warn, 2 disarm
+    gain: float = 0.5  # JS_GAIN_DEFAULT
+    throttle_gain: float = 1.0  # JS_THR_GAIN
+    frame: int = ardusub.FRAME_VECTORED_6DOF
+    step: float = 0.02  # s, physics step and loop period
+    start: tuple[float, float, float, float] = (0.0, 0.0, 2.0, 0.0)  # north, east, depth (m), yaw (rad)
+    current: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m/s
+    origin: tuple[float, float] = (56.0, 10.0)  # degrees, the local frame's zero
+    surface_pressure: float = 1013.25  # hPa
+    events: str | None = None
+    extra_params: dict[str, float] = field(default_factory=dict)
+
+
+class TestVehicle:
+    """The vehicle: its state, its rules, its link. ``run()`` until SIGTERM or SIGINT."""
+
+    def __init__(self, config: VehicleConfig) -> None:
+        self.config = config
+        self.model = get_model("bluerov2")
+        p = self.model.description
+        self.tcm, self.f_max, self.f_min = p.thruster_matrix(), p.thrust_forward, -p.thrust_reverse
+        self.water_density = p.rho
+        north, east, depth, yaw = config.start
+        self.x = self.model.initial_state(eta=[north, east, depth, 0.0, 0.0, yaw])
+        self.env = make_env(config.current)
+        self.link = Link.open(config.link, config.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.origin_e7 = (round(config.origin[0] * 1e7), round(config.origin[1] * 1e7))
+        self.params = {"SYSID_MYGCS": config.gcs_sysid, "SYSID_THISMAV": config.sysid, "FRAME_CONFIG": config.frame,
+                       "JS_GAIN_DEFAULT": config.gain, "JS_THR_GAIN": config.throttle_gain,
+                       "FS_GCS_ENABLE": config.fs_gcs, "FS_PILOT_INPUT": config.fs_pilot,
+                       "FS_PILOT_TIMEOUT": config.pilot_timeout, **config.extra_params}
+        self.t0 = time.monotonic()
+        self.armed = False
+        self.mode = ardusub.MODES["MANUAL"]
+        self.sticks = NEUTRAL
+        self.last_gcs = -math.inf  # time of the last GCS heartbeat (or MANUAL_CONTROL from the GCS)
+        self.last_input = -math.inf  # time of the last accepted MANUAL_CONTROL
+        self.intervals: dict[int, float] = {}
+        self.next_send: dict[int, float] = {}
+        self.muted = False
+        self.hold_depth: float | None = None
+        self.position_ready = False
+        self.running = True
+        self._events: TextIO | None = open(config.events, "a", buffering=1) if config.events else None
+        self._next_state_event = 0.0
+
+    # --- time and events ---------------------------------------------------------------------------------------
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def event(self, kind: str, **data: Any) -> None:
+        if self._events is not None:
+            self._events.write(json.dumps({"t": round(self.now(), 4), "event": kind, **data}) + "\n")
+
+    def text(self, message: str, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        log.info("testvehicle: %s", message)
+        self.send(self.link.mav.statustext_encode(severity, message[:50].encode()))
+
+    def send(self, message: Any) -> None:
+        if not self.muted:
+            self.link.send(message)
+
+    # --- the loop ----------------------------------------------------------------------------------------------
+    def run(self) -> None:
+        step = self.config.step
+        next_step = time.monotonic()
+        next_heartbeat = 0.0
+        log.info("testvehicle: system %d on %s; position estimate after %.0f s", self.config.sysid,
+                 self.config.link, self.config.position_delay)
+        while self.running:
+            timeout = max(0.0, next_step - time.monotonic())
+            for msg, address in self.link.receive(timeout):
+                self.handle(msg, address)
+            if time.monotonic() < next_step:
+                continue
+            next_step += step
+            if time.monotonic() - next_step > 1.0:  # stopped (SIGSTOP) or starved: do not replay the gap
+                next_step = time.monotonic() + step
+            t = self.now()
+            self.failsafes(t)
+            self.physics(step)
+            if t >= next_heartbeat:
+                self.heartbeat()
+                next_heartbeat = t + 1.0
+            self.telemetry(t)
+        self.link.close()
+
+    def physics(self, step: float) -> None:
+        demand = np.zeros(4)
+        if self.armed and self.mode != ardusub.MODES["GUIDED"]:
+            demand = ardusub.force_demand_from_sticks(self.sticks, self.params["JS_GAIN_DEFAULT"],
+                                                      self.params["JS_THR_GAIN"], self.tcm, self.f_max, self.f_min)
+            if self.mode == ardusub.MODES["ALT_HOLD"]:
+                demand[2] = self.depth_hold(demand[2])
+        self.x = advance(self.model.model_id, self.x, demand, self.env, self.model.params, step, step)
+
+    def depth_hold(self, heave_demand: float) -> float:
+        """ALT_HOLD: the pilot's heave while the throttle is off neutral, else a PD hold of the depth it left."""
+        if abs(self.sticks.z - ardusub.THROTTLE_NEUTRAL) > THROTTLE_DEADZONE:
+            self.hold_depth = None
+            return heave_demand
+        if self.hold_depth is None:
+            self.hold_depth = float(self.x[2])
+        w_down = float(convert.ned_from_body(self.x[6:9], *self.x[3:6])[2])
+        return 150.0 * (self.hold_depth - float(self.x[2])) - 120.0 * w_down
+
+    def failsafes(self, t: float) -> None:
+        if not self.position_ready and t >= self.config.position_delay:
+            self.position_ready = True
+            self.text("EKF3 IMU0 is using external position")  # ArduPilot reports the new position source
+            self.event("position")
+        if not self.armed:
+            return
+        if t - self.last_gcs > self.config.gcs_timeout and self.config.fs_gcs:
+            self.text("GCS heartbeat lost", mavlink.MAV_SEVERITY_CRITICAL)
+            self.event("failsafe", cause="gcs")
+            if self.config.fs_gcs == 2:
+                self.disarm("gcs failsafe")
+            self.last_gcs = t  # warn once per timeout
+        if t - self.last_input > self.config.pilot_timeout and self.config.fs_pilot:
+            self.text("Lost manual control", mavlink.MAV_SEVERITY_CRITICAL)
+            self.event("failsafe", cause="pilot")
+            self.sticks = NEUTRAL
+            if self.config.fs_pilot == 2:
+                self.disarm("pilot input failsafe")
+            self.last_input = t
+
+    def disarm(self, reason: str) -> None:
+        if self.armed:
+            self.armed = False
+            self.sticks = NEUTRAL
+            self.text(f"Disarming motors ({reason})")
+            self.event("disarm", reason=reason)
+
+    # --- incoming ----------------------------------------------------------------------------------------------
+    def handle(self, msg: Any, address: Address | None) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            return
+        sysid, t = msg.get_srcSystem(), self.now()
+        if kind == "HEARTBEAT":
+            if sysid == self.config.gcs_sysid:
+                self.last_gcs = t
+        elif kind == "MANUAL_CONTROL":
+            self.manual_control(msg, sysid, t)
+        elif kind == "COMMAND_LONG" and msg.target_system == self.config.sysid:
+            self.command(msg)
+        elif kind == "SET_MODE" and msg.target_system == self.config.sysid:
+            self.set_mode(int(msg.custom_mode), mavlink.MAV_CMD_DO_SET_MODE)
+        elif kind == "PARAM_REQUEST_READ" and msg.target_system == self.config.sysid:
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            name = name.rstrip("\x00")
+            if name in self.params:
+                self.send(self.link.mav.param_value_encode(name.encode(), float(self.params[name]),
+                                                           mavlink.MAV_PARAM_TYPE_REAL32, len(self.params),
+                                                           list(self.params).index(name)))
+        elif kind == "REQUEST_DATA_STREAM" and msg.target_system == self.config.sysid:
+            interval = 1.0 / msg.req_message_rate if msg.start_stop and msg.req_message_rate > 0 else None
+            for msg_id in STREAMED:
+                self.set_interval(msg_id, interval)
+
+    def manual_control(self, msg: Any, sysid: int, t: float) -> None:
+        sticks = Sticks(int(msg.x), int(msg.y), int(msg.z), int(msg.r))
+        accepted = sysid == self.config.gcs_sysid and msg.target == self.config.sysid
+        self.event("manual_control", accepted=accepted, sysid=sysid, target=int(msg.target), x=sticks.x,
+                   y=sticks.y, z=sticks.z, r=sticks.r)
+        if not accepted:
+            return
+        self.last_gcs = self.last_input = t  # MANUAL_CONTROL counts as a GCS heartbeat
+        # ArduSub clamps what it reads; the event above records what arrived
+        self.sticks = Sticks(min(max(sticks.x, -1000), 1000), min(max(sticks.y, -1000), 1000),
+                             min(max(sticks.z, 0), 1000), min(max(sticks.r, -1000), 1000))
+
+    def command(self, msg: Any) -> None:
+        cmd = int(msg.command)
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 == 1.0:
+                if not self.armed:
+                    self.armed = True
+                    self.sticks = NEUTRAL
+                    self.text("Arming motors")
+                    self.event("arm")
+                self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+            else:
+                self.disarm("commanded")
+                self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            self.set_mode(int(msg.param2), cmd)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(msg.param1), msg.param2
+            if msg_id not in STREAMED:
+                self.ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+                return
+            self.set_interval(msg_id, None if interval_us < 0 else (interval_us or 250_000) / 1e6)
+            self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+        else:
+            self.ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def set_mode(self, number: int, cmd: int) -> None:
+        name = ardusub.MODE_NAMES.get(number)
+        if name not in ACCEPTED_MODES or (name == "GUIDED" and not self.position_ready):
+            self.ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        if number != self.mode:
+            self.mode = number
+            self.hold_depth = None
+            self.text(f"Mode {name}")
+            self.event("mode", mode=name)
+        self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
+
+    def set_interval(self, msg_id: int, interval: float | None) -> None:
+        if interval is None:
+            self.intervals.pop(msg_id, None)
+        else:
+            self.intervals[msg_id] = max(interval, 0.01)
+        self.event("interval", msg_id=msg_id, interval=interval)
+
+    def ack(self, command: int, result: int) -> None:
+        self.send(self.link.mav.command_ack_encode(command, result))
+
+    # --- outgoing ----------------------------------------------------------------------------------------------
+    def heartbeat(self) -> None:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        self.send(self.link.mav.heartbeat_encode(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                 base, self.mode, status))
+        self.send(self.link.mav.named_value_float_encode(self.boot_ms(), b"PilotGain",
+                                                         float(self.params["JS_GAIN_DEFAULT"])))
+
+    def boot_ms(self) -> int:
+        return int(self.now() * 1000) & 0xFFFFFFFF
+
+    def telemetry(self, t: float) -> None:
+        if t >= self._next_state_event:
+            self._next_state_event = t + 0.5
+            self.event("state", eta=[round(v, 5) for v in self.x[0:6]], nu=[round(v, 5) for v in self.x[6:12]],
+                       armed=self.armed, mode=ardusub.MODE_NAMES.get(self.mode))
+        for msg_id, interval in list(self.intervals.items()):
+            if t >= self.next_send.get(msg_id, 0.0):
+                self.next_send[msg_id] = t + interval
+                message = self.encode(msg_id)
+                if message is not None:
+                    self.send(message)
+
+    def encode(self, msg_id: int) -> Any:
+        mav, x, ms = self.link.mav, self.x, self.boot_ms()
+        roll, pitch, yaw = (float(v) for v in x[3:6])
+        v_ned = convert.ned_from_body(x[6:9], roll, pitch, yaw)
+        depth = float(x[2])
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            return mav.attitude_encode(ms, roll, pitch, yaw, *(float(v) for v in x[9:12]))
+        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            if not self.position_ready:
+                return None
+            return mav.local_position_ned_encode(ms, float(x[0]), float(x[1]), depth, *(float(v) for v in v_ned))
+        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            lat, lon, vx, vy, vz = 0, 0, 0, 0, 0
+            if self.position_ready:
+                lat, lon = convert.geodetic_from_ned(float(x[0]), float(x[1]), *self.origin_e7)
+                vx, vy, vz = (int(round(100.0 * v)) for v in v_ned)
+            heading = int(round(math.degrees(yaw) % 360.0 * 100.0)) % 36000
+            return mav.global_position_int_encode(ms, lat, lon, int(round(-depth * 1000.0)),
+                                                  int(round(-depth * 1000.0)), vx, vy, vz, heading)
+        if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            speed = float(np.hypot(v_ned[0], v_ned[1]))
+            return mav.vfr_hud_encode(speed, speed, int(math.degrees(yaw) % 360.0),
+                                      int(abs(self.sticks.z - 500) / 5), -depth, -float(v_ned[2]))
+        if msg_id in (mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE2):
+            press = convert.pressure_from_depth(depth, self.config.surface_pressure, self.water_density)
+            encode = mav.scaled_pressure_encode if msg_id == mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE \
+                else mav.scaled_pressure2_encode
+            return encode(ms, press, 0.0, 1500)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            return mav.sys_status_encode(0, 0, 0, 100, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+            commands = np.where(x[12:20] >= 0.0, x[12:20] / self.f_max, -x[12:20] / self.f_min)
+            pwm = [int(v) for v in ardusub.pwm_from_commands(commands)]
+            return mav.servo_output_raw_encode(ms * 1000 & 0xFFFFFFFF, 0, *pwm)
+        return None
+
+    def toggle_mute(self) -> None:
+        self.muted = not self.muted
+        self.event("mute", muted=self.muted)
+        log.info("testvehicle: outgoing traffic %s", "off" if self.muted else "on")
+
+
+def parse_args(argv: list[str] | None = None) -> VehicleConfig:
+    ap = argparse.ArgumentParser(prog="python -m bridge.testvehicle", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--link", required=True, help="pymavlink connection string, e.g. udpout:127.0.0.1:14550")
+    ap.add_argument("--sysid", type=int, default=1)
+    ap.add_argument("--gcs-sysid", type=int, default=255, help="SYSID_MYGCS")
+    ap.add_argument("--position-delay", type=float, default=40.0, help="s until the position estimate")
+    ap.add_argument("--gcs-timeout", type=float, default=5.0, help="s without a GCS heartbeat -> failsafe")
+    ap.add_argument("--fs-gcs", type=int, default=2, choices=(0, 1, 2), help="FS_GCS_ENABLE")
+    ap.add_argument("--pilot-timeout", type=float, default=3.0, help="FS_PILOT_TIMEOUT, s")
+    ap.add_argument("--fs-pilot", type=int, default=2, choices=(0, 1, 2), help="FS_PILOT_INPUT")
+    ap.add_argument("--gain", type=float, default=0.5, help="JS_GAIN_DEFAULT")
+    ap.add_argument("--frame", type=int, default=ardusub.FRAME_VECTORED_6DOF, help="FRAME_CONFIG")
+    ap.add_argument("--start", type=float, nargs=4, default=(0.0, 0.0, 2.0, 0.0),
+                    metavar=("NORTH", "EAST", "DEPTH", "YAW"))
+    ap.add_argument("--current", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"))
+    ap.add_argument("--events", help="write JSON-lines events here")
+    a = ap.parse_args(argv)
+    return VehicleConfig(link=a.link, sysid=a.sysid, gcs_sysid=a.gcs_sysid, position_delay=a.position_delay,
+                         gcs_timeout=a.gcs_timeout, fs_gcs=a.fs_gcs, pilot_timeout=a.pilot_timeout,
+                         fs_pilot=a.fs_pilot, gain=a.gain, frame=a.frame, start=tuple(a.start),
+                         current=tuple(a.current), events=a.events)
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s", stream=sys.stderr)
+    vehicle = TestVehicle(parse_args(argv))
+
+    def stop(*_: object) -> None:
+        vehicle.running = False
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, lambda *_: vehicle.toggle_mute())
+    vehicle.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

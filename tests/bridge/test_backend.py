@@ -1,0 +1,223 @@
+"""The bridge against the test vehicle, each in its own OS process, over loopback UDP."""
+
+import logging
+import math
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bridge.ardusub import NEUTRAL, Sticks
+from bridge.link import Link, mavlink
+from bridge.mavlink import BridgeError, MavlinkBackend
+from tests.bridge.conftest import wait_for
+from vehicles.models import make_env
+
+FAST = dict(connect_timeout=8.0, position_timeout=10.0, telemetry_timeout=0.5, heartbeat_timeout=1.5,
+            command_timeout=1.0)
+ENV = make_env()
+
+
+def drive(bridge, demand, seconds, period=0.25):
+    for _ in range(round(seconds / period)):
+        x = bridge.apply(np.array(demand, float), ENV, period)
+    return x
+
+
+class Driver:
+    """Calls apply() in the background, as a vehicle process's tick would."""
+
+    def __init__(self, bridge, demand, period=0.2):
+        self.bridge, self.demand, self.period = bridge, np.array(demand, float), period
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.bridge.apply(self.demand, ENV, self.period)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_):
+        self._stop.set()
+        self._thread.join(timeout=2)
+
+
+def sticks_of(event):
+    return Sticks(event["x"], event["y"], event["z"], event["r"])
+
+
+def test_connects_waits_for_the_position_arms_and_moves_the_right_way(vehicles, model, caplog):
+    v = vehicles("--position-delay", "3")
+    caplog.set_level(logging.INFO, logger="bridge.mavlink")
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST)
+    try:
+        assert "waiting for a position estimate" in caplog.text
+        assert v.first("arm")["t"] >= v.first("position")["t"] >= 3.0  # armed only once the estimate came
+        status = bridge.status()
+        assert (status["state"], status["armed"], status["mode"]) == ("active", True, "MANUAL")
+        assert status["fields"]["position"]["source"] == "LOCAL_POSITION_NED"
+        x0 = bridge.state()
+        assert x0.shape == (model.n_state,)
+
+        x = drive(bridge, [40.0, 0, 0, 0], 2.0)  # forward, heading north
+        assert x[0] - x0[0] > 0.3 and abs(x[1] - x0[1]) < 0.05 and x[6] > 0.2
+        assert np.all(x[12:16] != 0)  # the thrust the command asks for
+        x1 = drive(bridge, [0, 0, 0, 1.0], 1.0)  # yaw to starboard
+        assert 0.2 < x1[5] - x[5] < math.pi and x1[11] > 0
+        x2 = drive(bridge, [0, 0, 60.0, 0], 1.0)  # heave down
+        assert x2[2] - x1[2] > 0.1
+        eta, _ = v.truth()
+        assert np.linalg.norm(bridge.state()[0:3] - eta[0:3]) < 0.3  # telemetry follows the vehicle
+        assert bridge.counters.get("cut_commands", 0) == 0
+    finally:
+        bridge.close()
+    manual = v.events("manual_control")
+    assert manual and all(e["accepted"] and e["sysid"] == 255 for e in manual)
+    assert all(sticks_of(e).within_limits() for e in manual)
+    assert any(e["x"] > 0 for e in manual) and any(e["r"] > 0 for e in manual) and any(e["z"] < 500 for e in manual)
+    disarm = v.first("disarm", timeout=1.0)
+    assert disarm["reason"] == "commanded"
+    before = [e for e in manual if e["t"] <= disarm["t"]]
+    assert sticks_of(before[-1]) == NEUTRAL  # neutral first, then disarm
+
+
+def test_telemetry_cut_gives_neutral_and_resumes_when_fresh(vehicles, model):
+    v = vehicles("--position-delay", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST)
+    try:
+        with Driver(bridge, [30.0, 0, 0, 0]):
+            assert wait_for(lambda: bridge.last_sent.x > 0, 2.0)
+            for stop, resume in ((signal.SIGUSR1, signal.SIGUSR1), (signal.SIGSTOP, signal.SIGCONT)):
+                cut = time.monotonic()
+                v.signal(stop)
+                assert wait_for(lambda: "telemetry stale" in bridge.status_text, 2.0), bridge.status_text
+                detected = time.monotonic() - cut
+                assert detected < 2.0
+                assert bridge.status()["state"] == "fault"
+                time.sleep(1.2)
+                assert bridge.last_sent == NEUTRAL
+                v.signal(resume)
+                assert wait_for(lambda: not bridge.faults, 3.0), bridge.status_text
+                assert bridge.telemetry.not_fresh(bridge.required, time.monotonic()) == []
+                assert wait_for(lambda: bridge.last_sent.x > 0, 1.0)
+    finally:
+        bridge.close()
+    # while muted the vehicle still heard the bridge: neutral sticks from 1 s after the cut until it ended
+    mute, unmute = [e["t"] for e in v.events("mute")]
+    during = [sticks_of(e) for e in v.events("manual_control") if mute + 1.0 <= e["t"] <= unmute - 0.05]
+    assert during and all(s == NEUTRAL for s in during)
+    after = [e for e in v.events("manual_control") if unmute + 1.5 <= e["t"]]
+    assert any(e["x"] > 0 for e in after)
+    assert not [e for e in v.events("disarm") if e["reason"] != "commanded"]  # no failsafe tripped
+
+
+def test_no_command_from_the_controller_gives_neutral(vehicles, model):
+    v = vehicles("--position-delay", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST)
+    try:
+        drive(bridge, [30.0, 0, 0, 0], 1.0, period=0.25)
+        assert bridge.last_sent.x > 0
+        quiet = time.monotonic() - 0.25  # the last apply() began a period before it returned
+        assert wait_for(lambda: "no command from the controller" in bridge.status_text, 2.5)
+        assert 1.0 <= time.monotonic() - quiet < 1.5
+        time.sleep(0.3)
+        assert bridge.last_sent == NEUTRAL
+        assert v.first("manual_control") and sticks_of(v.events("manual_control")[-1]) == NEUTRAL
+        bridge.apply(np.array([30.0, 0, 0, 0]), ENV, 0.1)  # the controller is back
+        assert bridge.faults == () and bridge.last_sent.x > 0
+    finally:
+        bridge.close()
+
+
+def test_malformed_and_foreign_traffic_is_counted_and_ignored(vehicles, model):
+    v = vehicles("--position-delay", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "command_timeout": 30.0})
+    try:
+        rng = np.random.default_rng(0)
+        stranger = mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
+        spoof = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # the vehicle's ids, bad values
+        unknown = bytearray(stranger.heartbeat_encode(6, 8, 0, 0, 4).pack(stranger))
+        unknown[7:10] = (60000).to_bytes(3, "little")  # a message id nobody knows (CRC then fails: bad data)
+        datagrams = [rng.bytes(int(n)) for n in rng.integers(1, 300, 200)]
+        datagrams += [bytes(unknown), stranger.heartbeat_encode(6, 8, 0, 0, 4).pack(stranger),
+                      spoof.attitude_encode(0, math.nan, 0, 0, 0, 0, 0).pack(spoof),
+                      spoof.heartbeat_encode(12, 3, 0, 19, 3).pack(spoof)[:-3]]  # truncated
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+            for d in datagrams:
+                s.sendto(d, ("127.0.0.1", v.port))
+            x = drive(bridge, [30.0, 0, 0, 0], 1.0)
+            with pytest.raises(BlockingIOError):
+                s.recv(4096)  # the bridge answers its vehicle only
+        counters = bridge.counters
+        assert counters["bad_data"] >= 150 and counters["foreign"] >= 1 and counters["invalid"] >= 1
+        assert bridge.status()["state"] == "active" and bridge.faults == ()
+        assert np.all(np.isfinite(x)) and x[6] > 0.1
+        assert v.events("manual_control")[-1]["x"] > 0
+    finally:
+        bridge.close()
+
+
+def test_refuses_to_start_without_a_position_estimate(vehicles, model):
+    v = vehicles("--position-delay", "1000", listen=True)  # the other direction: the vehicle listens
+    start = time.monotonic()
+    with pytest.raises(BridgeError, match=r"a position estimate did not come within 2 s: missing position \(never\)"):
+        MavlinkBackend(model, v.bridge_link, **{**FAST, "position_timeout": 2.0})
+    assert 2.0 <= time.monotonic() - start < 6.0
+    assert v.events("manual_control")  # it was connected, only the estimate was missing
+    assert not v.events("arm")
+
+
+def test_refuses_a_vehicle_that_takes_sticks_from_another_ground_station(vehicles, model):
+    v = vehicles("--gcs-sysid", "200", "--position-delay", "0")
+    with pytest.raises(BridgeError, match="only from system id 200"):
+        MavlinkBackend(model, v.bridge_link, **FAST)
+    # the rule itself: MANUAL_CONTROL from any other system id is ignored
+    for sysid in (254, 200):
+        gcs = ground_station(v, sysid)
+        try:
+            gcs.send(gcs.mav.manual_control_encode(1, 100, 0, 500, 0, 0))
+            assert wait_for(lambda: [e for e in v.events("manual_control") if e["sysid"] == sysid], 2.0)
+        finally:
+            gcs.close()
+    verdicts = {e["sysid"]: e["accepted"] for e in v.events("manual_control")}
+    assert verdicts == {255: False, 254: False, 200: True}
+
+
+def ground_station(v, sysid):
+    """A bare MAVLink ground station on the port the vehicle sends to, once it has heard the vehicle."""
+    gcs = Link.open(f"udpin:127.0.0.1:{v.port}", sysid, 190)
+    assert wait_for(lambda: gcs.receive(0.1), 3.0), "the vehicle is not sending"
+    return gcs
+
+
+def test_vehicle_failsafes_disarm_without_a_ground_station(vehicles, model):
+    v = vehicles("--position-delay", "0", "--gcs-timeout", "1.0", "--pilot-timeout", "1.5")
+    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "disarm_on_close": False, "require_position": False})
+    assert bridge.status()["armed"]
+    bridge.close()  # neutral sticks, no disarm: then silence
+    closed = v.events("state")[-1]["t"]
+    disarm = v.first("disarm", timeout=3.0)
+    assert disarm is not None and disarm["reason"] == "gcs failsafe"
+    assert 0.8 <= disarm["t"] - closed <= 2.0
+    # a ground station that sends heartbeats but no sticks: the pilot-input failsafe disarms
+    gcs = ground_station(v, 255)
+    try:
+        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
+        gcs.send(gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        assert wait_for(lambda: len(v.events("arm")) == 2, 2.0)
+        armed = v.events("arm")[-1]["t"]
+        for _ in range(20):
+            gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
+            time.sleep(0.1)
+        pilot = wait_for(lambda: [e for e in v.events("disarm") if e["reason"] == "pilot input failsafe"], 1.0)
+        assert pilot and pilot[0]["t"] - armed < 2.5
+    finally:
+        gcs.close()
