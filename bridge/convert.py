@@ -8,15 +8,14 @@ degrees, relative_alt in mm (negative under water), vx/vy/vz in cm/s (NED); VFR_
 water); SCALED_PRESSURE(2) press_abs in hPa; ATTITUDE in rad and rad/s (body rates).
 
 Force -> stick mapping (``StickMap``, ``sticks_from_force``): the inverse of ArduSub's MANUAL chain
-(``bridge.ardusub``) axis by axis. At pilot gain g and throttle gain k, full stick on an axis gives g (throttle:
-g k) of the axis's full force; the force per axis at axis value 1 comes from the chain itself, with the vehicle's
-thruster geometry and T200 limits.
+(``bridge.ardusub``), with the vehicle's thruster geometry and T200 limits. At pilot gain g and throttle gain k,
+full stick on an axis gives g (throttle: g k) of the axis's full force.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -78,10 +77,12 @@ def pressure_from_depth(depth: float, surface_hpa: float, water_density: float) 
 # --- commands -----------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class StickMap:
-    """Forces of ArduSub's MANUAL chain at axis value 1 (gain 1), and the gains the vehicle applies.
+    """What the vehicle's MANUAL chain does, for inverting it: the horizontal thrusters' geometry, the T200 limits,
+    the forces at axis value 1 (gain 1), and the gains the vehicle applies.
 
     surge, sway: N at forward / lateral = 1; yaw: N m at yaw = 1; heave_down: N (positive Z) at throttle = -1;
-    heave_up: N (magnitude, negative Z) at throttle = +1.
+    heave_up: N (magnitude, negative Z) at throttle = +1. horizontal: rows X, Y, N of the thrust configuration
+    matrix for T1..T4.
     """
 
     surge: float
@@ -89,6 +90,9 @@ class StickMap:
     heave_down: float
     heave_up: float
     yaw: float
+    horizontal: tuple[tuple[float, ...], ...]
+    f_max: float
+    f_min: float
     gain: float = 0.5
     throttle_gain: float = 1.0
 
@@ -106,13 +110,15 @@ class StickMap:
         def force(axes: Axes, index: int) -> float:
             return abs(float(ardusub.force_demand_from_axes(axes, tcm, f_max, f_min)[index]))
 
+        horizontal = tuple(tuple(float(v) for v in np.asarray(tcm)[row, ardusub.HORIZONTAL_MOTORS])
+                           for row in (0, 1, 5))
         return cls(surge=force(Axes(1, 0, 0, 0), 0), sway=force(Axes(0, 1, 0, 0), 1),
                    heave_down=force(Axes(0, 0, -1, 0), 2), heave_up=force(Axes(0, 0, 1, 0), 2),
-                   yaw=force(Axes(0, 0, 0, 1), 3), gain=gain, throttle_gain=throttle_gain)
+                   yaw=force(Axes(0, 0, 0, 1), 3), horizontal=horizontal, f_max=f_max, f_min=f_min, gain=gain,
+                   throttle_gain=throttle_gain)
 
     def with_gains(self, gain: float, throttle_gain: float | None = None) -> "StickMap":
-        return StickMap(self.surge, self.sway, self.heave_down, self.heave_up, self.yaw, gain,
-                        self.throttle_gain if throttle_gain is None else throttle_gain)
+        return replace(self, gain=gain, throttle_gain=self.throttle_gain if throttle_gain is None else throttle_gain)
 
     @property
     def throttle_reach(self) -> float:
@@ -127,11 +133,35 @@ class StickMap:
         return lower, upper
 
 
+# horizontal motors' factors for the axes (forward, lateral, yaw), AP_Motors6DOF
+_HORIZONTAL_MIX = ardusub.HEAVY_FACTORS[ardusub.HORIZONTAL_MOTORS][:, [4, 5, 2]]
+
+
 def axes_from_force(force: np.ndarray, stick_map: StickMap) -> Axes:
-    """The ArduSub axes whose chain gives the force demand [X, Y, Z, N] (exactly, one axis at a time)."""
+    """The ArduSub axes whose chain gives the force demand [X, Y, Z, N].
+
+    Heave is one linear map per direction (the four vertical thrusters share the sign). The horizontal axes meet
+    in each thruster with the T200's different forward and reverse thrust, so the chain is piecewise linear in
+    (forward, lateral, yaw): start from the one-axis-at-a-time answer, then solve the linear piece the motor signs
+    select (Newton's method on a piecewise-linear map; exact once the signs settle, a few steps at most).
+    """
     x, y, z, n = (float(v) for v in force)
     throttle = -z / (stick_map.heave_down if z > 0 else stick_map.heave_up)
-    return Axes(x / stick_map.surge, y / stick_map.sway, throttle, n / stick_map.yaw)
+    h = np.array(stick_map.horizontal)
+    target = np.array([x, y, n])
+    axes = np.array([x / stick_map.surge, y / stick_map.sway, n / stick_map.yaw])
+    best, best_residual = axes, np.inf
+    for _ in range(6):
+        commands = _HORIZONTAL_MIX @ axes
+        slope = np.where(commands >= 0.0, stick_map.f_max, -stick_map.f_min)
+        residual = target - h @ (slope * commands)
+        size = float(np.max(np.abs(residual)))
+        if size < best_residual:
+            best, best_residual = axes, size
+        if size < 1e-9:
+            break
+        axes = axes + np.linalg.solve(h @ (slope[:, None] * _HORIZONTAL_MIX), residual)
+    return Axes(float(best[0]), float(best[1]), throttle, float(best[2]))
 
 
 def sticks_from_force(force: np.ndarray, stick_map: StickMap) -> tuple[Sticks, bool]:
@@ -149,7 +179,7 @@ def sticks_from_force(force: np.ndarray, stick_map: StickMap) -> tuple[Sticks, b
     forward, lateral, yaw = (min(max(a, -g), g) for a in (axes.forward, axes.lateral, axes.yaw))
     throttle = min(max(axes.throttle, -t), t)
     cut = (forward, lateral, yaw, throttle) != (axes.forward, axes.lateral, axes.yaw, axes.throttle)
-    mix = ardusub.HEAVY_FACTORS[ardusub.HORIZONTAL_MOTORS, 2:] @ np.array([yaw, 0.0, forward, lateral])
+    mix = _HORIZONTAL_MIX @ np.array([forward, lateral, yaw])
     peak = float(np.max(np.abs(mix)))
     if peak > 1.0:
         forward, lateral, yaw = forward / peak, lateral / peak, yaw / peak

@@ -95,6 +95,23 @@ def test_single_axis_demands_come_back_through_the_chain(gain):
             np.testing.assert_allclose(chain(sticks, gain), demand, atol=float(half_unit[axis]) + 1e-9)
 
 
+def test_combined_demands_come_back_through_the_chain():
+    # forward and reverse T200 thrust differ, so axes meeting in one thruster do not simply add
+    smap = StickMap.for_vehicle(TCM, F_MAX, F_MIN, gain=1.0)
+    rng = np.random.default_rng(5)
+    lower, upper = smap.reachable()
+    met = 0
+    for _ in range(500):
+        demand = rng.uniform(lower, upper) * rng.uniform(0, 1)
+        sticks, cut = sticks_from_force(demand, smap)
+        if cut:
+            continue
+        met += 1
+        half_unit = 0.5e-3 * np.array([smap.surge, smap.sway, 2 * smap.heave_down, smap.yaw])
+        np.testing.assert_allclose(chain(sticks, 1.0), demand, atol=float(np.sum(half_unit)))
+    assert met > 250
+
+
 def test_pilot_gain_scales_the_sticks():
     demand = np.array([30.0, 0, 0, 0])
     half, _ = sticks_from_force(demand, StickMap.for_vehicle(TCM, F_MAX, F_MIN, gain=0.5))
@@ -129,9 +146,11 @@ def test_beyond_reach_is_cut_and_flagged():
     assert cut and sticks.x == 1000
     # surge and yaw together would saturate a horizontal motor: scaled down together, direction kept
     smap1 = StickMap.for_vehicle(TCM, F_MAX, F_MIN, gain=1.0)
-    sticks, cut = sticks_from_force(np.array([100.0, 0, 0, 30.0]), smap1)
+    demand = np.array([100.0, 0, 0, 30.0])
+    sticks, cut = sticks_from_force(demand, smap1)
+    axes = convert.axes_from_force(demand, smap1)
     assert cut
-    assert sticks.x / sticks.r == pytest.approx((100.0 / smap1.surge) / (30.0 / smap1.yaw), rel=0.01)
+    assert sticks.x / sticks.r == pytest.approx(axes.forward / axes.yaw, rel=0.01)
     motors = ardusub.motor_commands(ardusub.axes_from_sticks(sticks, 1.0))
     assert np.max(np.abs(motors)) <= 1.0 + 2e-3
 
