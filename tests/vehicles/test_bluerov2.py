@@ -15,10 +15,9 @@ def rov():
     return get_model("bluerov2")
 
 
-def run(model, x, u, env, seconds):
-    for _ in range(int(seconds)):
-        x = advance(model.model_id, x, np.asarray(u, float), env, model.params, 1.0, 0.05)
-    return x
+def run(model, x, u, env, seconds, step=0.05):
+    """The state after holding u for ``seconds`` (fixed-step RK4)."""
+    return advance(model.model_id, x, np.asarray(u, float), env, model.params, float(seconds), step)
 
 
 def terminal_speed(linear, quadratic, force):

@@ -31,6 +31,7 @@ from dataclasses import dataclass, fields, replace
 import numba as nb
 import numpy as np
 
+from vehicles.frames import rzyx, tzyx
 from vehicles.models.base import ENV_SIZE, InputSpec, VehicleModel
 
 MODEL_ID = 1
@@ -231,28 +232,14 @@ def wrench(thrusts: np.ndarray, params: np.ndarray) -> np.ndarray:
 @nb.njit(cache=True)
 def bluerov2_xdot(x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Right-hand side dx/dt of the BlueROV2 Heavy for state x, force demand u and environment env (models.base)."""
-    phi, theta, psi = x[3], x[4], x[5]
-    uu, vv, ww, pp, qq, rr = x[6], x[7], x[8], x[9], x[10], x[11]
-    cphi, sphi = math.cos(phi), math.sin(phi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    # body -> NED rotation R = Rz Ry Rx
-    r00, r01, r02 = cpsi * cth, -spsi * cphi + cpsi * sth * sphi, spsi * sphi + cpsi * cphi * sth
-    r10, r11, r12 = spsi * cth, cpsi * cphi + sphi * sth * spsi, -cpsi * sphi + sth * spsi * cphi
-    r20, r21, r22 = -sth, cth * sphi, cth * cphi
-
-    # current in the body frame and its derivative (rotation and depth profile), as in the REMUS 100 model
-    uc = r00 * env[0] + r10 * env[1] + r20 * env[2]
-    vc = r01 * env[0] + r11 * env[1] + r21 * env[2]
-    wc = r02 * env[0] + r12 * env[1] + r22 * env[2]
-    ndot = r00 * uu + r01 * vv + r02 * ww
-    edot = r10 * uu + r11 * vv + r12 * ww
-    ddot = r20 * uu + r21 * vv + r22 * ww
-    gn, ge, gd = env[3] * ddot, env[4] * ddot, env[5] * ddot
-    ucd = r00 * gn + r10 * ge + r20 * gd - (qq * wc - rr * vc)
-    vcd = r01 * gn + r11 * ge + r21 * gd - (rr * uc - pp * wc)
-    wcd = r02 * gn + r12 * ge + r22 * gd - (pp * vc - qq * uc)
-    u_r, v_r, w_r = uu - uc, vv - vc, ww - wc
+    phi, theta = x[3], x[4]
+    pp, qq, rr = x[9], x[10], x[11]
+    rot = rzyx(phi, theta, x[5])
+    # current: the NED vector in the body frame, and its rate from rotation and the depth profile
+    nu_c = rot.T @ env[0:3]
+    position_dot = rot @ x[6:9]
+    nu_c_dot = rot.T @ (env[3:6] * position_dot[2]) - np.cross(x[9:12], nu_c)
+    u_r, v_r, w_r = x[6] - nu_c[0], x[7] - nu_c[1], x[8] - nu_c[2]
 
     # Coriolis and centripetal forces of M = M_RB + M_A (diagonal), Kirchhoff form on nu_r
     m = P_M
@@ -276,6 +263,8 @@ def bluerov2_xdot(x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray) 
 
     # restoring forces: CG at the origin, CB z_b below it (negative: above)
     w_minus_b, zbb = p[P_W] - p[P_B], p[P_ZB] * p[P_B]
+    cphi, sphi = math.cos(phi), math.sin(phi)
+    cth, sth = math.cos(theta), math.sin(theta)
     g0 = w_minus_b * sth
     g1 = -w_minus_b * cth * sphi
     g2 = -w_minus_b * cth * cphi
@@ -291,13 +280,11 @@ def bluerov2_xdot(x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray) 
         t[i] = s
 
     xdot = np.empty(N_STATE)
-    xdot[0], xdot[1], xdot[2] = ndot, edot, ddot
-    xdot[3] = pp + (sphi * qq + cphi * rr) * sth / cth
-    xdot[4] = cphi * qq - sphi * rr
-    xdot[5] = (sphi * qq + cphi * rr) / cth
-    xdot[6] = ucd + (t[0] + env[6] - c0 - d0 - g0) / p[m]
-    xdot[7] = vcd + (t[1] + env[7] - c1 - d1 - g1) / p[m + 1]
-    xdot[8] = wcd + (t[2] + env[8] - c2 - d2 - g2) / p[m + 2]
+    xdot[0:3] = position_dot
+    xdot[3:6] = tzyx(phi, theta) @ x[9:12]
+    xdot[6] = nu_c_dot[0] + (t[0] + env[6] - c0 - d0 - g0) / p[m]
+    xdot[7] = nu_c_dot[1] + (t[1] + env[7] - c1 - d1 - g1) / p[m + 1]
+    xdot[8] = nu_c_dot[2] + (t[2] + env[8] - c2 - d2 - g2) / p[m + 2]
     xdot[9] = (t[3] + env[9] - c3 - d3 - g3) / p[m + 3]
     xdot[10] = (t[4] + env[10] - c4 - d4 - g4) / p[m + 4]
     xdot[11] = (t[5] + env[11] - c5 - d5) / p[m + 5]
