@@ -62,6 +62,11 @@ class Link:
         try:
             conn = mavutil.mavlink_connection(connection, source_system=source_system,
                                               source_component=source_component, autoreconnect=True)
+        except ModuleNotFoundError as exc:
+            if exc.name != "serial":
+                raise
+            raise LinkError(f"cannot open MAVLink link {connection!r}: serial links need pyserial "
+                            f"(pip install pyserial)") from exc
         except Exception as exc:  # pymavlink raises whatever the socket or serial layer raises
             raise LinkError(f"cannot open MAVLink link {connection!r}: {exc}") from exc
         conn.mav.robust_parsing = True

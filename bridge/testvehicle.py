@@ -17,7 +17,7 @@ ArduSub's rules it keeps (``shared/notes/mavlink-ardusub.md``, ArduSub's Paramet
   estimate); before that GLOBAL_POSITION_INT has lat = lon = 0 and only the depth. GUIDED is refused (UNSUPPORTED)
   until then.
 * Only HEARTBEAT (1 Hz) and NAMED_VALUE_FLOAT "PilotGain" are sent unasked; other telemetry after
-  MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM.
+  MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM (``--no-message-interval``: the latter only).
 * Arming, disarming (MAV_CMD_COMPONENT_ARM_DISARM) and modes MANUAL, STABILIZE, ALT_HOLD (holds depth while the
   throttle is neutral), GUIDED (neutral thrust: no guidance here) by MAV_CMD_DO_SET_MODE or SET_MODE. Parameters
   SYSID_MYGCS, SYSID_THISMAV, FRAME_CONFIG, JS_GAIN_DEFAULT, JS_THR_GAIN, FS_GCS_ENABLE, FS_PILOT_INPUT,
@@ -79,6 +79,7 @@ class VehicleConfig:
     current: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m/s
     origin: tuple[float, float] = (56.0, 10.0)  # degrees, the local frame's zero
     surface_pressure: float = 1013.25  # hPa
+    message_interval: bool = True  # False: refuse SET_MESSAGE_INTERVAL (older firmware), REQUEST_DATA_STREAM only
     events: str | None = None
     extra_params: dict[str, float] = field(default_factory=dict)
 
@@ -260,7 +261,7 @@ class TestVehicle:
             self.set_mode(int(msg.param2), cmd)
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(msg.param1), msg.param2
-            if msg_id not in STREAMED:
+            if msg_id not in STREAMED or not self.config.message_interval:
                 self.ack(cmd, mavlink.MAV_RESULT_UNSUPPORTED)
                 return
             self.set_interval(msg_id, None if interval_us < 0 else (interval_us or 250_000) / 1e6)
@@ -373,12 +374,14 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
     ap.add_argument("--start", type=float, nargs=4, default=(0.0, 0.0, 2.0, 0.0),
                     metavar=("NORTH", "EAST", "DEPTH", "YAW"))
     ap.add_argument("--current", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"))
+    ap.add_argument("--no-message-interval", action="store_true",
+                    help="refuse SET_MESSAGE_INTERVAL: telemetry only by REQUEST_DATA_STREAM")
     ap.add_argument("--events", help="write JSON-lines events here")
     a = ap.parse_args(argv)
     return VehicleConfig(link=a.link, sysid=a.sysid, gcs_sysid=a.gcs_sysid, position_delay=a.position_delay,
                          gcs_timeout=a.gcs_timeout, fs_gcs=a.fs_gcs, pilot_timeout=a.pilot_timeout,
                          fs_pilot=a.fs_pilot, gain=a.gain, frame=a.frame, start=tuple(a.start),
-                         current=tuple(a.current), events=a.events)
+                         current=tuple(a.current), message_interval=not a.no_message_interval, events=a.events)
 
 
 def main(argv: list[str] | None = None) -> int:

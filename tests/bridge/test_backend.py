@@ -53,20 +53,20 @@ def sticks_of(event):
 
 
 def test_connects_waits_for_the_position_arms_and_moves_the_right_way(vehicles, model, caplog):
-    v = vehicles("--position-delay", "3")
+    v = vehicles("--position-delay", "2")
     caplog.set_level(logging.INFO, logger="bridge.mavlink")
     bridge = MavlinkBackend(model, v.bridge_link, **FAST)
     try:
         assert "waiting for a position estimate" in caplog.text
-        assert v.first("arm")["t"] >= v.first("position")["t"] >= 3.0  # armed only once the estimate came
+        assert v.first("arm")["t"] >= v.first("position")["t"] >= 2.0  # armed only once the estimate came
         status = bridge.status()
         assert (status["state"], status["armed"], status["mode"]) == ("active", True, "MANUAL")
         assert status["fields"]["position"]["source"] == "LOCAL_POSITION_NED"
         x0 = bridge.state()
         assert x0.shape == (model.n_state,)
 
-        x = drive(bridge, [40.0, 0, 0, 0], 2.0)  # forward, heading north
-        assert x[0] - x0[0] > 0.3 and abs(x[1] - x0[1]) < 0.05 and x[6] > 0.2
+        x = drive(bridge, [40.0, 0, 0, 0], 1.5)  # forward, heading north
+        assert x[0] - x0[0] > 0.2 and abs(x[1] - x0[1]) < 0.05 and x[6] > 0.2
         assert np.all(x[12:16] != 0)  # the thrust the command asks for
         x1 = drive(bridge, [0, 0, 0, 1.0], 1.0)  # yaw to starboard
         assert 0.2 < x1[5] - x[5] < math.pi and x1[11] > 0
@@ -221,3 +221,20 @@ def test_vehicle_failsafes_disarm_without_a_ground_station(vehicles, model):
         assert pilot and pilot[0]["t"] - armed < 2.5
     finally:
         gcs.close()
+
+
+def test_alt_hold_over_legacy_data_streams(vehicles, model, caplog):
+    # water flowing down at 0.1 m/s: in MANUAL the vehicle would sink with it, 0.2 m in the 2 s below
+    v = vehicles("--position-delay", "0", "--no-message-interval", "--start", "0", "0", "3", "0",
+                 "--current", "0", "0", "0.1")
+    caplog.set_level(logging.INFO, logger="bridge.mavlink")
+    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "mode": "ALT_HOLD"})
+    try:
+        assert "asking with REQUEST_DATA_STREAM" in caplog.text
+        assert bridge.status()["mode"] == "ALT_HOLD" and bridge.faults == ()
+        depth = bridge.state()[2]
+        x = drive(bridge, [50.0, 0, 0, 0], 2.0)  # no heave demand: the vehicle holds its depth
+        assert x[0] > 0.3 and abs(x[2] - depth) < 0.08
+    finally:
+        bridge.close()
+    assert [e["mode"] for e in v.events("mode")] == ["ALT_HOLD"]
