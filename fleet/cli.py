@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import tomllib
 from pathlib import Path
+
+# One thread per numerical library in every fleet process (set before numpy loads): many vehicle processes share
+# the cores, and forked vehicles must not inherit a thread pool.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 DEMO_SCENARIO = Path(__file__).resolve().parents[1] / "deploy" / "scenarios" / "case1.toml"
 
@@ -31,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
         p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
         p.add_argument("--no-plans", action="store_true", help="do not log plans (smaller logs)")
+        p.add_argument("--plan-every", type=int, default=1, metavar="N", help="log every N-th tick's plans")
+        p.add_argument("--spawn", choices=("fork", "exec"), default="fork",
+                       help="fork vehicles from the warmed-up launcher (default) or start fresh interpreters")
         p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)
         _session_args(p, listen=True)
 
@@ -147,7 +156,9 @@ def main(argv: list[str] | None = None) -> int:
             return run_fleet(scenario, RunOptions(out_dir=args.out, clock=args.clock, duration=args.duration,
                                                   zenoh_config=args.zenoh_config, connect=args.connect,
                                                   listen=args.listen,
-                                                  log_plans=not args.no_plans, progress=args.progress))
+                                                  log_plans=not args.no_plans, plan_log_every=args.plan_every,
+                                                  spawn=args.spawn,
+                                                  progress=args.progress))
         if args.command == "vehicle":
             return _vehicle(args)
         if args.command == "supervisor":

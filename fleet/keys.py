@@ -13,6 +13,8 @@ so an id holding one would silently widen or break a subscription.
 
 from __future__ import annotations
 
+import functools
+
 import re
 from typing import Callable
 
@@ -100,6 +102,7 @@ def all_keys(fleet: str) -> str:
     return f"{_fleet(fleet)}/**"
 
 
+@functools.lru_cache(maxsize=4096)  # a fleet has a bounded set of keys, and every received sample is parsed
 def parse(key: str) -> tuple[str, str, str | None]:
     """Map a concrete key back to ``(fleet, kind, vehicle id or None)``; ValueError for keys outside the space.
 

@@ -1,5 +1,11 @@
 """``fleet run``: the supervisor (and its embedded router) in this process, one OS process per vehicle.
 
+Vehicle processes are forked from the launcher once it has loaded and warmed up the numerical code (imports,
+compiled functions): they start in milliseconds and share those pages copy-on-write, which is what lets dozens
+of them start quickly and fit in memory on a small machine. Forking happens before any Zenoh session exists in
+the launcher; each child opens its own session when the router is up. ``--spawn exec`` starts each vehicle
+as ``python -m fleet vehicle ...`` instead (a fresh interpreter per vehicle).
+
 It shows progress, stops cleanly on Ctrl-C or SIGTERM (every child ended, the MCAP file finished) and exits
 non-zero with a message naming the vehicle when one fails. Exit codes: 0 completed, 1 a vehicle or the run
 failed, 2 bad input (scenario, configuration), 130 interrupted by SIGINT, 143 by SIGTERM.
@@ -12,9 +18,10 @@ import signal
 import subprocess
 import sys
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Callable
 
 from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
     router_config
@@ -34,7 +41,46 @@ class RunOptions:
     connect: str | None = None  # the endpoint vehicles connect to (default: the embedded router's)
     listen: str | None = None  # where the embedded router listens (default: a free loopback port)
     log_plans: bool = True
+    plan_log_every: int = 1
     progress: bool | None = None  # None: when stderr is a terminal
+    spawn: str = "fork"  # "fork" (from the warmed-up launcher) or "exec" (a fresh interpreter per vehicle)
+
+
+def _name_process(name: str) -> None:
+    """Show a forked vehicle as ``fleet-<id>`` in ps and top (Linux: the first 15 bytes)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
+
+
+class ForkedProcess:
+    """A forked child with the part of the Popen interface the launcher uses."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float) -> int:
+        end = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > end:
+                raise subprocess.TimeoutExpired(str(self.pid), timeout)
+            time.sleep(0.01)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
 
 
 class Children:
@@ -44,9 +90,10 @@ class Children:
     def __init__(self, log_dir: Path) -> None:
         self.log_dir = log_dir
         log_dir.mkdir(parents=True, exist_ok=True)
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen | ForkedProcess] = {}
         self._logs: dict[str, IO[bytes]] = {}
         self.stopping = False
+        self._go_read, self._go_write = os.pipe()
 
     def start(self, vid: str, args: list[str]) -> None:
         log = open(self.log_dir / f"{vid}.log", "wb")
@@ -54,6 +101,37 @@ class Children:
         env = {**os.environ, **CHILD_ENV}
         self.procs[vid] = subprocess.Popen([sys.executable, "-m", "fleet", *args], stdout=log,
                                            stderr=subprocess.STDOUT, env=env, start_new_session=True)
+
+    def fork(self, vid: str, body: Callable[[], int]) -> None:
+        """Fork a child that waits for :meth:`go`, then runs ``body`` and exits with its code."""
+        log_path = self.log_dir / f"{vid}.log"
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            code = 1
+            try:
+                os.setsid()
+                _name_process(f"fleet-{vid}")
+                fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                os.dup2(fd, 1)
+                os.dup2(fd, 2)
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(sig, signal.SIG_DFL)
+                os.close(self._go_write)
+                if os.read(self._go_read, 1) == b"g":
+                    code = body()
+            except BaseException:  # report anything, then leave without running the parent's cleanup
+                traceback.print_exc()
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(code)
+        self.procs[vid] = ForkedProcess(pid)
+
+    def go(self) -> None:
+        """Release every forked child (the router is up)."""
+        os.write(self._go_write, b"g" * sum(isinstance(p, ForkedProcess) for p in self.procs.values()))
 
     def poll(self) -> tuple[str, int] | None:
         """A vehicle that has exited before being told to stop, with its exit code."""
@@ -88,6 +166,11 @@ class Children:
             end = time.monotonic() + STOP_GRACE_S
         for log in self._logs.values():
             log.close()
+        for fd in (self._go_read, self._go_write):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
 
 def _progress_printer(enabled: bool):
@@ -115,6 +198,23 @@ def _progress_printer(enabled: bool):
     return update_plain, lambda: None
 
 
+def _warm_up(scenario) -> None:
+    """Load and specialise the compiled code once, in the launcher, so that forked vehicles inherit it."""
+    from fleet.vehicle import warm_up_agent
+
+    roles = {v.role: v for v in scenario.vehicles}
+    for spec in roles.values():
+        warm_up_agent(spec, scenario)
+
+
+def _vehicle_body(scenario, vid: str, endpoint: str, clock: str) -> Callable[[], int]:
+    def body() -> int:
+        from fleet.vehicle import VehicleOptions, serve
+
+        return serve(scenario, vid, client_config(endpoint), VehicleOptions(clock=clock))
+    return body
+
+
 def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
     try:
         scenario, text = load_scenario_file(scenario_path)
@@ -122,6 +222,9 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
         print(f"fleet run: {exc}", file=sys.stderr)
         return 2
     out_dir = options.out_dir or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if options.spawn not in ("fork", "exec"):
+        print(f"fleet run: --spawn must be fork or exec, not {options.spawn!r}", file=sys.stderr)
+        return 2
     try:
         if options.zenoh_config is not None:
             config = file_config(options.zenoh_config)
@@ -135,12 +238,22 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
         else:
             endpoint = options.listen or free_loopback_endpoint()
             config = router_config(endpoint)
-        session = open_session(config, "the supervisor")
     except SessionError as exc:
         print(f"fleet run: {exc}", file=sys.stderr)
         return 2
 
     children = Children(Path(out_dir) / "logs")
+    if options.spawn == "fork":  # before any Zenoh session exists in this process
+        _warm_up(scenario)
+        for v in scenario.vehicles:
+            children.fork(v.id, _vehicle_body(scenario, v.id, endpoint, options.clock))
+    try:
+        session = open_session(config, "the supervisor")
+    except SessionError as exc:
+        children.go()
+        children.stop()
+        print(f"fleet run: {exc}", file=sys.stderr)
+        return 2
     received: list[int] = []
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -148,16 +261,20 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
         supervisor.stop_requested.set()
 
     supervisor = Supervisor(scenario, text, out_dir, session,
-                            SupervisorOptions(clock=options.clock, log_plans=options.log_plans))
+                            SupervisorOptions(clock=options.clock, log_plans=options.log_plans,
+                                              plan_log_every=options.plan_log_every))
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     show = sys.stderr.isatty() if options.progress is None else options.progress
     update, finish_progress = _progress_printer(show)
     try:
         print(f"fleet run: {scenario.name} ({len(scenario.vehicles)} vehicles, {options.clock}), "
               f"router {endpoint}, log {out_dir}/run.mcap", file=sys.stderr, flush=True)
-        for v in scenario.vehicles:
-            children.start(v.id, ["vehicle", str(scenario_path), "--id", v.id, "--connect", endpoint,
-                                  "--clock", options.clock])
+        if options.spawn == "fork":
+            children.go()
+        else:
+            for v in scenario.vehicles:
+                children.start(v.id, ["vehicle", str(scenario_path), "--id", v.id, "--connect", endpoint,
+                                      "--clock", options.clock])
         summary = supervisor.run(options.duration, poll=children.poll, progress=update)
     finally:
         finish_progress()

@@ -26,6 +26,8 @@ from __future__ import annotations
 import datetime
 import importlib.metadata
 import json
+
+import orjson
 import math
 import threading
 import time
@@ -37,7 +39,6 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from fleet import keys
-from fleet.messages import to_json
 from fleet.schemas import FRAME_TRANSFORM, SCENE_UPDATE, SCHEMAS, schema_name
 
 TF_TOPIC = "/tf"
@@ -110,7 +111,8 @@ def vehicle_entity(vid: str, index: int, ns: int) -> dict[str, Any]:
 
 
 def _dumps(data: Any) -> bytes:
-    return json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+    """JSON bytes; numpy arrays (as decoded messages carry them) are written as lists, by orjson, fast."""
+    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class McapLogger:
@@ -188,7 +190,7 @@ class McapLogger:
             kind = self._kind_of(key)
             if msg.get("kind") != kind:
                 raise ValueError(f"a {msg.get('kind')!r} message cannot be logged on {key!r} (a {kind!r} key)")
-            self._write(key, schema_name(kind), to_json(msg), ns)
+            self._write(key, schema_name(kind), msg, ns)
             if kind == "state":
                 self._log_frames(msg, ns)
 

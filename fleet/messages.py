@@ -14,6 +14,7 @@ that names the field and what was expected.
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 from dataclasses import dataclass, replace
@@ -152,9 +153,12 @@ def _list(x: Any, where: str, lo: int, hi: int) -> list:
     return _sized(x, where, list, "a list", lo, hi, "items")
 
 
+_NUMBER_TYPES = frozenset((float, int))
+
+
 def _numbers(x: Any, where: str, lo: int, hi: int) -> list:
     items = _list(x, where, lo, hi)
-    if not all(map(_is_number, items)):
+    if not _NUMBER_TYPES.issuperset(map(type, items)):  # fast, C-level check; the search below names the culprit
         i = next(i for i, v in enumerate(items) if not _is_number(v))
         raise _wrong_type(f"{where}[{i}]", "a number", items[i])
     return items
@@ -190,6 +194,9 @@ def matrix(columns: int, lo: int, hi: int) -> Field:
     """lo to hi rows of ``columns`` finite numbers, decoded to a read-only (n, columns) array."""
     def check(x: Any, where: str) -> np.ndarray:
         rows = _list(x, where, lo, hi)
+        if all(type(row) is list and len(row) == columns for row in rows) and \
+                _NUMBER_TYPES.issuperset(map(type, itertools.chain.from_iterable(rows))):
+            return _finite_array(rows, where)  # the common case, checked in bulk
         return _finite_array([_numbers(row, f"{where}[{i}]", columns, columns) for i, row in enumerate(rows)],
                              where)
     return Field(check, _array_schema(vector(columns).schema, lo, hi))
@@ -251,7 +258,8 @@ KINDS: dict[str, dict[str, Field]] = {
     "plan": {**_VEHICLE, "times": vector(2, 200), "eta": matrix(6, 2, 200), "nu": matrix(6, 2, 200)},
     "cmd": {**_VEHICLE, "u": vector(1, 16)},
     "env": {**_VEHICLE, "current": vector(3), "current_gradient": vector(3), "tau_ext": vector(6)},
-    "status": {**_VEHICLE, "solve_ms": number(0.0), "qp_ms": number(0.0), "status": text(), "mode": text(),
+    "status": {**_VEHICLE, "solve_ms": number(0.0), "cpu_ms": optional(number(0.0)), "qp_ms": number(0.0),
+               "status": text(), "mode": text(),
                "iterations": count(), "slack": float_map(16), "rejected": count(),
                "deadline_misses": optional(count())},
     "formation": {"seq": count(), **_SCHEDULE},

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -48,10 +47,22 @@ class SupervisorOptions:
     startup_timeout: float = 120.0  # s for every vehicle to publish its first state
     tick_timeout: float = 30.0  # lockstep: s for every vehicle to finish a tick
     log_plans: bool = True  # plans are the bulk of a log (41 points per vehicle per tick)
+    plan_log_every: int = 1  # log every n-th tick's plans (large fleets: the other messages are all logged)
 
+
+SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thread (a full queue pushes back)
+POLL_S = 0.0002  # s between looks at an empty queue
+CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still running
 
 ChildPoll = Callable[[], "tuple[str, int] | None"]
 Progress = Callable[[int, int, float, float], None]  # (tick, ticks, sim time, wall time)
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float] | None:
+    if values.size == 0:
+        return None
+    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99)),
+            "max": float(values.max()), "n": int(values.size)}
 
 
 class Supervisor:
@@ -70,16 +81,22 @@ class Supervisor:
         self.stop_requested = threading.Event()
         self.states: dict[str, dict[str, Any]] = {}
         self.solve_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
+        self.cpu_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.deadline_misses: dict[str, int] = {vid: 0 for vid in self.ids}
         self.alive: set[str] = set()
         self.lost: list[str] = []
         self.t = 0.0
-        self._raw: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self.received = 0  # every sample seen under fleet/<fleet>/**, the supervisor's own included
+        self.tick_ms: list[float] = []  # lockstep: clock published -> last vehicle done
+        self._tick_sent = 0.0
+        self._last_poll = 0.0
         self.logger = McapLogger(self.out_dir / "run.mcap", self.fleet, scenario_text, scenario.name)
         f = self.fleet
-        self._sub = session.declare_subscriber(keys.all_keys(f), self._on_sample)
+        # A Rust-side FIFO, read by the main thread: no Python callback thread competes for the GIL with the
+        # decoding and logging of a few hundred samples per tick (shared/notes/zenoh.md).
+        self._sub = session.declare_subscriber(keys.all_keys(f), zenoh.handlers.FifoChannel(SAMPLE_QUEUE))
         self._presence = session.liveliness().declare_subscriber(keys.alive_pattern(f), self._on_presence,
                                                                  history=True)
 
@@ -93,9 +110,6 @@ class Supervisor:
         self._token = session.liveliness().declare_token(keys.alive(f, SUPERVISOR_ID))
 
     # --- callbacks: only hand over ----------------------------------------------------------------------------
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._raw.put((str(sample.key_expr), sample.payload.to_bytes()))
-
     def _on_presence(self, sample: zenoh.Sample) -> None:
         vid = str(sample.key_expr).rsplit("/", 1)[-1]
         if sample.kind == zenoh.SampleKind.PUT:
@@ -106,19 +120,19 @@ class Supervisor:
 
     # --- the main thread's work -------------------------------------------------------------------------------
     def _drain(self, timeout: float) -> None:
-        """Decode, account and log what has arrived, waiting up to ``timeout`` for the first item."""
-        try:
-            item = self._raw.get(timeout=timeout)
-        except queue.Empty:
-            return
-        while True:
-            self._handle(*item)
-            try:
-                item = self._raw.get_nowait()
-            except queue.Empty:
+        """Decode, account and log what has arrived, waiting up to ``timeout`` for the first sample."""
+        end = time.monotonic() + timeout
+        handler = self._sub.handler
+        while (sample := handler.try_recv()) is None:
+            if time.monotonic() >= end:
                 return
+            time.sleep(POLL_S)
+        while sample is not None:
+            self._handle(str(sample.key_expr), sample.payload.to_bytes())
+            sample = handler.try_recv()
 
     def _handle(self, key: str, payload: bytes) -> None:
+        self.received += 1
         msg = self.rejects.decode(key, payload)
         if msg is None:
             return
@@ -126,12 +140,14 @@ class Supervisor:
         if vid is not None and vid not in self.solve_ms:
             self.rejects.add(MessageError("unknown_vehicle", f"{kind} from {vid!r}, not in the scenario", kind))
             return
-        if kind == "plan" and not self.options.log_plans:
+        if kind == "plan" and (not self.options.log_plans or msg["k"] % max(1, self.options.plan_log_every)):
             return
         if kind == "state":
             self.states[vid] = msg
         elif kind == "status":
             self.solve_ms[vid].append(msg["solve_ms"])
+            if "cpu_ms" in msg:
+                self.cpu_ms[vid].append(msg["cpu_ms"])
             self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
             self.vehicle_rejects[vid] = msg["rejected"]
         t = msg.get("t", self.t)
@@ -140,7 +156,12 @@ class Supervisor:
     def _check(self, poll: ChildPoll | None) -> None:
         if self.stop_requested.is_set():
             raise Interrupted()
-        if poll is not None and (dead := poll()) is not None:
+        now = time.monotonic()
+        dead = None
+        if poll is not None and now - self._last_poll > CHILD_POLL_S:
+            self._last_poll = now
+            dead = poll()
+        if dead is not None:
             vid, code = dead
             raise FleetError(f"vehicle {vid} exited with code {code}")
         lost = [vid for vid in self.lost if vid in self.solve_ms]
@@ -158,6 +179,8 @@ class Supervisor:
                 raise FleetError(f"vehicle {missing[0]} did not {what} within {timeout:.0f} s "
                                  f"(waiting for {', '.join(missing)})")
             self._drain(0.05)
+        if k > 0 and self._tick_sent:
+            self.tick_ms.append((time.perf_counter() - self._tick_sent) * 1e3)
 
     def _step_out(self, k: int) -> None:
         """Env of tick k for every vehicle (from all states of tick k), then the clock."""
@@ -166,6 +189,7 @@ class Supervisor:
         etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
         for vid, env in zip(self.ids, self.scenario.environment.envs_for(etas)):
             self._env_pub[vid].put(encode_env(vid, k, t, env))
+        self._tick_sent = time.perf_counter()
         self._clock_pub.put(encode("clock", k=k, t=t))
 
     # --- a run --------------------------------------------------------------------------------------------------
@@ -235,6 +259,9 @@ class Supervisor:
             if self.options.clock == "realtime":
                 vehicles[vid]["deadline_misses"] = self.deadline_misses[vid]
         run_wall = wall - (startup if math.isfinite(startup) else 0.0)
+        followers = [v.id for v in self.scenario.followers]
+        steps = np.concatenate([np.asarray(self.solve_ms[vid]) for vid in followers]) if followers else np.zeros(0)
+        cpu = np.concatenate([np.asarray(self.cpu_ms[vid]) for vid in followers]) if followers else np.zeros(0)
         return {
             "scenario": self.scenario.name, "fleet": self.fleet, "clock": self.options.clock,
             "outcome": outcome, "error": error, "ticks": ticks, "sim_time_s": sim_time,
@@ -242,6 +269,10 @@ class Supervisor:
             "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
             "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
             "deadline_misses_total": sum(self.deadline_misses.values()),
+            "step_ms": _percentiles(steps), "step_cpu_ms": _percentiles(cpu),
+            "tick_ms": _percentiles(np.asarray(self.tick_ms)),
+            "messages_received": self.received,
+            "msgs_per_tick": round(self.received / ticks, 2) if ticks else None,
             "logged_messages": dict(sorted(self.logger.counts.items())),
             "files": {"mcap": "run.mcap", "summary": "summary.json"},
         }

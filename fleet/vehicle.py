@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -33,7 +34,7 @@ from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.reference import Plan
 from vehicles.models import make_env
-from vehicles.scenario import Scenario
+from vehicles.scenario import Scenario, VehicleSpec
 
 log = logging.getLogger("fleet.vehicle")
 
@@ -123,6 +124,7 @@ class VehicleProcess:
         slack = {name: float(v) for name, v in out.slack.items()}
         extra = {"deadline_misses": self.deadline_misses} if self.options.clock == "realtime" else {}
         self.pub["status"].put(encode("status", id=self.id, k=k, t=t, solve_ms=float(out.solve_ms),
+                                      cpu_ms=float(out.cpu_ms),
                                       qp_ms=float(out.qp_ms), status=out.status[:64], mode=out.mode[:64],
                                       iterations=int(out.iterations), slack=slack, rejected=self.rejects.total,
                                       **extra))
@@ -209,12 +211,7 @@ class VehicleProcess:
     def warm_up(self) -> None:
         """One throwaway tick on a fresh copy of the controller, before reporting ready: the first call of the
         compiled code loads and specialises it (about 0.6 s), which must not land in the first real period."""
-        spare = VehicleAgent(self.spec, self.scenario)
-        x = self.backend.state()
-        ts = self.scenario.ts
-        lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
-        spare.tick(0.0, x, lead, [lead] if lead is not None else [])
-        spare.plan(ts, x)
+        warm_up_agent(self.spec, self.scenario)
 
     def run(self) -> int:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
@@ -258,6 +255,16 @@ class VehicleProcess:
         return self.inbox.next_queued_of(key, 0.5)
 
 
+def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
+    """A throwaway tick of a fresh controller for ``spec``: loads every compiled function it calls."""
+    spare = VehicleAgent(spec, scenario)
+    x = spec.x0.copy()
+    ts = scenario.ts
+    lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
+    spare.tick(0.0, x, lead, [lead] if lead is not None else [])
+    spare.plan(ts, x)
+
+
 class _Stop(Exception):
     """Internal: leave the loop (stop requested, or the supervisor gone while waiting)."""
 
@@ -266,6 +273,9 @@ def serve(scenario: Scenario, vid: str, config: zenoh.Config, options: VehicleOp
     """Open the session, run until stopped, close everything: the body of ``fleet vehicle``."""
     from fleet.session import open_session
 
+    # Zenoh callbacks need the GIL briefly; hand it over sooner than the default 5 ms so that a message arriving
+    # while the controller runs Python code does not stall for a whole switch interval (shared/notes/zenoh.md).
+    sys.setswitchinterval(0.0005)
     session = open_session(config, f"vehicle {vid}")
     process = None
     try:

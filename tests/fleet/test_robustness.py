@@ -67,7 +67,7 @@ def test_malformed_payloads_on_every_key_are_rejected_and_change_nothing(tmp_pat
 
     conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [endpoint]},
                                                "scouting": {"multicast": {"enabled": False}}}))
-    time.sleep(0.5)
+    wait_for(lambda: (tmp_path / "run.mcap").exists(), 60, "the router")  # the log opens once the router is up
     with zenoh.open(conf) as session:
         sub = session.declare_subscriber("fleet/case1/auv/*/state", on_state)
         wait_for(lambda: len(states) > 30, 60, "states from the running fleet")
@@ -122,7 +122,7 @@ def test_a_vehicle_that_dies_fails_the_run_with_its_name(tmp_path):
     proc, _ = start_fleet(tmp_path)
     wait_for(lambda: len(_children(proc.pid)) >= 3, 60, "the fleet")
     time.sleep(2.0)
-    victim = next(c for c in _children(proc.pid) if "auv2" in c.cmdline())
+    victim = next(c for c in _children(proc.pid) if c.name() == "fleet-auv2" or "auv2" in c.cmdline())
     victim.kill()
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 1
@@ -144,9 +144,8 @@ def test_a_broken_scenario_is_refused_naming_the_file_and_field(tmp_path):
 
 
 def test_the_formation_of_a_running_fleet_changes_from_the_command_line(tmp_path):
-    proc, endpoint = start_fleet(tmp_path, "--duration", "400")
+    proc, endpoint = start_fleet(tmp_path, "--duration", "1500")  # long enough to still run when the requests come
     wait_for(lambda: (tmp_path / "run.mcap").exists(), 60, "the fleet")
-    time.sleep(2.0)
     swap = tmp_path / "swap.toml"
     swap.write_text('[formation]\ntransition = "smooth"\nblend_time = 60.0\n'
                     '[[formation.phases]]\nt = 0.0\noffsets = { auv1 = [-10.0, 10.0, 0.0], auv2 = [-10.0, -10.0, 0.0] }\n'

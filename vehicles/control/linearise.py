@@ -32,7 +32,7 @@ from vehicles.models.dynamics import jacobians, rk4
 N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def expm_taylor(a: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring with a degree-12 Taylor polynomial (small dense matrices)."""
     n = a.shape[0]
@@ -56,7 +56,7 @@ def expm_taylor(a: np.ndarray) -> np.ndarray:
     return result
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _rotation_and_derivatives(phi: float, theta: float, psi: float, nu_lin: np.ndarray):
     """R(Theta) and d(R nu)/d(phi, theta, psi) as a 3x3 matrix (columns: phi, theta, psi)."""
     cphi, sphi = math.cos(phi), math.sin(phi)
@@ -80,7 +80,7 @@ def _rotation_and_derivatives(phi: float, theta: float, psi: float, nu_lin: np.n
     return r, d
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _body_discretisation(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray,
                          eps_x: np.ndarray, eps_u: np.ndarray, h: float):
     """Body block linearised at (x, u) and discretised exactly (zero-order hold) on a step h."""
@@ -94,7 +94,7 @@ def _body_discretisation(model_id: int, x: np.ndarray, u: np.ndarray, env: np.nd
     return np.ascontiguousarray(phi_gam[:nb_, :nb_]), np.ascontiguousarray(phi_gam[:nb_, nb_:])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _propagate(phi: np.ndarray, s: np.ndarray, add: np.ndarray, out: np.ndarray) -> None:
     """out = phi @ s + add, in explicit loops: faster than a BLAS call for these small matrices."""
     n, m = s.shape
@@ -106,7 +106,7 @@ def _propagate(phi: np.ndarray, s: np.ndarray, add: np.ndarray, out: np.ndarray)
             out[i, j] = acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.ndarray, p: np.ndarray,
                    ts: float, n_sub: int, n_p: int, n_c: int, eps_x: np.ndarray, eps_u: np.ndarray,
                    relinearise_every: int):

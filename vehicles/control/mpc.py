@@ -85,7 +85,8 @@ class ControlOutput:
     u: np.ndarray
     status: str
     mode: str
-    solve_ms: float = 0.0
+    solve_ms: float = 0.0  # wall time of the step
+    cpu_ms: float = 0.0  # CPU time of the step on its thread: what it costs, whatever else shares the cores
     qp_ms: float = 0.0
     iterations: int = 0
     slack: dict[str, float] = field(default_factory=dict)
@@ -147,6 +148,7 @@ class MpcFollower:
         self._eps_x[model.actuator_slice] = 1e-4
         self._eps_u = np.maximum(np.abs(self.scale) * 1e-6, 1e-8)
         self.steps = 0
+        self._cpu_start = 0.0
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
@@ -159,6 +161,7 @@ class MpcFollower:
         ``neighbours``: other vehicles' plans, for separation (the leader's is always used). Never raises on bad numbers: a non-finite state or plan gives the safe command.
         """
         start = time.perf_counter()
+        self._cpu_start = time.thread_time()
         x = np.asarray(x, dtype=float)
         if x.shape != (self.model.n_state,) or not np.all(np.isfinite(x)) or not math.isfinite(t):
             return self._fallback("invalid_input", start)
@@ -170,7 +173,8 @@ class MpcFollower:
     def _fallback(self, reason: str, start: float) -> ControlOutput:
         u = safe_command(self.model, self.u_prev, self.config.ts)
         self.u_prev = u
-        return ControlOutput(u, reason, "fallback", solve_ms=(time.perf_counter() - start) * 1e3)
+        return ControlOutput(u, reason, "fallback", solve_ms=(time.perf_counter() - start) * 1e3,
+                             cpu_ms=(time.thread_time() - self._cpu_start) * 1e3)
 
     def _solve(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan],
                start: float) -> ControlOutput:
@@ -228,6 +232,7 @@ class MpcFollower:
             previous = marks[name]
         breakdown["finish"] = (end - previous) * 1e3
         return ControlOutput(u, "solved", "mpc", solve_ms=(end - start) * 1e3, qp_ms=result.solve_ms,
+                             cpu_ms=(time.thread_time() - self._cpu_start) * 1e3,
                              iterations=result.iterations,
                              slack={"dynamic": float(z[n_dec]), "cone": float(z[n_dec + 1]),
                                     "separation": float(z[n_dec + 2])},

@@ -15,7 +15,7 @@ import numpy as np
 from vehicles.formation import FormationSchedule
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _sample(src_t: np.ndarray, src_eta: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Compiled :meth:`Plan.sample` (called for the leader and every neighbour at every step)."""
     n = src_t.shape[0]

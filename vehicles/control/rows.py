@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def reachable_rows(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_reach: np.ndarray,
                    slack_column: int, n_z: int):
     """Rows (m, n_z), lower and upper bounds (m,) of the reachable bounds among lo <= nominal + grad . z <= hi.
@@ -44,12 +44,12 @@ def reachable_rows(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np
     return rows[:m], row_lo[:m], row_hi[:m]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _wrap(angle: float) -> float:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def cone_terms(leader_position: np.ndarray, free: np.ndarray, sens: np.ndarray, slot: np.ndarray,
                slot_course: np.ndarray, cone: float, only_when_consistent: bool):
     """Bearing of the leader relative to own heading at instants 1..Np where the cone applies, its gradient
@@ -80,7 +80,7 @@ def cone_terms(leader_position: np.ndarray, free: np.ndarray, sens: np.ndarray, 
     return angles[:m], grads[:m]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def separation_terms(free: np.ndarray, sens: np.ndarray, other: np.ndarray, within: float):
     """Distance to another vehicle's predicted positions at instants 1..Np where it is closer than ``within``,
     and its gradient d(distance)/dz (linearised about the free response), as (distances, gradients)."""

@@ -21,7 +21,7 @@ import numpy as np
 from vehicles.frames import wrap_angle
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _accumulate(h: np.ndarray, g: np.ndarray, row: np.ndarray, residual: float, weight: float) -> None:
     n = row.shape[0]
     w2 = weight * weight
@@ -32,7 +32,7 @@ def _accumulate(h: np.ndarray, g: np.ndarray, row: np.ndarray, residual: float, 
             h[i, j] += 2.0 * a_i * row[j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def tracking_cost(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, ref_course: np.ndarray,
                   course_valid: np.ndarray, ref_path: np.ndarray, ref_speed: np.ndarray, current: np.ndarray,
                   w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, decay: np.ndarray):

@@ -1,0 +1,178 @@
+"""``fleet bench``: real fleets of N followers on this machine, measured; and the centralised baseline.
+
+For each N: a scenario is written (a leader sailing north, N MPC followers in rows behind it, one formation change
+half-way), ``fleet run`` starts the router, the supervisor with MCAP logging and N + 1 vehicle processes, and the
+bench samples CPU and memory (PSS) of the whole process tree while it runs. Figures come from the run's
+``summary.json`` and from the sampling; nothing is estimated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+from fleet.session import free_loopback_endpoint
+
+COLUMNS = 6  # followers per row behind the leader
+
+
+def follower_offsets(n: int, spacing: float) -> dict[str, list[float]]:
+    """Rows of up to six, 10 m apart astern of the leader, ``spacing`` m apart abeam."""
+    out = {}
+    for i in range(n):
+        row, col = divmod(i, COLUMNS)
+        width = min(COLUMNS, n - row * COLUMNS)
+        out[f"auv{i + 1}"] = [-10.0 * (row + 1), spacing * (col - (width - 1) / 2), 0.0]
+    return out
+
+
+def scenario_text(n: int, duration: float, controller: str = "mpc") -> str:
+    """A formation of n followers that widens from 8 m to 10 m spacing half-way: every follower moves."""
+    first, second = follower_offsets(n, 8.0), follower_offsets(n, 10.0)
+    lines = [f'name = "bench-{n}"', f'fleet = "bench{n}"', f"duration = {duration}", "ts = 1.0", "",
+             "[environment.current]", "speed = 0.1", "direction_deg = 90.0", "", "[formation]",
+             'transition = "smooth"', "blend_time = 30.0"]
+    for t, offsets in ((0.0, first), (duration / 2, second)):
+        lines += ["[[formation.phases]]", f"t = {t}",
+                  "offsets = { " + ", ".join(f"{k} = {v}" for k, v in offsets.items()) + " }"]
+    lines += ["", "[[vehicles]]", 'id = "auv0"', 'role = "leader"', "eta = [0.0, 0.0, 20.0, 0.0, 0.0, 0.0]",
+              "nu = [1.5, 0.0, 0.0, 0.0, 0.0, 0.0]", "actuators = [896.0, 0.0, 0.0]",
+              "program = [{ t = 0.0, rpm = 896.0, rudder_deg = 0.0 }]"]
+    for vid, (surge, sway, _) in first.items():
+        lines += ["", "[[vehicles]]", f'id = "{vid}"', 'role = "follower"', f'controller = "{controller}"',
+                  f"eta = [{surge}, {sway}, 20.0, 0.0, 0.0, 0.0]", "nu = [1.5, 0.0, 0.0, 0.0, 0.0, 0.0]",
+                  "actuators = [896.0, 0.0, 0.0]"]
+        if controller == "mpc":
+            lines.append("mpc = { min_input = [100.0, -1.0, -1.0] }")
+    return "\n".join(lines) + "\n"
+
+
+class TreeSampler:
+    """Peak memory (PSS, or RSS where PSS is unavailable) and CPU time of a process and all its children."""
+
+    def __init__(self, pid: int, period: float = 0.5) -> None:
+        self.root = psutil.Process(pid)
+        self.period = period
+        self.peak_memory = 0
+        self.memory_kind = "pss"
+        self.cpu_seconds: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> "TreeSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                procs = [self.root, *self.root.children(recursive=True)]
+            except psutil.NoSuchProcess:
+                return
+            total = 0
+            for proc in procs:
+                try:
+                    times = proc.cpu_times()
+                    self.cpu_seconds[proc.pid] = times.user + times.system
+                    try:
+                        total += proc.memory_full_info().pss
+                    except (psutil.AccessDenied, AttributeError):
+                        self.memory_kind = "rss"
+                        total += proc.memory_info().rss
+                except psutil.NoSuchProcess:
+                    continue
+            self.peak_memory = max(self.peak_memory, total)
+            self._stop.wait(self.period)
+
+
+def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int) -> dict[str, Any]:
+    path = workdir / f"bench-{n}.toml"
+    path.write_text(scenario_text(n, duration))
+    out = workdir / f"run-{n}-{clock}"
+    cmd = [sys.executable, "-m", "fleet", "run", str(path), "--out", str(out), "--clock", clock,
+           "--listen", free_loopback_endpoint(), "--no-progress", "--plan-every", str(plan_every)]
+    started = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    with TreeSampler(proc.pid) as sampler:
+        _, stderr = proc.communicate()
+    wall = time.monotonic() - started
+    if proc.returncode != 0:
+        raise RuntimeError(f"fleet run of {n} followers failed ({proc.returncode}):\n{stderr[-2000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    cpu = sum(sampler.cpu_seconds.values())
+    return {
+        "followers": n, "clock": clock, "ticks": summary["ticks"], "rtf": summary["rtf"],
+        "step_ms_p50": summary["step_ms"]["p50"], "step_ms_p99": summary["step_ms"]["p99"],
+        "step_cpu_ms_p50": summary["step_cpu_ms"]["p50"], "step_cpu_ms_p99": summary["step_cpu_ms"]["p99"],
+        "tick_ms_p50": summary["tick_ms"]["p50"] if summary["tick_ms"] else None,
+        "tick_ms_p99": summary["tick_ms"]["p99"] if summary["tick_ms"] else None,
+        "startup_s": summary["startup_s"], "memory_mb": round(sampler.peak_memory / 2**20, 1),
+        "memory_kind": sampler.memory_kind, "cpu_percent": round(100 * cpu / wall, 1),
+        "msgs_per_tick": summary["msgs_per_tick"],
+        "dropped": summary["rejected_total"], "deadline_misses": summary["deadline_misses_total"],
+        "mcap_mb": round((out / "run.mcap").stat().st_size / 2**20, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="fleet bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--followers", default="2,6,12,24,48", help="comma-separated fleet sizes")
+    parser.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run")
+    parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    parser.add_argument("--plan-every", type=int, default=1, help="log every N-th tick's plans")
+    parser.add_argument("--centralised", default="2,6,12,24", help="sizes for the centralised baseline ('' none)")
+    parser.add_argument("--json", type=Path, help="also write the results here")
+    args = parser.parse_args(argv)
+    sizes = [int(v) for v in args.followers.split(",") if v]
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
+        for n in sizes:
+            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every)
+            runs.append(result)
+            print(_row(result), flush=True)
+    baseline = []
+    if args.centralised:
+        from fleet.centralised import measure
+
+        for n in [int(v) for v in args.centralised.split(",") if v]:
+            base = measure(n, min(args.duration, 60.0))
+            decentral = next((r for r in runs if r["followers"] == n), None)
+            if decentral is not None:
+                base["ratio_to_decentralised_p50"] = round(base["step_ms_p50"] / decentral["step_ms_p50"], 1)
+            baseline.append(base)
+            print(f"centralised N={n}: step p50 {base['step_ms_p50']:.1f} ms, p99 {base['step_ms_p99']:.1f} ms"
+                  + (f", {base['ratio_to_decentralised_p50']}x a decentralised follower's step"
+                     if "ratio_to_decentralised_p50" in base else ""), flush=True)
+    result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                          "processor": platform.processor() or platform.machine()},
+              "runs": runs, "centralised": baseline}
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+def _row(r: dict[str, Any]) -> str:
+    tick = f"tick p50 {r['tick_ms_p50']:.1f} p99 {r['tick_ms_p99']:.1f} ms" if r["tick_ms_p50"] is not None else ""
+    return (f"N={r['followers']:3d} {r['clock']}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
+            f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, startup {r['startup_s']} s, {r['memory_kind']} "
+            f"{r['memory_mb']} MB, cpu {r['cpu_percent']} %, {r['msgs_per_tick']} msgs/tick, "
+            f"dropped {r['dropped']}, misses {r['deadline_misses']}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
