@@ -129,6 +129,48 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
     }
 
 
+def measure_centralised(n: int, duration: float) -> dict[str, Any]:
+    """The same scenario with one centralised QP for all n followers (the paper's approach), in one process:
+    the whole step (every follower's prediction and build, the joint solve) and the joint PIQP solve alone."""
+    import tomllib
+
+    import numpy as np
+
+    from vehicles.agent import VehicleAgent
+    from vehicles.control.centralised import CentralisedMpc
+    from vehicles.control.mpc import MpcFollower
+    from vehicles.plant import SimulatedPlant
+    from vehicles.scenario import load_scenario
+
+    sc = load_scenario(tomllib.loads(scenario_text(n, duration)), f"bench-{n}")
+    plants = {v.id: SimulatedPlant(v.model, v.x0, sc.dt) for v in sc.vehicles}
+    leader = VehicleAgent(sc.leader, sc)
+    followers = {}
+    for f in sc.followers:
+        followers[f.id] = MpcFollower(f.model, f.id, sc.schedule, f.mpc)
+        followers[f.id].reset(f.x0[f.model.actuator_slice])
+    central = CentralisedMpc(followers)
+    plan = leader.plan(0.0, plants[sc.leader.id].state())
+    ids = [v.id for v in sc.vehicles]
+    step_ms, qp_ms = [], []
+    for k in range(int(round(duration / sc.ts))):
+        t = k * sc.ts
+        envs = dict(zip(ids, sc.environment.envs_for([plants[v].state()[0:6] for v in ids])))
+        commands = {sc.leader.id: leader.tick(t, plants[sc.leader.id].state(), None, []).command}
+        started = time.perf_counter()
+        outputs = central.step(t, {f: plants[f].state() for f in followers}, plan)
+        step_ms.append((time.perf_counter() - started) * 1e3)
+        qp_ms.append(central.last_qp_ms)
+        commands.update({f: out.u for f, out in outputs.items()})
+        for vid in ids:
+            plants[vid].apply(commands[vid], envs[vid], sc.ts)
+        plan = leader.plan(t + sc.ts, plants[sc.leader.id].state())
+    steps, solves = np.asarray(step_ms[1:]), np.asarray(qp_ms[1:])  # the first step compiles
+    return {"followers": n, "step_ms_p50": float(np.percentile(steps, 50)),
+            "step_ms_p99": float(np.percentile(steps, 99)), "qp_ms_p50": float(np.percentile(solves, 50)),
+            "qp_ms_p99": float(np.percentile(solves, 99))}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fleet bench", description=__doc__.splitlines()[0])
     parser.add_argument("--followers", default="2,6,12,24,48", help="comma-separated fleet sizes")
@@ -147,10 +189,8 @@ def main(argv: list[str] | None = None) -> int:
             print(_row(result), flush=True)
     baseline = []
     if args.centralised:
-        from fleet.centralised import measure
-
         for n in [int(v) for v in args.centralised.split(",") if v]:
-            base = measure(n, min(args.duration, 60.0))
+            base = measure_centralised(n, min(args.duration, 60.0))
             decentral = next((r for r in runs if r["followers"] == n), None)
             if decentral is not None:
                 base["ratio_to_decentralised_p50"] = round(base["step_ms_p50"] / decentral["step_ms_p50"], 1)

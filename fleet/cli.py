@@ -58,6 +58,8 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("report", help="measure a run from its log: errors, constraints, separation, solve times, figures",
                    add_help=False)
+    sub.add_parser("bench", help="scale benchmark: real fleets of N followers, and the centralised baseline",
+                   add_help=False)
 
     form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
     form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
@@ -142,6 +144,10 @@ def main(argv: list[str] | None = None) -> int:
         from fleet.report import main as report_main
 
         return report_main(argv[1:])
+    if argv[:1] == ["bench"]:  # so has the scale benchmark (fleet bench --help)
+        from fleet.bench import main as bench_main
+
+        return bench_main(argv[1:])
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -216,6 +216,7 @@ def _vehicle_body(scenario, vid: str, endpoint: str, clock: str) -> Callable[[],
 
 
 def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
+    launched = time.monotonic()
     try:
         scenario, text = load_scenario_file(scenario_path)
     except ScenarioError as exc:
@@ -275,7 +276,7 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
             for v in scenario.vehicles:
                 children.start(v.id, ["vehicle", str(scenario_path), "--id", v.id, "--connect", endpoint,
                                       "--clock", options.clock])
-        summary = supervisor.run(options.duration, poll=children.poll, progress=update)
+        summary = supervisor.run(options.duration, poll=children.poll, progress=update, launched=launched)
     finally:
         finish_progress()
         children.stop()

@@ -2,8 +2,9 @@
 user's own configuration file (for a ``zenohd`` or a router on another machine).
 
 Facts behind the defaults (shared/notes/zenoh.md): client mode through one router is the cheapest topology on a
-small machine; multicast scouting is off everywhere and endpoints are explicit; a 2 s lease lets the supervisor
-notice a hung vehicle in 2 s instead of 10.
+small machine; multicast scouting is off everywhere and endpoints are explicit. The lease stays at Zenoh's
+10 s: with 2 s, a vehicle of a 48-follower fleet on 2 cores was occasionally declared gone while merely waiting
+for a core (a vehicle process that exits is noticed at once anyway, by the launcher).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-LEASE_MS = 2000
+LEASE_MS = 10000
 
 
 class SessionError(RuntimeError):

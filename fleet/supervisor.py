@@ -194,14 +194,16 @@ class Supervisor:
 
     # --- a run --------------------------------------------------------------------------------------------------
     def run(self, duration: float | None = None, poll: ChildPoll | None = None,
-            progress: Progress | None = None) -> dict[str, Any]:
+            progress: Progress | None = None, launched: float | None = None) -> dict[str, Any]:
+        """Run the scenario; ``launched`` (time.monotonic) is when the launcher started, for the start-up time."""
         duration = self.scenario.duration if duration is None else duration
         ticks = int(round(duration / self.scenario.ts))
         started = time.monotonic()
         outcome, error, done, startup = "completed", None, 0, float("nan")
+        run_start = None
         try:
             self._wait_for_tick(0, self.options.startup_timeout, poll, "come up")
-            startup = time.monotonic() - started
+            startup = time.monotonic() - (started if launched is None else launched)
             run_start = time.monotonic()
             for k in range(ticks):
                 if self.options.clock == "realtime":
@@ -217,8 +219,9 @@ class Supervisor:
         except FleetError as exc:
             outcome, error = "failed", str(exc)
         wall = time.monotonic() - started
+        run_wall = time.monotonic() - run_start if run_start is not None else 0.0
         self._finish()
-        summary = self._summary(outcome, error, done, wall, startup)
+        summary = self._summary(outcome, error, done, wall, startup, run_wall)
         self.logger.close(summary)
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
@@ -245,7 +248,8 @@ class Supervisor:
         while time.monotonic() < end:
             self._drain(0.05)
 
-    def _summary(self, outcome: str, error: str | None, ticks: int, wall: float, startup: float) -> dict[str, Any]:
+    def _summary(self, outcome: str, error: str | None, ticks: int, wall: float, startup: float,
+                 run_wall: float) -> dict[str, Any]:
         sim_time = ticks * self.scenario.ts
         vehicles = {}
         for vid in self.ids:
@@ -258,7 +262,6 @@ class Supervisor:
             }
             if self.options.clock == "realtime":
                 vehicles[vid]["deadline_misses"] = self.deadline_misses[vid]
-        run_wall = wall - (startup if math.isfinite(startup) else 0.0)
         followers = [v.id for v in self.scenario.followers]
         steps = np.concatenate([np.asarray(self.solve_ms[vid]) for vid in followers]) if followers else np.zeros(0)
         cpu = np.concatenate([np.asarray(self.cpu_ms[vid]) for vid in followers]) if followers else np.zeros(0)
@@ -266,6 +269,7 @@ class Supervisor:
             "scenario": self.scenario.name, "fleet": self.fleet, "clock": self.options.clock,
             "outcome": outcome, "error": error, "ticks": ticks, "sim_time_s": sim_time,
             "wall_time_s": round(wall, 3), "startup_s": round(startup, 3) if math.isfinite(startup) else None,
+            "run_time_s": round(run_wall, 3),
             "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
             "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
             "deadline_misses_total": sum(self.deadline_misses.values()),

@@ -175,6 +175,6 @@ def test_real_time_runs_on_the_wall_clock(tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["clock"] == "realtime" and summary["ticks"] == 6
-    assert 5.0 <= summary["wall_time_s"] - summary["startup_s"] <= 9.0
+    assert 5.0 <= summary["run_time_s"] <= 9.0
     assert all("deadline_misses" in v for v in summary["vehicles"].values())
     assert time.monotonic() - start >= 6.0

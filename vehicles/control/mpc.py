@@ -21,7 +21,7 @@ import numpy as np
 
 from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
-from vehicles.control.qp import DenseQp
+from vehicles.control.qp import DenseQp, QpResult
 from vehicles.control.reference import Plan, Reference, follower_reference
 from vehicles.control.rows import cone_terms, reachable_rows, separation_terms
 from vehicles.control.tracking import tracking_cost
@@ -93,6 +93,26 @@ class ControlOutput:
     plan: np.ndarray | None = None  # own predicted eta (n_p + 1, 6)
     breakdown: dict[str, float] = field(default_factory=dict)
     current_estimate: np.ndarray | None = None
+
+
+@dataclass
+class QpProblem:
+    """One follower's QP of one step, and what is needed to turn its solution into a command."""
+
+    p: np.ndarray
+    c: np.ndarray
+    rows: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    free: np.ndarray
+    sens: np.ndarray
+    dscale: np.ndarray
+    current: np.ndarray
+    x: np.ndarray
+    start: float
+    marks: dict[str, float]
 
 
 def safe_command(model: VehicleModel, u_prev: np.ndarray, ts: float) -> np.ndarray:
@@ -178,6 +198,18 @@ class MpcFollower:
 
     def _solve(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan],
                start: float) -> ControlOutput:
+        problem = self.build(t, x, leader, neighbours, start)
+        if isinstance(problem, ControlOutput):
+            return problem
+        result = self.qp.solve(problem.p, problem.c, problem.rows, problem.lo, problem.hi, problem.z_lo,
+                               problem.z_hi)
+        problem.marks["qp"] = time.perf_counter()
+        return self.finish(problem, result.z if result.ok else None, result)
+
+    def build(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan],
+              start: float) -> "QpProblem | ControlOutput":
+        """This step's QP (or the fallback command when the prediction is unusable). Public for the centralised
+        baseline (vehicles.control.centralised), which stacks every follower's problem into one QP."""
         cfg, model = self.config, self.model
         marks = {}
         current = self.estimator.update(x) if cfg.estimate_current else np.zeros(3)
@@ -191,7 +223,7 @@ class MpcFollower:
         n_u, n_c, n_p = model.n_input, cfg.n_c, cfg.n_p
         n_dec = n_u * n_c
         dscale = np.tile(self.scale, n_c)
-        sens = sens * dscale[None, None, :]  # sensitivities to normalised increments
+        sens = np.ascontiguousarray(sens * dscale[None, None, :])  # sensitivities to normalised increments
 
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
                                  cfg.schedule_preview)
@@ -210,33 +242,36 @@ class MpcFollower:
         rows, lo, hi = self._constraints(t, free, sens, ref, neighbours, n_dec,
                                          np.maximum(-z_lo[:n_dec], z_hi[:n_dec]))
         marks["build"] = time.perf_counter()
-        result = self.qp.solve(p_mat, c_vec, rows, lo, hi, z_lo, z_hi)
-        marks["qp"] = time.perf_counter()
-        if not result.ok:
-            out = self._fallback(f"qp_{result.status}", start)
+        return QpProblem(p_mat, c_vec, rows, lo, hi, z_lo, z_hi, free, sens, dscale, current, x, start, marks)
+
+    def finish(self, problem: "QpProblem", z: np.ndarray | None, result: QpResult) -> ControlOutput:
+        """The command from the QP's solution z (this follower's part of it), or the fallback if it failed."""
+        if z is None:
+            out = self._fallback(f"qp_{result.status}", problem.start)
             out.qp_ms = result.solve_ms
             return out
-        z = result.z
-        du = z[:n_dec] * dscale
+        n_u, n_dec = self.model.n_input, problem.dscale.shape[0]
+        du = z[:n_dec] * problem.dscale
         u = self.u_prev + du[:n_u]
         u = np.minimum(np.maximum(u, self.lower), self.upper)  # guard against solver tolerance
-        plan = (free + sens @ z[:n_dec])[:, 0:6]
-        self.estimator.commit(x, u)
+        plan = (problem.free + problem.sens @ z[:n_dec])[:, 0:6]
+        self.estimator.commit(problem.x, u)
         self.u_prev = u
         self.steps += 1
         end = time.perf_counter()
         breakdown = {}
-        previous = start
+        previous = problem.start
         for name in ("estimate", "predict", "reference", "build", "qp"):
-            breakdown[name] = (marks[name] - previous) * 1e3
-            previous = marks[name]
+            mark = problem.marks.get(name, previous)
+            breakdown[name] = (mark - previous) * 1e3
+            previous = mark
         breakdown["finish"] = (end - previous) * 1e3
-        return ControlOutput(u, "solved", "mpc", solve_ms=(end - start) * 1e3, qp_ms=result.solve_ms,
+        return ControlOutput(u, "solved", "mpc", solve_ms=(end - problem.start) * 1e3, qp_ms=result.solve_ms,
                              cpu_ms=(time.thread_time() - self._cpu_start) * 1e3,
                              iterations=result.iterations,
                              slack={"dynamic": float(z[n_dec]), "cone": float(z[n_dec + 1]),
                                     "separation": float(z[n_dec + 2])},
-                             plan=plan, breakdown=breakdown, current_estimate=current)
+                             plan=plan, breakdown=breakdown, current_estimate=problem.current)
 
     # ------------------------------------------------------------------------------------------------------------
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
