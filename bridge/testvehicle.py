@@ -28,7 +28,7 @@ Sticks become a force demand through ArduSub's MANUAL chain (``bridge.ardusub``)
 
 Test hooks: SIGUSR1 toggles all outgoing traffic off and on (a telemetry cut while the vehicle keeps listening);
 ``--events FILE`` writes one JSON object per line: every MANUAL_CONTROL (accepted or not), arming, modes, failsafes,
-and the true state twice a second.
+and the true state at 10 Hz.
 """
 
 from __future__ import annotations
@@ -307,7 +307,7 @@ class TestVehicle:
 
     def telemetry(self, t: float) -> None:
         if t >= self._next_state_event:
-            self._next_state_event = t + 0.5
+            self._next_state_event = t + 0.1
             self.event("state", eta=[round(v, 5) for v in self.x[0:6]], nu=[round(v, 5) for v in self.x[6:12]],
                        armed=self.armed, mode=ardusub.MODE_NAMES.get(self.mode))
         for msg_id, interval in list(self.intervals.items()):

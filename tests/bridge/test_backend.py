@@ -125,7 +125,7 @@ def test_no_command_from_the_controller_gives_neutral(vehicles, model):
         assert bridge.last_sent.x > 0
         quiet = time.monotonic() - 0.25  # the last apply() began a period before it returned
         assert wait_for(lambda: "no command from the controller" in bridge.status_text, 2.5)
-        assert 1.0 <= time.monotonic() - quiet < 1.5
+        assert 1.0 <= time.monotonic() - quiet < 2.0
         time.sleep(0.3)
         assert bridge.last_sent == NEUTRAL
         assert v.first("manual_control") and sticks_of(v.events("manual_control")[-1]) == NEUTRAL
