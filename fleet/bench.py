@@ -125,6 +125,7 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
         "memory_kind": sampler.memory_kind, "cpu_percent": round(100 * cpu / wall, 1),
         "msgs_per_tick": summary["msgs_per_tick"],
         "dropped": summary["rejected_total"], "deadline_misses": summary["deadline_misses_total"],
+        "deadline_misses_first": summary.get("deadline_misses_first", []),
         "mcap_mb": round((out / "run.mcap").stat().st_size / 2**20, 1),
     }
 

@@ -13,6 +13,7 @@ failed, 2 bad input (scenario, configuration), 130 interrupted by SIGINT, 143 by
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -205,6 +206,7 @@ def _warm_up(scenario) -> None:
     roles = {v.role: v for v in scenario.vehicles}
     for spec in roles.values():
         warm_up_agent(spec, scenario)
+    gc.freeze()  # the children's garbage collector then leaves these pages alone, and they stay shared
 
 
 def _vehicle_body(scenario, vid: str, endpoint: str, clock: str) -> Callable[[], int]:

@@ -85,6 +85,7 @@ class Supervisor:
         self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.deadline_misses: dict[str, int] = {vid: 0 for vid in self.ids}
+        self.miss_ticks: list[tuple[int, str]] = []
         self.alive: set[str] = set()
         self.lost: list[str] = []
         self.t = 0.0
@@ -231,9 +232,11 @@ class Supervisor:
         while time.monotonic() < run_start + k * ts:
             self._check(poll)
             self._drain(min(0.01, max(0.0, run_start + k * ts - time.monotonic())))
+        self._drain(0.0)  # everything that arrived in time is counted, however busy the log writing was
         if k > 0:
             for vid in self._missing(k):
                 self.deadline_misses[vid] += 1
+                self.miss_ticks.append((k, vid))
         self._step_out(k)
         self._drain(0.0)
 
@@ -273,6 +276,7 @@ class Supervisor:
             "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
             "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
             "deadline_misses_total": sum(self.deadline_misses.values()),
+            "deadline_misses_first": [f"{vid}@{k}" for k, vid in self.miss_ticks[:20]],
             "step_ms": _percentiles(steps), "step_cpu_ms": _percentiles(cpu),
             "tick_ms": _percentiles(np.asarray(self.tick_ms)),
             "messages_received": self.received,

@@ -14,6 +14,7 @@ neighbours' plans (a bounded set) and its own env. Malformed messages are droppe
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import sys
@@ -32,6 +33,7 @@ from fleet.messages import (MessageError, RejectCounter, decode_schedule, encode
                             encode_state, env_vector)
 from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
+from vehicles.control.mpc import warm_up as mpc_warm_up
 from vehicles.control.reference import Plan
 from vehicles.models import make_env
 from vehicles.scenario import Scenario, VehicleSpec
@@ -210,8 +212,11 @@ class VehicleProcess:
     # --- the loop ----------------------------------------------------------------------------------------------
     def warm_up(self) -> None:
         """One throwaway tick on a fresh copy of the controller, before reporting ready: the first call of the
-        compiled code loads and specialises it (about 0.6 s), which must not land in the first real period."""
+        compiled code loads and specialises it (about 0.6 s), which must not land in the first real period.
+        Then everything loaded so far is frozen out of the garbage collector, whose full passes over it took
+        30 ms in the middle of a step."""
         warm_up_agent(self.spec, self.scenario)
+        gc.freeze()
 
     def run(self) -> int:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
@@ -263,6 +268,8 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
     lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
     spare.tick(0.0, x, lead, [lead] if lead is not None else [])
     spare.plan(ts, x)
+    if spare.spec.controller == "mpc" and not spare.is_leader:
+        mpc_warm_up(spec.model)
 
 
 class _Stop(Exception):

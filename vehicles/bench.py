@@ -8,6 +8,7 @@ p50 / p99 / max in milliseconds over every follower step, with a breakdown of th
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import platform
@@ -21,6 +22,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from vehicles.cases import CASE1_PARTS, case1  # noqa: E402
 from vehicles.metrics import formation_errors, steady_state_error  # noqa: E402
+from vehicles.control.mpc import warm_up  # noqa: E402
+from vehicles.models import get_model  # noqa: E402
 from vehicles.sim import Simulation  # noqa: E402
 
 
@@ -33,6 +36,8 @@ def percentiles(values: list[float]) -> dict[str, float]:
 def run(speed: float, duration: float) -> dict:
     with threadpool_limits(1):
         Simulation(case1(speed, duration=20.0)).run()  # compile and warm caches outside the measurement
+        warm_up(get_model("remus100"))  # and every constraint kernel, which the first 20 s may not reach
+        gc.freeze()  # what is loaded stays: a full collection would otherwise scan it all (a 30 ms pause)
         sim = Simulation(case1(speed, duration=duration))
         log = sim.run()
     step, qp, parts = [], [], {}

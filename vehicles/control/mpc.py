@@ -344,3 +344,21 @@ class MpcFollower:
         if sum(len(lo) for lo in lows) == 0:  # PIQP wants at least one row: a harmless one
             return np.zeros((1, n_z)), np.array([-INF]), np.array([INF])
         return np.vstack(rows), np.concatenate(lows), np.concatenate(highs)
+
+
+def warm_up(model: VehicleModel) -> None:
+    """One throwaway step with every constraint family active (cone, separation from the leader and from a
+    neighbour), so that each compiled kernel is loaded before the first real step rather than in it (a kernel's
+    first call costs about 30 ms)."""
+    from vehicles.formation import Phase
+
+    schedule = FormationSchedule((Phase(0.0, {"warm": (-6.0, 0.0, 0.0)}),))
+    follower = MpcFollower(model, "warm", schedule, MpcConfig())
+    speed = 1.5
+    x = model.initial_state([0.0, 0.0, 20.0, 0.0, 0.0, 0.0], [speed, 0.0, 0.0, 0.0, 0.0, 0.0],
+                            model.neutral_input)
+    follower.reset(model.clip_input(model.neutral_input.copy()))
+    nu = np.array([speed, 0.0, 0.0, 0.0, 0.0, 0.0])
+    leader = Plan.from_state(0.0, np.array([5.0, 0.0, 20.0, 0.0, 0.0, 0.0]), nu, 40.0, 1.0)
+    neighbour = Plan.from_state(0.0, np.array([0.0, 3.0, 20.0, 0.0, 0.0, 0.0]), nu, 40.0, 1.0)
+    follower.step(0.0, x, leader, [neighbour])
