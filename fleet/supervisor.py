@@ -206,7 +206,15 @@ class Supervisor:
             self._wait_for_tick(0, self.options.startup_timeout, poll, "come up")
             startup = time.monotonic() - (started if launched is None else launched)
             run_start = time.monotonic()
-            for k in range(ticks):
+            first = 0
+            if self.options.clock == "realtime" and ticks:
+                # The first tick runs in lockstep, then the wall clock starts: the first messages on every
+                # route (and the vehicles' first real step) cost far more than later ones, and that start-up
+                # is not a deadline the fleet can miss in flight.
+                self._step_out(0)
+                self._wait_for_tick(1, self.options.tick_timeout, poll, "finish tick 0")
+                run_start, first, done = time.monotonic() - self.scenario.ts, 1, 1
+            for k in range(first, ticks):
                 if self.options.clock == "realtime":
                     self._realtime_tick(k, run_start, poll)
                 else:
