@@ -177,4 +177,4 @@ def test_real_time_runs_on_the_wall_clock(tmp_path):
     assert summary["clock"] == "realtime" and summary["ticks"] == 6
     assert 5.0 <= summary["run_time_s"] <= 9.0
     assert all("deadline_misses" in v for v in summary["vehicles"].values())
-    assert time.monotonic() - start >= 6.0
+    assert time.monotonic() - start >= 5.0  # the first tick runs in lockstep, the other five on the wall clock
