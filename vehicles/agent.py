@@ -35,7 +35,7 @@ class VehicleAgent:
         self.ts = scenario.ts
         self.schedule = scenario.schedule
         self.neighbour_ids: list[str] = [] if spec.role == "leader" else neighbours(scenario.schedule, spec.id)
-        x0_act = spec.x0[spec.model.actuator_slice]
+        x0_act = spec.model.command_holding(spec.x0[spec.model.actuator_slice])
         if spec.role == "leader":
             self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON,
                                                announce=spec.announce)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vehicles.cases import CASE1_PARTS, case1
-from vehicles.control.mpc import MpcConfig, MpcFollower
+from vehicles.control.mpc import MpcConfig, MpcFollower, safe_command
 from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule, Phase
 from vehicles.models import get_model
@@ -103,3 +103,23 @@ def test_increment_factors_of_the_wrong_size_are_an_error(remus):
     schedule = FormationSchedule((Phase(0.0, {"auv1": (-10.0, 10.0, 0.0)}),))
     with pytest.raises(ValueError, match="increment_factors needs 3"):
         MpcFollower(remus, "auv1", schedule, MpcConfig(increment_factors=(1.0, 2.0)))
+
+
+def test_the_safe_command_holds_only_what_the_model_says_to_hold():
+    remus, rov = get_model("remus100"), get_model("bluerov2")
+    u = safe_command(remus, np.array([900.0, 0.4, -0.4]), 1.0)
+    assert u[0] == 900.0 and abs(u[1]) < 0.4 and abs(u[2]) < 0.4  # propeller held, fins eased toward neutral
+    demand = np.array([50.0, -30.0, 40.0, 10.0])
+    eased = safe_command(rov, demand, 0.01)  # a thruster vehicle eases every axis toward zero force
+    assert np.all(np.abs(eased) < np.abs(demand)) and np.all(np.sign(eased) == np.sign(demand))
+
+
+def test_a_controller_starts_from_the_command_that_holds_the_actuators():
+    rov = get_model("bluerov2")
+    from vehicles.models.bluerov2 import allocate
+
+    demand = np.array([20.0, -10.0, 15.0, 3.0])
+    thrusts = allocate(demand, rov.params)
+    assert np.allclose(rov.command_holding(thrusts), demand, atol=1e-6)
+    remus = get_model("remus100")
+    assert np.array_equal(remus.command_holding(np.array([896.0, 0.1, 0.0])), [896.0, 0.1, 0.0])

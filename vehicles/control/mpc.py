@@ -116,13 +116,15 @@ class QpProblem:
 
 
 def safe_command(model: VehicleModel, u_prev: np.ndarray, ts: float) -> np.ndarray:
-    """Hold the last command (propeller), move the fins toward neutral at their rate, within bounds: finite always."""
+    """Hold the inputs the model says to hold (the REMUS 100's propeller), ease the others toward neutral at
+    their rate, within bounds: finite always."""
     u = np.where(np.isfinite(u_prev), u_prev, model.neutral_input)
     u = model.clip_input(u)
     step = model.input_rate * ts
     neutral = model.neutral_input
-    fins = slice(1, model.n_input)
-    u[fins] = u[fins] + np.clip(neutral[fins] - u[fins], -step[fins], step[fins])
+    ease = np.ones(model.n_input, dtype=bool)
+    ease[list(model.held_inputs)] = False
+    u[ease] = u[ease] + np.clip(neutral[ease] - u[ease], -step[ease], step[ease])
     return model.clip_input(u)
 
 

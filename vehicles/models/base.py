@@ -12,7 +12,7 @@ seen by one vehicle, a flat array of ``ENV_SIZE`` numbers:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -44,6 +44,9 @@ class VehicleModel:
     params: np.ndarray
     description: Any
     neutral_input: np.ndarray
+    held_inputs: tuple[int, ...] = ()  # inputs the safe command holds (a propeller); the others ease to neutral
+    command_of_actuators: Callable[[np.ndarray], np.ndarray] | None = None  # the command that holds the actuator
+    # states as they are (None: the actuator states are the commands, as with the REMUS 100's rpm and fins)
 
     @property
     def n_input(self) -> int:
@@ -60,6 +63,12 @@ class VehicleModel:
     @property
     def input_rate(self) -> np.ndarray:
         return np.array([s.rate for s in self.inputs])
+
+    def command_holding(self, actuators: np.ndarray) -> np.ndarray:
+        """The command that keeps the actuators where they are (a controller starts from it)."""
+        actuators = np.asarray(actuators, dtype=float)
+        command = actuators if self.command_of_actuators is None else self.command_of_actuators(actuators)
+        return self.clip_input(np.asarray(command, dtype=float))
 
     def clip_input(self, u: np.ndarray) -> np.ndarray:
         """Saturate a command to the actuator bounds (never returns anything outside them)."""

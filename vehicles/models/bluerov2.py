@@ -346,6 +346,7 @@ def bluerov2(**overrides: float) -> VehicleModel:
         params=p,
         description=params,
         neutral_input=np.zeros(4),
+        command_of_actuators=lambda thrusts: wrench(thrusts, p)[[0, 1, 2, 5]],
     )
 
 

@@ -321,6 +321,7 @@ def remus100(**overrides: float) -> VehicleModel:
         params=params.to_array(),
         description=params,
         neutral_input=np.array([0.0, 0.0, 0.0]),
+        held_inputs=(0,),  # the safe command keeps the propeller turning: fins need flow
     )
 
 
