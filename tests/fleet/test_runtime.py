@@ -84,3 +84,11 @@ def test_the_log_holds_the_scenario_and_the_summary(case1_run):
     status = read_topic(case1_run / "run.mcap", "fleet/case1/auv/auv1/status")
     assert len(status) == 800 and all(math.isfinite(s["solve_ms"]) and s["solve_ms"] > 0 for s in status)
     assert summary["vehicles"]["auv1"]["status"] == {"solved": 800}
+
+
+def test_vehicles_started_as_fresh_interpreters_fly_the_same(tmp_path, in_process):
+    done = run_fleet(tmp_path, "--spawn", "exec", "--duration", "40")
+    assert done.returncode == 0, done.stderr
+    for vid in ("auv0", "auv1", "auv2"):
+        _, states = logged_states(tmp_path / "run.mcap", "case1", vid)
+        assert np.max(np.abs(states - in_process.states(vid)[: len(states)])) <= 1e-9
