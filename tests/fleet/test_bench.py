@@ -1,0 +1,32 @@
+"""The scale benchmark: its generated fleets are valid, a small real run reports every figure, the baseline runs."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+
+from fleet.bench import follower_offsets, measure_centralised, run_one, scenario_text
+from vehicles.scenario import load_scenario
+
+
+def test_generated_fleets_have_distinct_slots_and_a_formation_change():
+    for n in (2, 7, 48):
+        scenario = load_scenario(tomllib.loads(scenario_text(n, 100.0)), f"bench-{n}")
+        assert len(scenario.followers) == n and len(scenario.schedule.phases) == 2
+        slots = np.array(list(follower_offsets(n, 8.0).values()))
+        gaps = np.linalg.norm(slots[:, None, :] - slots[None, :, :], axis=2) + np.eye(n) * 1e9
+        assert gaps.min() >= 8.0 - 1e-9  # at least the spacing between any two slots
+
+
+def test_a_small_real_fleet_reports_every_figure(tmp_path):
+    result = run_one(2, 10.0, "lockstep", tmp_path, plan_every=1)
+    assert result["followers"] == 2 and result["ticks"] == 10 and result["dropped"] == 0
+    for key in ("rtf", "step_ms_p99", "step_cpu_ms_p99", "tick_ms_p99", "startup_s", "memory_mb", "msgs_per_tick"):
+        assert result[key] is not None and result[key] > 0, key
+    assert 10 <= result["msgs_per_tick"] <= 40  # 2 followers and a leader: bounded, not all-to-all
+
+
+def test_the_centralised_baseline_solves_one_qp_for_all():
+    base = measure_centralised(2, 5.0)
+    assert base["followers"] == 2 and 0 < base["qp_ms_p50"] <= base["step_ms_p50"]
