@@ -38,4 +38,10 @@ class SimBackend(SimulatedPlant):
 
 
 def make_backend(spec: VehicleSpec, scenario: Scenario) -> Backend:
+    """The scenario's choice for this vehicle: simulated dynamics, or a real vehicle through the MAVLink bridge
+    (which blocks until the vehicle is ready, or raises bridge.BridgeError saying what did not come)."""
+    if spec.backend == "mavlink":
+        from bridge.mavlink import MavlinkBackend
+
+        return MavlinkBackend(spec.model, spec.connection, **dict(spec.bridge))
     return SimBackend(spec.model, spec.x0, scenario.dt)

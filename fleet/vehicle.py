@@ -125,9 +125,13 @@ class VehicleProcess:
         self.pub["cmd"].put(encode("cmd", id=self.id, k=k, t=t, u=command))
         slack = {name: float(v) for name, v in out.slack.items()}
         extra = {"deadline_misses": self.deadline_misses} if self.options.clock == "realtime" else {}
+        status = out.status
+        faults = getattr(self.backend, "faults", None)
+        if faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears
+            status = f"bridge:{getattr(self.backend, 'status_text', 'fault')}"
         self.pub["status"].put(encode("status", id=self.id, k=k, t=t, solve_ms=float(out.solve_ms),
                                       cpu_ms=float(out.cpu_ms),
-                                      qp_ms=float(out.qp_ms), status=out.status[:64], mode=out.mode[:64],
+                                      qp_ms=float(out.qp_ms), status=status[:64], mode=out.mode[:64],
                                       iterations=int(out.iterations), slack=slack, rejected=self.rejects.total,
                                       **extra))
 
@@ -286,7 +290,12 @@ def serve(scenario: Scenario, vid: str, config: zenoh.Config, options: VehicleOp
     session = open_session(config, f"vehicle {vid}")
     process = None
     try:
-        process = VehicleProcess(scenario, vid, session, options)
+        try:
+            process = VehicleProcess(scenario, vid, session, options)
+        except RuntimeError as exc:  # e.g. bridge.BridgeError: the real vehicle is not ready, and says why
+            log.error("%s: cannot start: %s", vid, exc)
+            print(f"fleet vehicle {vid}: cannot start: {exc}", file=sys.stderr, flush=True)
+            return 4
         for signum in (signal.SIGTERM, signal.SIGINT):
             signal.signal(signum, lambda *_: process.stop_requested.set())
         return process.run()

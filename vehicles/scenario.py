@@ -42,7 +42,9 @@ class VehicleSpec:
     mpc: MpcConfig | None = None
     pid: PidConfig | None = None
     announce: float = 0.0  # leader: seconds of its program revealed in its plan
-
+    backend: str = "sim"  # "sim" (simulated dynamics) or "mavlink" (a real vehicle through bridge/)
+    connection: str | None = None  # mavlink: the pymavlink connection string
+    bridge: Mapping[str, Any] = field(default_factory=dict)  # mavlink: MavlinkBackend options
 
 @dataclass(frozen=True)
 class Scenario:
@@ -164,6 +166,12 @@ class _Reader:
             raise ScenarioError(f"{self.source}: {path}: {exc}") from None
 
 
+BACKENDS = ("sim", "mavlink")
+BRIDGE_OPTIONS = {"source_system", "source_component", "target_system", "mode", "arm", "disarm_on_close",
+                  "require_position", "connect_timeout", "position_timeout", "telemetry_timeout",
+                  "heartbeat_timeout", "command_timeout", "pilot_gain", "throttle_gain", "telemetry_rate",
+                  "command_rate", "heartbeat_rate", "surface_pressure", "water_density"}
+
 TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
               "clock", "supervisor", "paper"}
 VEHICLE_FIELDS = {"id", "role", "controller", "model", "model_params", "eta", "nu", "actuators", "program", "mpc",
@@ -264,7 +272,17 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
         mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **dict(v.get("mpc", {}))}, f"{path}.mpc")
     else:
         pid = r.dataclass_overrides(PidConfig, {"ts": ts, **dict(v.get("pid", {}))}, f"{path}.pid")
-    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce)
+    backend = r.text(v, "backend", path, "sim", choices=BACKENDS)
+    connection = None
+    bridge: Mapping[str, Any] = {}
+    if backend == "mavlink":
+        connection = r.text(v, "connection", path)
+        bridge = dict(r.table(v.get("bridge", {}), f"{path}.bridge", BRIDGE_OPTIONS))
+        if model.name != "bluerov2":
+            raise r.fail(f"{path}.model", "'bluerov2' with backend 'mavlink' (the bridge drives ArduSub)", model.name)
+    elif "connection" in v or "bridge" in v:
+        raise r.fail(f"{path}.backend", "'mavlink' when a connection or bridge options are given", backend)
+    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce, backend, connection, bridge)
 
 
 def _program(r: _Reader, data: Any, path: str, model: VehicleModel) -> LeaderProgram:

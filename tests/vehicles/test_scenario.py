@@ -25,3 +25,28 @@ def test_errors_name_the_file_and_the_field(mutate, match):
     with pytest.raises(ScenarioError, match=match) as info:
         load_scenario(data, "bad.toml")
     assert str(info.value).startswith("bad.toml")
+
+
+def test_a_vehicle_chooses_its_backend_and_a_bridge_needs_a_bluerov2():
+    data = case1()
+    data["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="udpin:0.0.0.0:14550",
+                               program=[{"t": 0.0, "surge": 20.0}], actuators=[0.0] * 8,
+                               bridge={"position_timeout": 60.0})
+    spec = load_scenario(data, "mixed.toml").vehicles[0]
+    assert spec.backend == "mavlink" and spec.connection == "udpin:0.0.0.0:14550"
+    assert dict(spec.bridge) == {"position_timeout": 60.0}
+    assert load_scenario(case1()).vehicles[1].backend == "sim"
+
+    remus = case1()
+    remus["vehicles"][1].update(backend="mavlink", connection="udpin:0.0.0.0:14550")
+    with pytest.raises(ScenarioError, match=r"vehicles\[1\]\.model.*bluerov2"):
+        load_scenario(remus, "bad.toml")
+    stray = case1()
+    stray["vehicles"][1]["connection"] = "udpin:0.0.0.0:14550"
+    with pytest.raises(ScenarioError, match=r"vehicles\[1\]\.backend"):
+        load_scenario(stray, "bad.toml")
+    unknown = case1()
+    unknown["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="x", bridge={"speed": 1},
+                                  program=[{"t": 0.0}], actuators=[0.0] * 8)
+    with pytest.raises(ScenarioError, match=r"bridge"):
+        load_scenario(unknown, "bad.toml")
