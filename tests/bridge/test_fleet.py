@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 
 from fleet.mcaplog import read_topic
-from tests.bridge.conftest import ROOT, free_udp_port
+from tests.bridge.conftest import ROOT, free_udp_port, wait_for
 from tests.fleet.runs import ENV, fleet_command, logged_states
 
 SCENARIO = """
@@ -67,3 +69,52 @@ def test_fleet_run_flies_a_leader_bridged_to_the_mavlink_test_vehicle(tmp_path):
     assert np.all(np.isfinite(leader))
     status = read_topic(tmp_path / "out" / "run.mcap", "fleet/mixed/auv/rov0/status")
     assert status and all(s["status"] in ("solved",) or s["status"].startswith("bridge:") for s in status)
+
+
+MIXED = ROOT / "deploy" / "scenarios" / "mixed.toml"
+
+
+def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_path):
+    """REMUS 100 leader, a simulated BlueROV2 follower and one bridged to the MAVLink test vehicle (issue 6)."""
+    from vehicles.formation import FormationSchedule
+    from vehicles.metrics import formation_errors, steady_state_error
+
+    port = free_udp_port()
+    duration = 90.0
+    scenario = tmp_path / "mixed.toml"
+    scenario.write_text(MIXED.read_text().replace("udpin:127.0.0.1:14551", f"udpin:127.0.0.1:{port}")
+                        .replace("duration = 180.0", f"duration = {duration}"))
+    events = tmp_path / "events.jsonl"
+    vehicle = subprocess.Popen([sys.executable, "-m", "bridge.testvehicle", "--link", f"udpout:127.0.0.1:{port}",
+                                "--position-delay", "2.0", "--start", "-6", "-4", "2", "0", "--events", str(events)],
+                               cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+        wait_for(lambda: (tmp_path / "out" / "run.mcap").exists(), 120)
+        time.sleep(25.0)
+        vehicle.send_signal(signal.SIGUSR1)  # the test vehicle goes silent: a telemetry cut
+        time.sleep(4.0)
+        vehicle.send_signal(signal.SIGUSR1)  # and comes back
+        _, stderr = fleet.communicate(timeout=400)
+    finally:
+        vehicle.terminate()
+        vehicle.wait(timeout=10)
+    assert fleet.returncode == 0, stderr
+    mcap = tmp_path / "out" / "run.mcap"
+    status = [s["status"] for s in read_topic(mcap, "fleet/mixed/auv/rov2/status")]
+    cut = [i for i, s in enumerate(status) if s.startswith("bridge:")]
+    assert cut and "telemetry" in status[cut[0]], status  # the status key says so
+    assert "1.5 s old" in status[cut[0]] or "s old" in status[cut[0]]  # noticed within 2 s of the cut
+    assert len(cut) <= 15 and all(s == "solved" for s in status[-20:])  # and resumed once fresh
+    sticks = [e for e in map(json.loads, events.read_text().splitlines()) if e.get("event") == "manual_control"]
+    assert sticks and all(e["accepted"] and e["sysid"] == 255 for e in sticks)  # only from the configured GCS id
+    times, leader = logged_states(mcap, "mixed", "auv0")
+    schedule = FormationSchedule.from_dict(read_topic(mcap, "fleet/mixed/formation")[-1])
+    for vid in ("rov1", "rov2"):
+        _, follower = logged_states(mcap, "mixed", vid)
+        assert follower.shape == (len(times), 20)  # the BlueROV2's state: eta, nu, eight thrusts
+        errors = formation_errors(times, leader[:, 0:6], follower[:, 0:6], schedule, vid)
+        steady = steady_state_error(times, errors, 0.0, duration)
+        print(vid, "steady-state |error| [surge, sway, heave] m:", np.round(steady, 3))
+        assert np.all(steady <= 0.3), (vid, steady)

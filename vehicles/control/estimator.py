@@ -19,13 +19,14 @@ _ROWS = np.r_[0:3, 6:9]  # position and linear velocity
 
 class CurrentEstimator:
     def __init__(self, model: VehicleModel, period: float, gain: float = 0.5, max_speed: float = 2.0,
-                 step: float = 0.1, refresh: int = 10) -> None:
+                 step: float = 0.1, refresh: int = 10, max_change: float = 0.05) -> None:
         self.model = model
         self.period = period
         self.gain = gain
         self.max_speed = max_speed
         self.step = step
         self.refresh = refresh  # the sensitivity to the current changes slowly: recompute it every so many updates
+        self.max_change = max_change  # m/s per update: a bad step (a vehicle starting from rest) cannot run away
         self.estimate = np.zeros(3)
         self.updates = 0
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
@@ -54,7 +55,11 @@ class CurrentEstimator:
                 self._step_matrix = np.linalg.pinv(sens, rcond=1e-6)  # the least-squares step, for reuse
             delta = self._step_matrix @ (x[_ROWS] - base)
             if np.all(np.isfinite(delta)):
-                self.estimate = self.estimate + self.gain * delta
+                change = self.gain * delta
+                size = float(np.linalg.norm(change))
+                if size > self.max_change:
+                    change *= self.max_change / size
+                self.estimate = self.estimate + change
                 speed = float(np.linalg.norm(self.estimate))
                 if speed > self.max_speed:
                     self.estimate *= self.max_speed / speed

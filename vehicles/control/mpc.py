@@ -357,8 +357,7 @@ def warm_up(model: VehicleModel) -> None:
     schedule = FormationSchedule((Phase(0.0, {"warm": (-6.0, 0.0, 0.0)}),))
     follower = MpcFollower(model, "warm", schedule, MpcConfig())
     speed = 1.5
-    x = model.initial_state([0.0, 0.0, 20.0, 0.0, 0.0, 0.0], [speed, 0.0, 0.0, 0.0, 0.0, 0.0],
-                            model.neutral_input)
+    x = model.initial_state([0.0, 0.0, 20.0, 0.0, 0.0, 0.0], [speed, 0.0, 0.0, 0.0, 0.0, 0.0])
     follower.reset(model.clip_input(model.neutral_input.copy()))
     nu = np.array([speed, 0.0, 0.0, 0.0, 0.0, 0.0])
     leader = Plan.from_state(0.0, np.array([5.0, 0.0, 20.0, 0.0, 0.0, 0.0]), nu, 40.0, 1.0)
