@@ -41,14 +41,21 @@ class PidConfig:
     max_pitch_deg: float = 20.0
     k_pitch_p: float = 2.0
     k_pitch_rate: float = 2.0
+    # a thruster vehicle (force demand [X, Y, Z, N], e.g. the BlueROV2): PID on the slot in its body frame
+    k_force_p: float = 20.0  # N per m of position error (surge, sway, heave)
+    k_force_i: float = 2.0  # N per m s
+    k_force_d: float = 40.0  # N per m/s of velocity error against the slot's
+    k_yaw_p: float = 1.0  # N m per rad of heading off the slot's course (8 with 6 below oscillated at Ts = 1 s)
+    k_yaw_d: float = 1.0  # N m per rad/s
 
 
 class PidFollower:
     def __init__(self, model, follower_id: str, schedule: FormationSchedule, config: PidConfig | None = None) -> None:
         if follower_id not in schedule.followers:
             raise ValueError(f"pid: follower {follower_id!r} is not in the formation schedule")
-        if model.n_input != 3:
-            raise ValueError("pid: written for a finned vehicle with rpm, rudder and stern-plane inputs")
+        if model.n_input not in (3, 4):
+            raise ValueError("pid: for a finned vehicle (rpm, rudder, stern plane) or a thruster vehicle (force "
+                             f"demand [X, Y, Z, N]), not {model.n_input} inputs")
         self.model = model
         self.id = follower_id
         self.schedule = schedule
@@ -57,10 +64,12 @@ class PidFollower:
         self._speed_integral = 0.0
         self._heading_integral = 0.0
         self._cross_integral = 0.0
+        self._force_integral = np.zeros(3)
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
         self._speed_integral = self._heading_integral = self._cross_integral = 0.0
+        self._force_integral = np.zeros(3)
 
     def step(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan] = ()) -> ControlOutput:
         cfg, model = self.config, self.model
@@ -74,6 +83,8 @@ class PidFollower:
         slot_vel = (slot_next - slot) / cfg.ts
         slot_speed = math.hypot(slot_vel[0], slot_vel[1])
         course = math.atan2(slot_vel[1], slot_vel[0]) if slot_speed > 0.05 else float(lead_now[5])
+        if model.n_input == 4:
+            return self._thrusters(x, slot, slot_vel, course)
         err = level_frame_error(x[0:3], slot, course)  # along, cross, down in the slot's track frame
 
         self._cross_integral = float(np.clip(self._cross_integral + err[1] * cfg.ts, -200.0, 200.0))
@@ -93,7 +104,23 @@ class PidFollower:
         pitch_d = -min(max(cfg.k_depth * depth_err, -math.radians(cfg.max_pitch_deg)), math.radians(cfg.max_pitch_deg))
         stern = cfg.k_pitch_p * (x[4] - pitch_d) + cfg.k_pitch_rate * x[10]
 
-        u = np.array([rpm, rudder, stern])
+        return self._bounded(np.array([rpm, rudder, stern]))
+
+    def _thrusters(self, x: np.ndarray, slot: np.ndarray, slot_vel: np.ndarray, course: float) -> ControlOutput:
+        """A vehicle that pushes on every axis: PID on the slot's position and velocity in its own level frame,
+        heading held on the slot's course."""
+        cfg, model = self.config, self.model
+        c, s = math.cos(x[5]), math.sin(x[5])
+        to_body = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        error = to_body @ (slot - x[0:3])  # where the slot is, seen from the vehicle
+        velocity_error = to_body @ slot_vel - x[6:9]
+        self._force_integral = np.clip(self._force_integral + error * cfg.ts, -50.0, 50.0)
+        force = cfg.k_force_p * error + cfg.k_force_i * self._force_integral + cfg.k_force_d * velocity_error
+        yaw = cfg.k_yaw_p * float(wrap(course - x[5])) - cfg.k_yaw_d * x[11]
+        return self._bounded(np.array([force[0], force[1], force[2], yaw]))
+
+    def _bounded(self, u: np.ndarray) -> ControlOutput:
+        model, cfg = self.model, self.config
         if not np.all(np.isfinite(u)):
             self.u_prev = safe_command(model, self.u_prev, cfg.ts)
             return ControlOutput(self.u_prev, "non_finite_command", "fallback")
