@@ -30,6 +30,7 @@ def test_scenario_flies_within_its_actuator_limits(path):
         commands = np.array(log.vehicles[spec.id].commands)
         assert np.all(np.isfinite(states))
         assert np.all(commands >= spec.model.input_lower - 1e-9) and np.all(commands <= spec.model.input_upper + 1e-9)
-        steps = np.abs(np.diff(np.vstack([spec.x0[spec.model.actuator_slice], commands]), axis=0))
+        start = spec.model.command_holding(spec.x0[spec.model.actuator_slice])
+        steps = np.abs(np.diff(np.vstack([start, commands]), axis=0))
         assert np.all(steps <= spec.model.input_rate * scenario.ts + 1e-6)
         assert set(log.vehicles[spec.id].status) <= {"solved"}, spec.id
