@@ -135,11 +135,10 @@ def measure_centralised(n: int, duration: float) -> dict[str, Any]:
     the whole step (every follower's prediction and build, the joint solve) and the joint PIQP solve alone."""
     import tomllib
 
-    import numpy as np
-
     from vehicles.agent import VehicleAgent
     from vehicles.control.centralised import CentralisedMpc
     from vehicles.control.mpc import MpcFollower
+    from vehicles.metrics import percentiles
     from vehicles.plant import SimulatedPlant
     from vehicles.scenario import load_scenario
 
@@ -166,10 +165,9 @@ def measure_centralised(n: int, duration: float) -> dict[str, Any]:
         for vid in ids:
             plants[vid].apply(commands[vid], envs[vid], sc.ts)
         plan = leader.plan(t + sc.ts, plants[sc.leader.id].state())
-    steps, solves = np.asarray(step_ms[1:]), np.asarray(qp_ms[1:])  # the first step compiles
-    return {"followers": n, "step_ms_p50": float(np.percentile(steps, 50)),
-            "step_ms_p99": float(np.percentile(steps, 99)), "qp_ms_p50": float(np.percentile(solves, 50)),
-            "qp_ms_p99": float(np.percentile(solves, 99))}
+    steps, solves = percentiles(step_ms[1:]), percentiles(qp_ms[1:])  # the first step compiles
+    return {"followers": n, "step_ms_p50": steps["p50"], "step_ms_p99": steps["p99"], "qp_ms_p50": solves["p50"],
+            "qp_ms_p99": solves["p99"]}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,6 +28,7 @@ from fleet import keys
 from fleet.mcaplog import McapLogger
 from fleet.messages import MessageError, RejectCounter, encode, encode_env
 from fleet.vehicle import CLOCKS, SUPERVISOR_ID
+from vehicles.metrics import percentiles
 from vehicles.scenario import Scenario
 
 log = logging.getLogger("fleet.supervisor")
@@ -56,13 +57,6 @@ CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still runn
 
 ChildPoll = Callable[[], "tuple[str, int] | None"]
 Progress = Callable[[int, int, float, float], None]  # (tick, ticks, sim time, wall time)
-
-
-def _percentiles(values: np.ndarray) -> dict[str, float] | None:
-    if values.size == 0:
-        return None
-    return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99)),
-            "max": float(values.max()), "n": int(values.size)}
 
 
 class Supervisor:
@@ -264,18 +258,16 @@ class Supervisor:
         sim_time = ticks * self.scenario.ts
         vehicles = {}
         for vid in self.ids:
-            times = np.asarray(self.solve_ms[vid]) if self.solve_ms[vid] else np.zeros(1)
             vehicles[vid] = {
-                "solve_ms": {"p50": float(np.percentile(times, 50)), "p99": float(np.percentile(times, 99)),
-                             "max": float(times.max())},
+                "solve_ms": percentiles(self.solve_ms[vid] or [0.0]),
                 "status": self.statuses[vid],
                 "rejected_by_vehicle": self.vehicle_rejects[vid],
             }
             if self.options.clock == "realtime":
                 vehicles[vid]["deadline_misses"] = self.deadline_misses[vid]
         followers = [v.id for v in self.scenario.followers]
-        steps = np.concatenate([np.asarray(self.solve_ms[vid]) for vid in followers]) if followers else np.zeros(0)
-        cpu = np.concatenate([np.asarray(self.cpu_ms[vid]) for vid in followers]) if followers else np.zeros(0)
+        steps = [ms for vid in followers for ms in self.solve_ms[vid]]
+        cpu = [ms for vid in followers for ms in self.cpu_ms[vid]]
         return {
             "scenario": self.scenario.name, "fleet": self.fleet, "clock": self.options.clock,
             "outcome": outcome, "error": error, "ticks": ticks, "sim_time_s": sim_time,
@@ -285,8 +277,7 @@ class Supervisor:
             "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
             "deadline_misses_total": sum(self.deadline_misses.values()),
             "deadline_misses_first": [f"{vid}@{k}" for k, vid in self.miss_ticks[:20]],
-            "step_ms": _percentiles(steps), "step_cpu_ms": _percentiles(cpu),
-            "tick_ms": _percentiles(np.asarray(self.tick_ms)),
+            "step_ms": percentiles(steps), "step_cpu_ms": percentiles(cpu), "tick_ms": percentiles(self.tick_ms),
             "messages_received": self.received,
             "msgs_per_tick": round(self.received / ticks, 2) if ticks else None,
             "logged_messages": dict(sorted(self.logger.counts.items())),

@@ -21,16 +21,10 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from vehicles.cases import CASE1_PARTS, case1  # noqa: E402
-from vehicles.metrics import formation_errors, steady_state_error  # noqa: E402
+from vehicles.metrics import formation_errors, percentiles, steady_state_error  # noqa: E402
 from vehicles.control.mpc import warm_up  # noqa: E402
 from vehicles.models import get_model  # noqa: E402
 from vehicles.sim import Simulation  # noqa: E402
-
-
-def percentiles(values: list[float]) -> dict[str, float]:
-    arr = np.asarray(values, dtype=float)
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max()),
-            "mean": float(arr.mean()), "n": int(arr.size)}
 
 
 def run(speed: float, duration: float) -> dict:

@@ -25,3 +25,12 @@ def steady_state_error(times: np.ndarray, errors: np.ndarray, start: float, end:
     if not np.any(mask):
         raise ValueError(f"no samples in [{begin}, {end})")
     return np.mean(np.abs(errors[mask]), axis=0)
+
+
+def percentiles(values) -> dict[str, float] | None:
+    """p50, p99, max, mean and count of a set of timings (None when there are none)."""
+    arr = np.asarray(values, dtype=float)
+    if arr.size == 0:
+        return None
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)), "max": float(arr.max()),
+            "mean": float(arr.mean()), "n": int(arr.size)}
