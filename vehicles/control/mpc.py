@@ -278,7 +278,7 @@ class MpcFollower:
     # ------------------------------------------------------------------------------------------------------------
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
         cfg = self.config
-        h, g = tracking_cost(free, np.ascontiguousarray(sens), ref.position, ref.heading, ref.heading_valid,
+        h, g = tracking_cost(free, sens, ref.position, ref.heading, ref.heading_valid,
                              ref.pitch, ref.surge, np.asarray(current, dtype=float), self._w_position,
                              cfg.heading_weight, cfg.pitch_weight, cfg.surge_weight, self._decay)
         n_z = n_dec + 3
@@ -320,7 +320,6 @@ class MpcFollower:
         speed = np.maximum(np.hypot(free[k, 6], free[k, 7]), 0.3)
         r_max = speed / max(cfg.min_turn_radius, 1e-3)
         theta_max = np.full(cfg.n_p, math.radians(cfg.max_pitch_deg))
-        sens = np.ascontiguousarray(sens)
         add(free[k, 11], sens[k, 11, :], -r_max, r_max, 0)
         add(free[k, 4], sens[k, 4, :], -theta_max, theta_max, 0)
 
