@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 
 from fleet.mcaplog import read_topic
-from tests.bridge.conftest import ROOT, free_udp_port, wait_for
+from tests.bridge.conftest import ROOT, wait_for
 from tests.fleet.runs import ENV, fleet_command, logged_states
 
 SCENARIO = """
@@ -31,7 +30,7 @@ id = "rov0"
 role = "leader"
 model = "bluerov2"
 backend = "mavlink"
-connection = "udpin:127.0.0.1:{port}"
+connection = "{connection}"
 bridge = {{ position_timeout = 30.0 }}
 eta = [0.0, 0.0, 2.0, 0.0, 0.0, 0.0]
 program = [{{ t = 0.0, surge = 40.0 }}]
@@ -47,19 +46,12 @@ mpc = {{ min_input = [100.0, -1.0, -1.0] }}
 """
 
 
-def test_fleet_run_flies_a_leader_bridged_to_the_mavlink_test_vehicle(tmp_path):
-    port = free_udp_port()
+def test_fleet_run_flies_a_leader_bridged_to_the_mavlink_test_vehicle(tmp_path, vehicles):
+    vehicle = vehicles("--position-delay", "1.0", "--start", "0", "0", "2", "0")
     scenario = tmp_path / "mixed.toml"
-    scenario.write_text(SCENARIO.format(duration=12.0, port=port))
-    vehicle = subprocess.Popen([sys.executable, "-m", "bridge.testvehicle", "--link", f"udpout:127.0.0.1:{port}",
-                                "--position-delay", "1.0", "--start", "0", "0", "2", "0"], cwd=ROOT, env=ENV,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        done = subprocess.run(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
-                              capture_output=True, text=True, env=ENV, timeout=180)
-    finally:
-        vehicle.terminate()
-        vehicle.wait(timeout=10)
+    scenario.write_text(SCENARIO.format(duration=12.0, connection=vehicle.bridge_link))
+    done = subprocess.run(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
+                          capture_output=True, text=True, env=ENV, timeout=180)
     assert done.returncode == 0, done.stderr + (tmp_path / "out" / "logs" / "rov0.log").read_text()
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["outcome"] == "completed" and summary["ticks"] == 12
@@ -74,32 +66,24 @@ def test_fleet_run_flies_a_leader_bridged_to_the_mavlink_test_vehicle(tmp_path):
 MIXED = ROOT / "deploy" / "scenarios" / "mixed.toml"
 
 
-def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_path):
+def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_path, vehicles):
     """REMUS 100 leader, a simulated BlueROV2 follower and one bridged to the MAVLink test vehicle (issue 6)."""
     from vehicles.formation import FormationSchedule
     from vehicles.metrics import formation_errors, steady_state_error
 
-    port = free_udp_port()
+    vehicle = vehicles("--position-delay", "2.0", "--start", "-6", "-4", "2", "0")
     duration = 90.0
     scenario = tmp_path / "mixed.toml"
-    scenario.write_text(MIXED.read_text().replace("udpin:127.0.0.1:14551", f"udpin:127.0.0.1:{port}")
+    scenario.write_text(MIXED.read_text().replace("udpin:127.0.0.1:14551", vehicle.bridge_link)
                         .replace("duration = 180.0", f"duration = {duration}"))
-    events = tmp_path / "events.jsonl"
-    vehicle = subprocess.Popen([sys.executable, "-m", "bridge.testvehicle", "--link", f"udpout:127.0.0.1:{port}",
-                                "--position-delay", "2.0", "--start", "-6", "-4", "2", "0", "--events", str(events)],
-                               cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-        wait_for(lambda: (tmp_path / "out" / "run.mcap").exists(), 120)
-        time.sleep(25.0)
-        vehicle.send_signal(signal.SIGUSR1)  # the test vehicle goes silent: a telemetry cut
-        time.sleep(4.0)
-        vehicle.send_signal(signal.SIGUSR1)  # and comes back
-        _, stderr = fleet.communicate(timeout=400)
-    finally:
-        vehicle.terminate()
-        vehicle.wait(timeout=10)
+    fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    wait_for(lambda: (tmp_path / "out" / "run.mcap").exists(), 120)
+    time.sleep(25.0)
+    vehicle.signal(signal.SIGUSR1)  # the test vehicle goes silent: a telemetry cut
+    time.sleep(4.0)
+    vehicle.signal(signal.SIGUSR1)  # and comes back
+    _, stderr = fleet.communicate(timeout=400)
     assert fleet.returncode == 0, stderr
     mcap = tmp_path / "out" / "run.mcap"
     status = [s["status"] for s in read_topic(mcap, "fleet/mixed/auv/rov2/status")]
@@ -107,7 +91,7 @@ def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_pa
     assert cut and "telemetry" in status[cut[0]], status  # the status key says so
     assert "1.5 s old" in status[cut[0]] or "s old" in status[cut[0]]  # noticed within 2 s of the cut
     assert len(cut) <= 15 and all(s == "solved" for s in status[-20:])  # and resumed once fresh
-    sticks = [e for e in map(json.loads, events.read_text().splitlines()) if e.get("event") == "manual_control"]
+    sticks = vehicle.events("manual_control")
     assert sticks and all(e["accepted"] and e["sysid"] == 255 for e in sticks)  # only from the configured GCS id
     times, leader = logged_states(mcap, "mixed", "auv0")
     schedule = FormationSchedule.from_dict(read_topic(mcap, "fleet/mixed/formation")[-1])
