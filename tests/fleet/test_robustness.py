@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import threading
@@ -13,12 +12,10 @@ import time
 import msgpack
 import numpy as np
 import psutil
-import pytest
 import zenoh
 from mcap.reader import make_reader
 
 from fleet.mcaplog import read_topic
-from fleet.session import client_config
 from tests.fleet.runs import CASE1, ENV, fleet_command, logged_states, run_fleet, start_fleet, wait_for
 from vehicles.scenario import load_scenario_file
 from vehicles.sim import Simulation

@@ -109,7 +109,7 @@ class PidFollower:
     def _thrusters(self, x: np.ndarray, slot: np.ndarray, slot_vel: np.ndarray, course: float) -> ControlOutput:
         """A vehicle that pushes on every axis: PID on the slot's position and velocity in its own level frame,
         heading held on the slot's course."""
-        cfg, model = self.config, self.model
+        cfg = self.config
         c, s = math.cos(x[5]), math.sin(x[5])
         to_body = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
         error = to_body @ (slot - x[0:3])  # where the slot is, seen from the vehicle
