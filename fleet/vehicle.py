@@ -206,6 +206,8 @@ class VehicleProcess:
         leader_plan = None if self.agent.is_leader else self._plan_of(self.leader_plan_key, k)
         if leader_plan is None and not self.agent.is_leader:
             leader_plan = Plan.from_state(t, x[0:6], x[6:12], 40 * self.scenario.ts, self.scenario.ts)
+        if hasattr(self.agent.controller, "measurement_fresh"):
+            self.agent.controller.measurement_fresh = not getattr(self.backend, "faults", ())
         result = self.agent.tick(t, x, leader_plan, neighbours)
         command = self._checked(np.asarray(result.command, dtype=float))
         x_next = self.backend.apply(command, self._env(k), self.scenario.ts)

@@ -66,6 +66,11 @@ class CurrentEstimator:
                 self.updates += 1
         return self.estimate.copy()
 
+    def forget(self) -> None:
+        """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
+        period whose measurement was stale or whose command was not applied (a bridge holding neutral)."""
+        self._previous = None
+
     def commit(self, x: np.ndarray, u: np.ndarray) -> None:
         """Remember the state and the command applied from it, for the next update."""
         self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))

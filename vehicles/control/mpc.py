@@ -171,6 +171,7 @@ class MpcFollower:
         self._eps_u = np.maximum(np.abs(self.scale) * 1e-6, 1e-8)
         self.steps = 0
         self._cpu_start = 0.0
+        self.measurement_fresh = True  # False while a bridge reports stale telemetry: the current estimate holds
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
@@ -214,6 +215,8 @@ class MpcFollower:
         baseline (vehicles.control.centralised), which stacks every follower's problem into one QP."""
         cfg, model = self.config, self.model
         marks = {}
+        if not self.measurement_fresh:
+            self.estimator.forget()
         current = self.estimator.update(x) if cfg.estimate_current else np.zeros(3)
         marks["estimate"] = time.perf_counter()
         env = make_env(current)
@@ -257,7 +260,8 @@ class MpcFollower:
         u = self.u_prev + du[:n_u]
         u = np.minimum(np.maximum(u, self.lower), self.upper)  # guard against solver tolerance
         plan = (problem.free + problem.sens @ z[:n_dec])[:, 0:6]
-        self.estimator.commit(problem.x, u)
+        if self.measurement_fresh:
+            self.estimator.commit(problem.x, u)
         self.u_prev = u
         self.steps += 1
         end = time.perf_counter()
