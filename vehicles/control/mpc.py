@@ -62,6 +62,9 @@ class MpcConfig:
     # input's range (one number for all inputs, or one per input; 0: the actuator rate only)
     horizon_decay: float = 10.0  # s: tracking weights decay as exp(-t/decay) along the horizon (0: uniform)
     estimate_current: bool = True
+    approach_speed: float = 0.0  # m/s: a far slot is approached at this speed relative to it (0: asked at once)
+    approach_clearance: float = 0.0  # m: an approach that would pass closer to the leader goes round astern of it
+    approach_taper: float = 0.0  # s: time constant of the approach's exponential end (0: straight in at speed)
 
     def __post_init__(self) -> None:
         if self.cone_mode not in CONE_MODES:
@@ -70,6 +73,7 @@ class MpcConfig:
             raise ValueError("mpc: need ts > 0, n_p >= 1, 1 <= n_c <= n_p, n_sub >= 1")
         numbers = [self.ts, self.increment_weight, self.heading_weight, self.pitch_weight, self.surge_weight,
                    self.min_turn_radius, self.max_pitch_deg, self.sensor_cone_deg, self.min_separation,
+                   self.approach_speed, self.approach_clearance, self.approach_taper,
                    *self.position_weight]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights and limits must be finite and >= 0")
@@ -231,7 +235,8 @@ class MpcFollower:
         sens = np.ascontiguousarray(sens * dscale[None, None, :])  # sensitivities to normalised increments
 
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
-                                 cfg.schedule_preview)
+                                 cfg.schedule_preview, x[0:3], cfg.approach_speed,
+                                 cfg.approach_clearance, cfg.approach_taper)
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)

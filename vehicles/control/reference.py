@@ -108,6 +108,66 @@ def _central_difference(values: np.ndarray, step: float) -> np.ndarray:
     return out
 
 
+def _approach(slot: np.ndarray, position_now: np.ndarray, leader: np.ndarray, ts: float, speed: float,
+              clearance: float = 0.0, taper: float = 0.0) -> np.ndarray:
+    """Slot positions (n, 3) offset by the follower's present error, which shrinks at ``speed`` (m/s) along the
+    horizon, in the leader's level frame (so it turns with the leader).
+
+    The error shrinks along the straight line to the slot, or, when that line passes within ``clearance`` (m,
+    horizontally) of the leader, through a waypoint ``clearance`` from the leader, astern of it (the side a slow
+    vehicle can always reach: it slows down). With ``taper`` > 0 (s) the last ``speed * taper`` metres close
+    exponentially with that time constant, so the approach velocity asked for eases off before the slot."""
+    c0, s0 = math.cos(leader[0, 5]), math.sin(leader[0, 5])
+
+    def to_level(v: np.ndarray) -> np.ndarray:
+        return np.array([c0 * v[0] + s0 * v[1], -s0 * v[0] + c0 * v[1], v[2]])
+
+    here = to_level(position_now - leader[0, 0:3])  # the follower, relative to the leader
+    goal = to_level(slot[0] - leader[0, 0:3])  # its slot
+    points = [here]
+    if clearance > 0:
+        seg = goal[0:2] - here[0:2]
+        length2 = float(seg @ seg)
+        a = 0.0 if length2 <= 0 else min(max(-float(here[0:2] @ seg) / length2, 0.0), 1.0)
+        closest = here[0:2] + a * seg
+        if 0.0 < a < 1.0 and float(np.hypot(*closest)) < clearance:
+            normal = np.array([-seg[1], seg[0]]) / math.sqrt(length2)
+            if normal[0] > 0:  # astern
+                normal = -normal
+            way = np.empty(3)
+            way[0:2] = normal * clearance
+            way[2] = here[2] + a * (goal[2] - here[2])
+            points.append(way)
+    points.append(goal)
+    legs = [float(np.linalg.norm(b - a)) for a, b in zip(points, points[1:])]
+    total = sum(legs)
+    if total <= 0.0:
+        return slot
+    tau = ts * np.arange(slot.shape[0])
+    if taper > 0:
+        linear_for = max(total - speed * taper, 0.0) / speed
+        tail = min(total, speed * taper)
+        remaining = np.where(tau < linear_for, total - speed * tau,
+                             tail * np.exp(-(tau - linear_for) / taper))
+        arc = total - remaining
+    else:
+        arc = np.minimum(speed * tau, total)
+    along = np.empty((slot.shape[0], 3))
+    done = 0.0
+    for (a, b), leg in zip(zip(points, points[1:]), legs):
+        on = (arc >= done) & (arc <= done + leg)
+        if leg > 0:
+            along[on] = a + np.outer((arc[on] - done) / leg, b - a)
+        done += leg
+    left = along - goal  # what is left of the error at each instant, leader's level frame
+    c, s = np.cos(leader[:, 5]), np.sin(leader[:, 5])
+    out = slot.copy()
+    out[:, 0] += c * left[:, 0] - s * left[:, 1]
+    out[:, 1] += s * left[:, 0] + c * left[:, 1]
+    out[:, 2] += left[:, 2]
+    return out
+
+
 @dataclass(frozen=True)
 class Reference:
     """Per sampling instant k = 0..Np: slot position (NED) and the water-relative course (``heading``),
@@ -123,11 +183,20 @@ class Reference:
 
 def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t0: float, ts: float,
                        n_p: int, current: np.ndarray, preview: bool = True,
-                       schedule_preview: float | None = None) -> Reference:
+                       schedule_preview: float | None = None, position_now: np.ndarray | None = None,
+                       approach_speed: float = 0.0, approach_clearance: float = 0.0,
+                       approach_taper: float = 0.0) -> Reference:
     """The reference over the horizon: the slot's position and, from the slot's velocity less the current, the
     course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``).
 
-    ``schedule_preview``: how many seconds of the formation schedule to look ahead (None: the whole horizon)."""
+    ``schedule_preview``: how many seconds of the formation schedule to look ahead (None: the whole horizon).
+    ``approach_speed`` > 0 (m/s, with ``position_now``, the follower's measured NED position): the position
+    reference starts at the follower and closes on the slot along a straight line in the leader's level frame at
+    that speed relative to the slot, reaching it after |error| / approach_speed seconds; the course, speed and
+    flight-path references then include that approach velocity. A far slot is then asked for at a pace the
+    vehicle can fly rather than at once. Near the slot (|error| < approach_speed * ts) it is the slot itself.
+    ``approach_clearance`` (m): a path that would pass closer than this to the leader goes round astern of it;
+    ``approach_taper`` (s): the approach eases off exponentially with this time constant near the slot."""
     times = t0 + ts * np.arange(n_p + 1)
     leader = plan.sample(times)
     if not preview:
@@ -135,6 +204,9 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
         times = np.full(n_p + 1, t0)
     offset_times = None if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
     position = schedule.desired_positions(follower, times, leader, offset_times)
+    if approach_speed > 0 and position_now is not None and preview:
+        position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
+                             approach_clearance, approach_taper)
     velocity = _central_difference(position, ts) if preview else np.zeros_like(position)
     water = velocity - np.asarray(current, dtype=float)[None, :]
     horizontal = np.hypot(water[:, 0], water[:, 1])
