@@ -1,13 +1,21 @@
-"""Where Zenoh callbacks leave what they received, for the main loop to use.
+"""Where a vehicle's subscriptions leave what they received, for the main loop to use.
 
-Callbacks run on Zenoh's threads: they only decode, check and store (never solve), so the network is never held
-up by a controller. The main loop waits here for what a tick needs.
+Two ways in, by what a key carries:
+- ordered keys (the clock, control, formation requests: few messages, each one matters, and the clock is what
+  wakes the loop) have a Python callback that decodes, checks and queues, on Zenoh's callback thread;
+- data keys (env, formation, the plans of the leader and the neighbours: most of the traffic) go into Zenoh FIFO
+  ring channels, which fill without any Python thread and never block the network (a flood displaces the
+  oldest samples); the main loop drains and decodes them when it needs them.
+  A Python callback per data key would wake a Python thread and hand the GIL over for every sample; on two cores
+  shared by dozens of vehicles that cost more than the decoding itself.
+Nothing here solves anything, so the network is never held up by a controller.
 """
 
 from __future__ import annotations
 
 import collections
 import threading
+import time
 from typing import Any, Callable, Iterable
 
 import zenoh
@@ -16,6 +24,8 @@ from fleet.messages import RejectCounter
 
 
 HISTORY = 4  # messages kept per key: a fast neighbour may already have published tick k+1 when we read tick k
+CHANNEL_DEPTH = 64  # newest samples a data key keeps between drains (a ring: a flood never blocks the network)
+POLL_S = 0.0002  # s between looks at the data channels while a tick's inputs are still on their way
 
 
 class Inbox:
@@ -28,6 +38,23 @@ class Inbox:
             lambda: collections.deque(maxlen=HISTORY))
         self._queues: dict[str, collections.deque[dict[str, Any]]] = collections.defaultdict(collections.deque)
         self._cond = threading.Condition()
+        self._channels: dict[str, Any] = {}
+
+    def subscribe(self, session: zenoh.Session, key: str, ordered: bool = False) -> zenoh.Subscriber:
+        """Subscribe to ``key``: through a callback if ``ordered``, else through a channel drained by ``drain``."""
+        if ordered:
+            return session.declare_subscriber(key, self.callback(ordered=True))
+        subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(CHANNEL_DEPTH))
+        self._channels[key] = subscriber.handler
+        return subscriber
+
+    def drain(self) -> None:
+        """Decode and store what the data channels hold (the caller's thread does the work)."""
+        for key, handler in self._channels.items():
+            while (sample := handler.try_recv()) is not None:
+                msg = self.rejects.decode(key, sample.payload.to_bytes())
+                if msg is not None:
+                    self.put(key, msg)
 
     def callback(self, ordered: bool = False) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
@@ -78,8 +105,17 @@ class Inbox:
             return msg, skipped
 
     def wait_until(self, ready: Callable[[], bool], timeout: float) -> bool:
-        with self._cond:
-            return self._cond.wait_for(ready, timeout)
+        """Drain the channels until ``ready()`` (called under the lock), or ``timeout`` seconds have passed."""
+        end = time.monotonic() + timeout
+        while True:
+            self.drain()
+            with self._cond:
+                if ready():
+                    return True
+                remaining = end - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(POLL_S, remaining))
 
     def have_tick(self, keys: Iterable[str], k: int) -> bool:
         """Every key has its message of tick k (call inside wait_until, which holds the lock)."""

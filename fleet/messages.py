@@ -1,7 +1,9 @@
 """Wire messages: versioned msgpack maps, checked field by field on encode and on decode.
 
 Every message is a plain msgpack map of str keys, floats, ints, strs, bools and lists (no ext types, strings as
-str, ``use_bin_type=True``), so any msgpack library can read it. It carries ``v`` (VERSION) and ``kind``; the
+str, ``use_bin_type=True``), so any msgpack library can read it. The one exception is the plan's arrays, the
+bulk of the traffic (every follower hears five plans a tick): they travel as msgpack bin, little-endian float64
+in row-major order, which numpy reads without a Python object per number (``numpy.frombuffer(b, "<f8")``). It carries ``v`` (VERSION) and ``kind``; the
 fields of each kind are in KINDS, and docs/messages.md lists them with their units. A receiver accepts exactly
 its own VERSION: every change to any message bumps it (receivers reject unknown fields, so even a new optional
 field would break older ones).
@@ -27,7 +29,7 @@ from fleet import keys
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_SIZE, ETA, NU
 
-VERSION = 1
+VERSION = 2  # 2: a plan's times, eta and nu are packed float64 (bin), not lists
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
@@ -65,9 +67,13 @@ def _sized(x: Any, where: str, typ: type, noun: str, lo: int, hi: int, unit: str
 # --- field checkers: each turns a wire value into its decoded form and knows its JSON Schema ----------------------
 @dataclass(frozen=True)
 class Field:
+    """``check`` turns a wire value into its decoded form; ``schema`` is the JSON Schema of the logged (JSON) form;
+    ``pack``, where the wire form is not the plain JSON one, turns a value for sending into its wire form."""
+
     check: Callable[[Any, str], Any]
     schema: Mapping[str, Any]
     required: bool = True
+    pack: Callable[[Any], Any] | None = None
 
 
 def optional(field: Field) -> Field:
@@ -202,6 +208,44 @@ def matrix(columns: int, lo: int, hi: int) -> Field:
     return Field(check, _array_schema(vector(columns).schema, lo, hi))
 
 
+FLOAT64 = np.dtype("<f8")
+
+
+def _pack_floats(value: Any) -> Any:
+    """Numbers (an array, or nested lists) as the bytes of a little-endian float64 array; anything that is not
+    numbers is left as it is, for the check to name."""
+    try:
+        return np.ascontiguousarray(value, dtype=FLOAT64).tobytes()
+    except (TypeError, ValueError, OverflowError):
+        return _plain(value)
+
+
+def packed(columns: int, lo: int, hi: int) -> Field:
+    """lo to hi rows of ``columns`` finite float64 numbers, sent packed (msgpack bin), decoded to a read-only
+    array: (n,) when ``columns`` is 1, else (n, columns)."""
+    def check(x: Any, where: str) -> np.ndarray:
+        if type(x) is not bytes:
+            raise _wrong_type(where, "packed float64 bytes (msgpack bin)", x)
+        row = FLOAT64.itemsize * columns
+        if len(x) % row:
+            raise MessageError("size", f"{where}: {len(x)} bytes is not a whole number of rows of {columns} "
+                                       f"float64")
+        n = len(x) // row
+        if not lo <= n <= hi:
+            raise MessageError("size", f"{where}: expected {lo} to {hi} {'items' if columns == 1 else 'rows'}, "
+                                       f"got {n}")
+        array = np.frombuffer(x, dtype=FLOAT64)  # read-only: it views the payload's bytes
+        finite = np.isfinite(array)
+        if not finite.all():
+            i = int(np.argmin(finite))
+            index = [i] if columns == 1 else [i // columns, i % columns]
+            raise MessageError("non_finite", f"{where}{index}: expected a finite number, got {float(array[i])}")
+        return array if columns == 1 else array.reshape(n, columns)
+    schema = _array_schema({"type": "number"}, lo, hi) if columns == 1 else \
+        _array_schema(vector(columns).schema, lo, hi)
+    return Field(check, schema, pack=_pack_floats)
+
+
 def _map(x: Any, where: str, max_entries: int) -> dict:
     return _sized(x, where, dict, "a map", 0, max_entries, "entries")
 
@@ -255,7 +299,7 @@ _SCHEDULE = {"transition": choice("instant", "smooth"), "blend_time": number(0.0
 
 KINDS: dict[str, dict[str, Field]] = {
     "state": {**_VEHICLE, "eta": vector(6), "nu": vector(6), "act": vector(0, 16)},
-    "plan": {**_VEHICLE, "times": vector(2, 200), "eta": matrix(6, 2, 200), "nu": matrix(6, 2, 200)},
+    "plan": {**_VEHICLE, "times": packed(1, 2, 200), "eta": packed(6, 2, 200), "nu": packed(6, 2, 200)},
     "cmd": {**_VEHICLE, "u": vector(1, 16)},
     "env": {**_VEHICLE, "current": vector(3), "current_gradient": vector(3), "tau_ext": vector(6)},
     "status": {**_VEHICLE, "solve_ms": number(0.0), "cpu_ms": optional(number(0.0)), "qp_ms": number(0.0),
@@ -270,11 +314,12 @@ KINDS: dict[str, dict[str, Field]] = {
 
 
 def _check_plan(msg: dict[str, Any]) -> None:
-    n = len(msg["times"])
+    times = msg["times"]
+    n = len(times)
     if msg["eta"].shape[0] != n or msg["nu"].shape[0] != n:
         raise MessageError("size", f"plan: times has {n} entries but eta has {msg['eta'].shape[0]} rows and nu "
                                    f"{msg['nu'].shape[0]}; they must match")
-    if not np.all(np.diff(msg["times"]) > 0):
+    if not (times[1:] > times[:-1]).all():
         raise MessageError("value", "plan.times: must be strictly increasing")
 
 
@@ -346,10 +391,20 @@ def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _plain(v) for k, v in msg.items()}
 
 
+def wire_value(kind: str, name: str, value: Any) -> Any:
+    """A field's value in its wire form: packed bytes for a plan's arrays, plain Python for everything else."""
+    field = KINDS.get(kind, {}).get(name)
+    return field.pack(value) if field is not None and field.pack is not None else _plain(value)
+
+
 def encode(kind: str, **fields: Any) -> bytes:
     """Check the fields as a receiver would and pack them; garbage raises MessageError here, not at the peer."""
-    raw = {"v": VERSION, "kind": kind, **{k: _plain(v) for k, v in fields.items()}}
-    payload = msgpack.packb(to_json(_validate(raw, kind)), use_bin_type=True)
+    raw = {"v": VERSION, "kind": kind, **{k: wire_value(kind, k, v) for k, v in fields.items()}}
+    checked = _validate(raw, kind)  # numbers come out as floats: what goes on the wire is the checked form
+    packed_fields = KINDS[kind]
+    wire = {k: raw[k] if k in packed_fields and packed_fields[k].pack is not None else _plain(v)
+            for k, v in checked.items()}
+    payload = msgpack.packb(wire, use_bin_type=True)
     if len(payload) > MAX_PAYLOAD:
         raise MessageError("too_large", f"{kind}: encoded message of {len(payload)} bytes exceeds {MAX_PAYLOAD}",
                            kind)

@@ -10,6 +10,8 @@ Per tick k (the timing rule of vehicles/agent.py, which the in-process simulatio
 
 A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan, its
 neighbours' plans (a bounded set) and its own env. Malformed messages are dropped and counted (status.rejected).
+The clock and control wake the loop through callbacks; everything else waits in channels that the loop drains
+(fleet/inbox.py says why).
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ class VehicleProcess:
         else:
             subscriptions += [(keys.formation(f), False), (self.leader_plan_key, False)]
             subscriptions += [(k, False) for k in self.neighbour_keys]
-        self._subscribers = [s.declare_subscriber(k, self.inbox.callback(ordered)) for k, ordered in subscriptions]
+        self._subscribers = [self.inbox.subscribe(s, k, ordered) for k, ordered in subscriptions]
         self._watch = s.liveliness().declare_subscriber(keys.alive(f, SUPERVISOR_ID), self._on_supervisor)
 
         def publisher(key: str) -> zenoh.Publisher:
@@ -235,6 +237,7 @@ class VehicleProcess:
                     return 0
                 clock = self._next_clock()
                 if clock is None:
+                    self.inbox.drain()  # keep counting what arrives (and rejecting floods) while idle
                     if self.supervisor_gone.is_set():
                         log.warning("%s: the supervisor is gone; stopping", self.id)
                         return 3

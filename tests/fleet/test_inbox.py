@@ -1,6 +1,8 @@
 """What a vehicle takes from its inbox: the message of its tick, not a newer one; ordered queues in order."""
 
-from fleet.inbox import HISTORY, Inbox
+import time
+
+from fleet.inbox import CHANNEL_DEPTH, HISTORY, Inbox
 from fleet.messages import RejectCounter
 
 
@@ -30,3 +32,37 @@ def test_queued_keys_keep_every_message_in_order_and_real_time_skips_to_the_newe
     newest, skipped = inbox.newest_queued_of("clock")
     assert newest["k"] == 2 and skipped == 1
     assert inbox.next_queued_of("clock", timeout=0.01) is None
+
+
+def test_data_keys_wait_in_channels_until_drained_and_a_flood_blocks_nothing():
+    """Through a real router on loopback: a plan sits in its channel until the main thread drains it; a flood of
+    malformed samples on a data key is counted and displaces only old samples, and the clock's callback still
+    comes through at once."""
+    import numpy as np
+
+    from fleet import keys
+    from fleet.messages import encode
+    from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
+
+    endpoint = free_loopback_endpoint()
+    with open_session(router_config(endpoint), "router") as router, \
+            open_session(client_config(endpoint), "vehicle") as vehicle:
+        rejects = RejectCounter()
+        inbox = Inbox(rejects)
+        plan_key, clock_key = keys.plan("t", "auv0"), keys.clock("t")
+        subscriptions = [inbox.subscribe(vehicle, plan_key), inbox.subscribe(vehicle, clock_key, ordered=True)]
+        time.sleep(0.5)  # the subscriptions reach the router
+        plan = encode("plan", id="auv0", k=1, t=1.0, times=[1.0, 2.0], eta=np.zeros((2, 6)), nu=np.zeros((2, 6)))
+        router.put(plan_key, plan)
+        assert inbox.wait_until(lambda: inbox.have_tick([plan_key], 1), 2.0)
+        for _ in range(3 * CHANNEL_DEPTH):
+            router.put(plan_key, b"\x00garbage")
+        router.put(clock_key, encode("clock", k=2, t=2.0))
+        assert inbox.next_queued_of(clock_key, timeout=2.0)["k"] == 2
+        deadline = time.monotonic() + 2.0
+        while rejects.total < CHANNEL_DEPTH and time.monotonic() < deadline:
+            inbox.drain()
+        assert CHANNEL_DEPTH <= rejects.total <= 3 * CHANNEL_DEPTH
+        assert inbox.at_tick(plan_key, 1)["k"] == 1  # the good plan, drained before the flood, is still there
+        for subscriber in subscriptions:
+            subscriber.undeclare()

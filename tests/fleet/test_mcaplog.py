@@ -172,6 +172,6 @@ def test_schemas_are_valid_and_not_vacuous():
     validator = jsonschema.Draft202012Validator(message_schema("state"))
     good = m.to_json(m.decode(m.encode("state", **SAMPLES["state"])))
     assert validator.is_valid(good)
-    for bad in ({**good, "eta": good["eta"][:5]}, {**good, "extra": 1}, {**good, "k": -1}, {**good, "v": 2},
+    for bad in ({**good, "eta": good["eta"][:5]}, {**good, "extra": 1}, {**good, "k": -1}, {**good, "v": m.VERSION + 1},
                 {k: v for k, v in good.items() if k != "nu"}, {**good, "id": "a/b"}):
         assert not validator.is_valid(bad)

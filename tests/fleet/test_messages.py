@@ -33,16 +33,25 @@ ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "current", "current_gradient",
 
 def raw(sample, **changes):
     """A hand-made wire map of a sample, bypassing encode's checks, with some fields changed or removed."""
-    body = {"v": m.VERSION, "kind": sample, **m.to_json(SAMPLES[sample])}
+    body = {"v": m.VERSION, "kind": sample, **{k: m.wire_value(sample, k, v) for k, v in SAMPLES[sample].items()}}
     for name, value in changes.items():
         if value is DROP:
             body.pop(name)
+        elif isinstance(value, AsIs):
+            body[name] = value.value
         else:
-            body[name] = value
+            body[name] = m.wire_value(sample, name, value)
     return msgpack.packb(body, use_bin_type=True)
 
 
 DROP = object()
+
+
+class AsIs:
+    """A changed field that goes on the wire exactly as given (raw() packs the others as encode would)."""
+
+    def __init__(self, value):
+        self.value = value
 
 
 @pytest.mark.parametrize("kind", sorted(SAMPLES))
@@ -63,15 +72,23 @@ def test_round_trip(kind):
 def test_a_plain_msgpack_reader_decodes_a_state():
     payload = m.encode_state("auv1", 7, 0.7, np.arange(15.0))
     plain = msgpack.unpackb(payload)
-    assert plain == {"v": 1, "kind": "state", "id": "auv1", "k": 7, "t": 0.7,
+    assert plain == {"v": m.VERSION, "kind": "state", "id": "auv1", "k": 7, "t": 0.7,
                      "eta": [0.0, 1.0, 2.0, 3.0, 4.0, 5.0], "nu": [6.0, 7.0, 8.0, 9.0, 10.0, 11.0],
                      "act": [12.0, 13.0, 14.0]}
     assert all(type(v) is float for v in plain["eta"] + plain["nu"] + plain["act"] + [plain["t"]])
 
 
+def test_a_plan_travels_packed_and_numpy_reads_it_as_it_was_sent():
+    eta = np.random.default_rng(1).normal(size=(41, 6))
+    payload = m.encode("plan", id="a", k=1, t=1.0, times=np.arange(41.0), eta=eta, nu=np.zeros((41, 6)))
+    plain = msgpack.unpackb(payload)
+    assert type(plain["eta"]) is bytes and np.array_equal(np.frombuffer(plain["eta"], "<f8").reshape(41, 6), eta)
+    assert m.to_json(m.decode(payload, "plan"))["eta"] == eta.tolist()  # the log's JSON keeps lists
+
+
 def test_encode_accepts_numpy_and_sends_floats():
     payload = m.encode("cmd", id="a", k=np.int64(3), t=np.float64(0.25), u=np.array([1, 2], dtype=np.int32))
-    assert msgpack.unpackb(payload) == {"v": 1, "kind": "cmd", "id": "a", "k": 3, "t": 0.25, "u": [1.0, 2.0]}
+    assert msgpack.unpackb(payload) == {"v": m.VERSION, "kind": "cmd", "id": "a", "k": 3, "t": 0.25, "u": [1.0, 2.0]}
 
 
 def test_state_and_env_vectors_round_trip():
@@ -106,7 +123,8 @@ REJECTED = [
     (msgpack.packb(3.5), "state", "not_map", "got float"),
     (b"\x00" * (m.MAX_PAYLOAD + 1), None, "too_large", "exceeds"),
     (raw("state", act=[0.0] * (m.MAX_PAYLOAD // 9 + 1)), "state", "too_large", "exceeds"),
-    (raw("state", v=2), "state", "version", "version 2"),
+    (raw("state", v=m.VERSION + 1), "state", "version", f"version {m.VERSION + 1}"),
+    (raw("state", v=1), "state", "version", "version 1"),  # v1 sent plans as lists
     (raw("state", v=DROP), "state", "version", "version None"),
     (raw("state", v=True), "state", "version", "version True"),
     (raw("state", v=1.0), "state", "version", "version 1.0"),
@@ -138,7 +156,9 @@ REJECTED = [
     (raw("cmd", u=[]), "cmd", "size", "cmd.u: expected 1 to 16 items, got 0"),
     (raw("plan", times=[0.0]), "plan", "size", "plan.times: expected 2 to 200 items"),
     (raw("plan", times=[0.0, 1.0]), "plan", "size", "times has 2 entries but eta has 3 rows"),
-    (raw("plan", eta=[[0.0] * 6] * 2 + [[0.0] * 7]), "plan", "size", r"plan.eta[2]: expected 6 items"),
+    (raw("plan", eta=np.zeros(19).tobytes()), "plan", "size", "plan.eta: 152 bytes is not a whole number of rows"),
+    (raw("plan", eta=AsIs([[0.0] * 6] * 3)), "plan", "type", "plan.eta: expected packed float64 bytes"),  # v1's lists
+    (raw("plan", times=np.zeros(3, dtype=np.float32).tobytes()), "plan", "size", "plan.times: 12 bytes"),
     (raw("status", status="x" * 65), "status", "size", "status.status: expected at most 64 characters, got 65"),
     (raw("status", slack={f"c{i}": 0.0 for i in range(17)}), "status", "size",
      "status.slack: expected at most 16 entries, got 17"),

@@ -15,6 +15,7 @@ import psutil
 import zenoh
 from mcap.reader import make_reader
 
+from fleet.messages import VERSION
 from fleet.mcaplog import read_topic
 from tests.fleet.runs import CASE1, ENV, fleet_command, logged_states, run_fleet, start_fleet, wait_for
 from vehicles.scenario import load_scenario_file
@@ -26,7 +27,7 @@ IDS = ("auv0", "auv1", "auv2")
 def malformed_payloads() -> list[bytes]:
     """One of each kind of bad message: garbage, not a map, wrong version, wrong types, NaN, a wrong id."""
     rng = np.random.default_rng(7)
-    good_state = {"v": 1, "kind": "state", "id": "auv1", "k": 3, "t": 3.0, "eta": [0.0] * 6, "nu": [0.0] * 6,
+    good_state = {"v": VERSION, "kind": "state", "id": "auv1", "k": 3, "t": 3.0, "eta": [0.0] * 6, "nu": [0.0] * 6,
                   "act": [0.0] * 3}
     return [
         rng.bytes(64),
@@ -36,8 +37,8 @@ def malformed_payloads() -> list[bytes]:
         msgpack.packb({**good_state, "eta": [math.nan] * 6}),
         msgpack.packb({**good_state, "t": True}),
         msgpack.packb({**good_state, "id": "auv9"}),
-        msgpack.packb({"v": 1, "kind": "clock", "k": -1, "t": 0.0}),
-        msgpack.packb({"v": 1, "kind": "env", "id": "auv1", "k": 0, "t": 0.0, "current": [math.inf, 0, 0],
+        msgpack.packb({"v": VERSION, "kind": "clock", "k": -1, "t": 0.0}),
+        msgpack.packb({"v": VERSION, "kind": "env", "id": "auv1", "k": 0, "t": 0.0, "current": [math.inf, 0, 0],
                        "current_gradient": [0, 0, 0], "tau_ext": [0] * 6}),
     ]
 
