@@ -3,6 +3,12 @@
 Timing rule (what makes a distributed lockstep run equal to the in-process one): at tick k every vehicle uses
 its own state at t_k and the plans the others published after tick k-1; it computes its command, the plant
 advances to t_{k+1}, and it publishes its new state and plan.
+
+A camera-guided follower (a ``camera`` table in its scenario entry: the paper's pool test) does not track the
+leader's plan. The leader's plan is only the simulated camera's truth: its first sample is the target's position at
+t_k, from which the camera makes a detection (or none); the follower's own estimate of the target, or its search
+pattern, is what its MPC tracks (``vehicles.control.pursuit``). This is the same in the in-process simulation and in
+a vehicle's own process, which both pass the leader's plan of tick k here.
 """
 
 from __future__ import annotations
@@ -15,9 +21,13 @@ import numpy as np
 from vehicles.control.leader import LeaderController
 from vehicles.control.mpc import ControlOutput, MpcFollower
 from vehicles.control.pid import PidFollower
+from vehicles.control.pursuit import Pursuit
 from vehicles.control.reference import Plan
+from vehicles.control.target import TargetEstimator
+from vehicles.control.yaw_mpc import YawTrackingMpc
 from vehicles.formation import FormationSchedule, neighbours
 from vehicles.scenario import Scenario, VehicleSpec
+from vehicles.sensors import Camera
 
 PLAN_HORIZON = 40
 
@@ -36,7 +46,15 @@ class VehicleAgent:
         self.schedule = scenario.schedule
         self.neighbour_ids: list[str] = [] if spec.role == "leader" else neighbours(scenario.schedule, spec.id)
         x0_act = spec.model.command_holding(spec.x0[spec.model.actuator_slice])
-        if spec.role == "leader":
+        self.camera: Camera | None = None
+        self.pursuit: Pursuit | None = None
+        if spec.camera is not None:  # the scenario reader allows a camera on an MPC follower only
+            self.camera = Camera(spec.camera)
+            self.pursuit = Pursuit(spec.id, TargetEstimator(spec.estimator), spec.pursuit, scenario.ts, PLAN_HORIZON)
+            self.controller = YawTrackingMpc(spec.model, spec.id, scenario.schedule, spec.mpc,
+                                             self.pursuit.config.yaw_weight)
+            self.controller.reset(x0_act)
+        elif spec.role == "leader":
             self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON,
                                                announce=spec.announce)
         elif spec.controller == "mpc":
@@ -60,11 +78,22 @@ class VehicleAgent:
     def tick(self, t: float, x: np.ndarray, leader_plan: Plan | None, neighbour_plans: Sequence[Plan]) -> TickResult:
         if self.is_leader:
             out = self.controller.step(t, x)
+        elif self.pursuit is not None:
+            out = self.controller.step(t, x, self._pursued(t, x, leader_plan), neighbour_plans)
+            out.mode = f"{out.mode}/{self.pursuit.mode}"
         else:
             plan = leader_plan
             out = self.controller.step(t, x, plan, neighbour_plans)
         self._last_output = out
         return TickResult(out.u, out)
+
+    def _pursued(self, t: float, x: np.ndarray, leader_plan: Plan | None) -> Plan:
+        """What a camera-guided follower tracks: its camera looks at the target (the leader plan's sample at t,
+        the simulation's truth), and the pursuit turns the detection, if any, into the plan for its MPC."""
+        truth = np.full(3, np.nan) if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
+        x = np.asarray(x, dtype=float)
+        detection = self.camera.observe(t, x[0:6], truth)
+        return self.pursuit.reference(t, x, detection, self.schedule)
 
     def plan(self, t: float, x: np.ndarray) -> Plan:
         """The plan to publish for time t and state x (after the plant has advanced to t)."""

@@ -19,9 +19,12 @@ import numpy as np
 from vehicles.control.leader import LeaderProgram
 from vehicles.control.mpc import MpcConfig
 from vehicles.control.pid import PidConfig
+from vehicles.control.pursuit import PursuitConfig
+from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import FormationSchedule, Phase, ScheduleError
 from vehicles.models import VehicleModel, get_model
+from vehicles.sensors import CameraConfig
 
 ROLES = ("leader", "follower")
 CONTROLLERS = {"leader": ("program",), "follower": ("mpc", "pid")}
@@ -45,6 +48,25 @@ class VehicleSpec:
     backend: str = "sim"  # "sim" (simulated dynamics) or "mavlink" (a real vehicle through bridge/)
     connection: str | None = None  # mavlink: the pymavlink connection string
     bridge: Mapping[str, Any] = field(default_factory=dict)  # mavlink: MavlinkBackend options
+    camera: CameraConfig | None = None  # a camera-guided follower (the pool test): it never uses the leader's plan
+    estimator: EstimatorConfig | None = None  # ... but its own estimate of the target from camera detections
+    pursuit: PursuitConfig | None = None  # ... and its search until it has one
+
+
+@dataclass(frozen=True)
+class PoolSpec:
+    """The pool of a pool test: a box from the surface down, its south-west corner at the origin, and the report's
+    acquisition rule (fleet/report.py reads these fields from the scenario attachment)."""
+
+    size: np.ndarray  # north, east, depth extents, m
+    depth_tolerance_m: float = 0.1
+    heading_tolerance_deg: float = 1.0
+    acquisition_s: float | None = None
+
+    def contains(self, position: np.ndarray, margin: float = 0.0) -> bool:
+        p = np.asarray(position, dtype=float)[0:3]
+        return bool(np.all(p >= margin) and np.all(p <= self.size - margin))
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -57,6 +79,7 @@ class Scenario:
     vehicles: tuple[VehicleSpec, ...]
     source: str = "<scenario>"
     raw: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    pool: PoolSpec | None = None
 
     @property
     def leader(self) -> VehicleSpec:
@@ -173,9 +196,10 @@ BRIDGE_OPTIONS = {"source_system", "source_component", "target_system", "mode", 
                   "command_rate", "heartbeat_rate", "surface_pressure", "water_density"}
 
 TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
-              "clock", "supervisor", "paper"}
+              "clock", "supervisor", "paper", "pool"}
 VEHICLE_FIELDS = {"id", "role", "controller", "model", "model_params", "eta", "nu", "actuators", "program", "mpc",
-                  "pid", "backend", "connection", "bridge", "announce_s"}
+                  "pid", "backend", "connection", "bridge", "announce_s", "camera", "estimator", "pursuit"}
+POOL_FIELDS = {"size_m", "depth_tolerance_m", "heading_tolerance_deg", "acquisition_s", "description"}
 
 
 def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
@@ -241,8 +265,25 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     if followers != schedule.followers:
         raise ScenarioError(f"{source}: formation: the schedule names followers {schedule.followers}, the vehicles "
                             f"list has followers {followers}; they must match")
+    pool = _pool(r, top.get("pool"), vehicles) if "pool" in top else None
     return Scenario(name, duration, ts, dt, Environment(current, proximity), schedule, tuple(vehicles), source,
-                    dict(data))
+                    dict(data), pool)
+
+
+def _pool(r: _Reader, data: Any, vehicles: list[VehicleSpec]) -> PoolSpec:
+    """The ``[pool]`` table: the pool's size, and every vehicle must start inside it."""
+    table = r.table(data, "pool", POOL_FIELDS)
+    size = r.vector(table, "size_m", "pool", 3)
+    if np.any(size <= 0):
+        raise r.fail("pool.size_m", "three extents > 0 (north, east, depth), m", table["size_m"])
+    acquisition = r.number(table, "acquisition_s", "pool", minimum=0.0) if "acquisition_s" in table else None
+    pool = PoolSpec(size, r.number(table, "depth_tolerance_m", "pool", 0.1, positive=True),
+                    r.number(table, "heading_tolerance_deg", "pool", 1.0, positive=True), acquisition)
+    for i, v in enumerate(vehicles):
+        if not pool.contains(v.x0[0:3]):
+            raise r.fail(f"vehicles[{i}].eta", f"a start inside the pool (0..{size.tolist()} m north, east, down)",
+                         v.x0[0:3].tolist())
+    return pool
 
 
 def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
@@ -272,6 +313,7 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
         mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **dict(v.get("mpc", {}))}, f"{path}.mpc")
     else:
         pid = r.dataclass_overrides(PidConfig, {"ts": ts, **dict(v.get("pid", {}))}, f"{path}.pid")
+    camera, estimator, pursuit = _camera_guidance(r, v, path, role, controller)
     backend = r.text(v, "backend", path, "sim", choices=BACKENDS)
     connection = None
     bridge: Mapping[str, Any] = {}
@@ -282,7 +324,24 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
             raise r.fail(f"{path}.model", "'bluerov2' with backend 'mavlink' (the bridge drives ArduSub)", model.name)
     elif "connection" in v or "bridge" in v:
         raise r.fail(f"{path}.backend", "'mavlink' when a connection or bridge options are given", backend)
-    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce, backend, connection, bridge)
+    return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce, backend, connection, bridge,
+                       camera, estimator, pursuit)
+
+
+def _camera_guidance(r: _Reader, v: Mapping[str, Any], path: str, role: str, controller: str
+                     ) -> tuple[CameraConfig | None, EstimatorConfig | None, PursuitConfig | None]:
+    """``camera``, ``estimator`` and ``pursuit`` tables: only on an MPC follower, and the last two only with a
+    camera (without one the follower flies on the leader's published plan, as every other follower does)."""
+    if "camera" not in v:
+        for name in ("estimator", "pursuit"):
+            if name in v:
+                raise r.fail(f"{path}.{name}", "a camera table as well (it tracks what the camera sees)", v[name])
+        return None, None, None
+    if role != "follower" or controller != "mpc":
+        raise r.fail(f"{path}.camera", "a camera on an MPC follower only", v["camera"])
+    return (r.dataclass_overrides(CameraConfig, v["camera"], f"{path}.camera"),
+            r.dataclass_overrides(EstimatorConfig, v.get("estimator", {}), f"{path}.estimator"),
+            r.dataclass_overrides(PursuitConfig, v.get("pursuit", {}), f"{path}.pursuit"))
 
 
 def _program(r: _Reader, data: Any, path: str, model: VehicleModel) -> LeaderProgram:
