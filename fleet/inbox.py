@@ -25,7 +25,8 @@ from fleet.messages import RejectCounter
 
 HISTORY = 4  # messages kept per key: a fast neighbour may already have published tick k+1 when we read tick k
 CHANNEL_DEPTH = 64  # newest samples a data key keeps between drains (a ring: a flood never blocks the network)
-POLL_S = 0.0002  # s between looks at the data channels while a tick's inputs are still on their way
+POLL_S = 0.0002  # s before the first second look at the data channels while a tick's inputs are on their way
+MAX_POLL_S = 0.005  # s between looks, at most, however long the wait
 
 
 class Inbox:
@@ -107,6 +108,7 @@ class Inbox:
     def wait_until(self, ready: Callable[[], bool], timeout: float) -> bool:
         """Drain the channels until ``ready()`` (called under the lock), or ``timeout`` seconds have passed."""
         end = time.monotonic() + timeout
+        poll = POLL_S
         while True:
             self.drain()
             with self._cond:
@@ -115,7 +117,8 @@ class Inbox:
                 remaining = end - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._cond.wait(min(POLL_S, remaining))
+                self._cond.wait(min(poll, remaining))
+            poll = min(2 * poll, MAX_POLL_S)  # a long wait (the slowest vehicle) costs few looks, a short one none
 
     def have_tick(self, keys: Iterable[str], k: int) -> bool:
         """Every key has its message of tick k (call inside wait_until, which holds the lock)."""

@@ -31,13 +31,14 @@ import zenoh
 from fleet import keys
 from fleet.backend import Backend, make_backend
 from fleet.inbox import Inbox
-from fleet.messages import (MessageError, RejectCounter, decode_schedule, encode, encode_formation,
+from fleet.messages import (MessageError, RejectCounter, decode, decode_schedule, encode, encode_formation,
                             encode_state, env_vector)
 from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.mpc import warm_up as mpc_warm_up
 from vehicles.control.reference import Plan
 from vehicles.models import make_env
+from vehicles.plant import SimulatedPlant
 from vehicles.scenario import Scenario, VehicleSpec
 
 log = logging.getLogger("fleet.vehicle")
@@ -270,15 +271,21 @@ class VehicleProcess:
 
 
 def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
-    """A throwaway tick of a fresh controller for ``spec``: loads every compiled function it calls."""
+    """A throwaway tick of a fresh controller and plant for ``spec``: loads every compiled function a tick calls
+    (the plant's integrator was the one left out: 23 ms of the first real tick of every forked vehicle)."""
     spare = VehicleAgent(spec, scenario)
     x = spec.x0.copy()
     ts = scenario.ts
     lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
-    spare.tick(0.0, x, lead, [lead] if lead is not None else [])
-    spare.plan(ts, x)
+    out = spare.tick(0.0, x, lead, [lead] if lead is not None else [])
+    x_next = SimulatedPlant(spec.model, x, scenario.dt).apply(out.command, make_env(np.zeros(3)), ts)
+    plan = spare.plan(ts, x_next)
     if spare.spec.controller == "mpc" and not spare.is_leader:
         mpc_warm_up(spec.model)
+    # the wire path of a tick: each kind a vehicle sends, encoded and decoded once
+    decode(encode("plan", id=spec.id, k=1, t=ts, times=plan.times, eta=plan.eta, nu=plan.nu), "plan")
+    decode(encode_state(spec.id, 1, ts, x_next), "state")
+    decode(encode("cmd", id=spec.id, k=0, t=0.0, u=out.command), "cmd")
 
 
 class _Stop(Exception):
