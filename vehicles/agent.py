@@ -79,7 +79,9 @@ class VehicleAgent:
         if self.is_leader:
             out = self.controller.step(t, x)
         elif self.pursuit is not None:
-            out = self.controller.step(t, x, self._pursued(t, x, leader_plan), neighbour_plans)
+            pursued = self._pursued(t, x, leader_plan)
+            self.controller.yaw_reference = self.pursuit.yaw_reference
+            out = self.controller.step(t, x, pursued, neighbour_plans)
             out.mode = f"{out.mode}/{self.pursuit.mode}"
         else:
             plan = leader_plan
@@ -93,6 +95,9 @@ class VehicleAgent:
         truth = np.full(3, np.nan) if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
         x = np.asarray(x, dtype=float)
         detection = self.camera.observe(t, x[0:6], truth)
+        last = self._last_output
+        if last is not None and last.current_estimate is not None:
+            self.pursuit.current = np.asarray(last.current_estimate, dtype=float)
         return self.pursuit.reference(t, x, detection, self.schedule)
 
     def plan(self, t: float, x: np.ndarray) -> Plan:

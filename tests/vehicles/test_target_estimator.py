@@ -28,7 +28,7 @@ def follower_at(t: float) -> np.ndarray:
 
 def test_estimate_converges_on_noisy_detections_with_dropouts():
     cam = Camera(CameraConfig(seed=11))
-    est = TargetEstimator(EstimatorConfig(accel_noise_h=2e-6, accel_noise_v=2e-7))
+    est = TargetEstimator(EstimatorConfig(accel_noise_h=2e-6, depth_noise=1e-6))
     for k in range(90):
         det = cam.observe(float(k), follower_at(k), target_at(k))
         if det is not None:

@@ -42,11 +42,13 @@ class PursuitConfig:
     lost_after_s: float = 10.0  # no accepted detection for this long: the target is lost, search again
     closing_speed_m_s: float = 0.25  # the along-track gap to the slot closes at most this fast (0: no governor)
     depth_rate_m_s: float = 0.2  # the depth gap to the slot closes at most this fast (0: no governor)
+    max_lead_m: float = 0.5  # and the governed reference is never more than this ahead of the follower
     yaw_weight: float = 3.0  # per radian, yaw against the reference course (vehicles.control.yaw_mpc)
+    max_look_off_deg: float = 20.0  # track: the yaw reference stays within this of the line of sight to the target
 
     def __post_init__(self) -> None:
         for name in ("search_depth_m", "search_depth_tolerance_m", "closing_speed_m_s", "depth_rate_m_s",
-                     "yaw_weight"):
+                     "max_lead_m", "yaw_weight", "max_look_off_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"pursuit: {name} must be a finite number >= 0, got {value!r}")
@@ -56,15 +58,17 @@ class PursuitConfig:
             raise ValueError(f"pursuit: lost_after_s must be a finite number > 0, got {self.lost_after_s!r}")
 
 
-def governed_gap(previous: float | None, now: float, step: float) -> float:
-    """A gap that shrinks toward zero by at most ``step`` per call, but never exceeds the gap there is now: the
-    reference never runs ahead of the target by more than the governor allows, nor lags behind the follower."""
+def governed_gap(previous: float | None, now: float, step: float, lead: float = math.inf) -> float:
+    """A gap that shrinks toward zero by at most ``step`` per call, but never exceeds the gap there is now (the
+    reference never lags behind the follower) and never falls short of it by more than ``lead`` (the reference
+    never runs ahead of the follower by more than that: when the estimate of the target jumps away, as a first
+    fix at 15 m with 0.8 m of range noise can, the gap grows with it instead of leaving the follower to sprint)."""
     if previous is None or step <= 0:
         return now if previous is None else 0.0
     moved = math.copysign(max(abs(previous) - step, 0.0), previous)
     if now * moved <= 0:  # the follower is at or beyond the slot on this axis: no gap left to govern
         return 0.0
-    return math.copysign(min(abs(moved), abs(now)), moved)
+    return math.copysign(min(max(abs(moved), abs(now) - lead), abs(now)), moved)
 
 
 class Pursuit:
@@ -84,6 +88,8 @@ class Pursuit:
         self._search_heading = 0.0
         self._sweep_from: float | None = None
         self._gap: tuple[float, float, float] | None = None  # track: the governed gap to the slot (see _track_plan)
+        self.yaw_reference: float | None = None  # track: where to point the camera (rad); None: the plan's course
+        self.current = np.zeros(3)  # the water's velocity (NED) as the follower's own controller estimates it
 
     def reference(self, t: float, x: np.ndarray, detection: Detection | None, schedule: FormationSchedule) -> Plan:
         """The leader plan the MPC should track from time t, given own state x and this period's detection."""
@@ -107,6 +113,7 @@ class Pursuit:
             self._gap = None
         if self.mode == TRACK:
             return self._track_plan(t, eta, schedule)
+        self.yaw_reference = None
         if self._hold is None:
             self._start_search(eta, eta[5], self.config.search_depth_m, None)
         return self._search_plan(t, eta, schedule)
@@ -138,15 +145,20 @@ class Pursuit:
     def _track_plan(self, t: float, eta: np.ndarray, schedule: FormationSchedule) -> Plan:
         est = self.estimator.position()
         line_of_sight = math.atan2(est[1] - eta[1], est[0] - eta[0])
-        plan = self.estimator.plan(t, self.horizon, self.ts, line_of_sight)
+        plan = self.estimator.plan(t, self.horizon, self.ts, line_of_sight, self.current)
         heading = float(plan.eta[0, 5])
+        # the camera: along the target's course once it is known (that is the paper's heading alignment), never
+        # more than max_look_off_deg off the line of sight, so the follower cannot turn the target out of view
+        limit = math.radians(self.config.max_look_off_deg)
+        off = (heading - line_of_sight + math.pi) % (2.0 * math.pi) - math.pi
+        self.yaw_reference = line_of_sight + min(max(off, -limit), limit)
         c, s = math.cos(heading), math.sin(heading)
         slot = schedule.desired_positions(self.id, plan.times[0:1], plan.eta[0:1])[0]
         d = eta[0:3] - slot  # the follower's position relative to its slot: along, across (target's level frame), down
         now = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
         cfg = self.config
         rates = (cfg.closing_speed_m_s, cfg.closing_speed_m_s, cfg.depth_rate_m_s)
-        self._gap = tuple(governed_gap(prev, n, rate * self.ts) if rate > 0 else 0.0
+        self._gap = tuple(governed_gap(prev, n, rate * self.ts, cfg.max_lead_m) if rate > 0 else 0.0
                           for prev, n, rate in zip(self._gap or (None,) * 3, now, rates))
         ahead = plan.times - t
         gap = [np.sign(g) * np.maximum(abs(g) - rate * ahead, 0.0) for g, rate in zip(self._gap, rates)]

@@ -1,11 +1,15 @@
-"""The target as the follower knows it: a constant-velocity Kalman filter in NED fed by camera detections.
+"""The target as the follower knows it: a Kalman filter in NED fed by camera detections.
 
 A follower that tracks a target by camera (the paper's pool test) must not use the target's true state. What it has
 is its own navigation state and, in some frames, a detection (bearing, elevation, range in its body frame). Each
-detection is turned into a NED position with its covariance (``vehicles.sensors``) and fused into a
-constant-velocity model, the right model for the paper's target (straight, 0.5 m/s): it averages the camera noise
-over many frames and bridges dropouts and moments out of view by prediction. The estimate becomes a
-:class:`~vehicles.control.reference.Plan`, the same type a leader publishes, so the MPC tracks it unchanged.
+detection is turned into a NED position with its covariance (``vehicles.sensors``): the follower's own depth (its
+pressure sensor, taken as exact) plus range times the sine of the elevation, weighted by range through the
+first-order covariance. The filter's state is [north, east, down, v_north, v_east]: constant velocity in the
+horizontal plane, and depth as a separate random walk with its own, much smaller process noise, because the target
+keeps its depth (a vertical velocity estimated from noisy depth fixes would only make the reference slope). It
+averages the camera noise over many frames and bridges dropouts and moments out of view by prediction. The estimate
+becomes a :class:`~vehicles.control.reference.Plan`, the same type a leader publishes, so the MPC tracks it
+unchanged.
 """
 
 from __future__ import annotations
@@ -18,23 +22,24 @@ import numpy as np
 from vehicles.control.reference import Plan
 from vehicles.sensors import Detection, detection_covariance, detection_to_ned
 
+N_STATE = 5  # north, east, down, v_north, v_east
 CHI2_3_999 = 16.27  # 99.9 % point of chi-square with 3 degrees of freedom: the innovation gate
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """Process noise (white acceleration, m^2/s^3) per axis group, the initial velocity uncertainty, the gate."""
+    """Process noise (horizontal white acceleration, m^2/s^3; depth random walk, m^2/s), the initial velocity
+    uncertainty, the gate."""
 
     accel_noise_h: float = 2e-4  # horizontal: a target that keeps its course and speed
-    accel_noise_v: float = 2e-5  # vertical: a target that keeps its depth
+    depth_noise: float = 1e-5  # depth random walk: a target that keeps its depth (1e-5: 3 cm of drift in 90 s)
     initial_speed_std: float = 1.0  # m/s, horizontal velocity before any is observed
-    initial_vertical_std: float = 0.2  # m/s
     gate: float = CHI2_3_999  # squared Mahalanobis distance above which a detection is refused as an outlier
     min_speed: float = 0.1  # m/s: below this the heading of the target is not taken from its velocity
     heading_speed_std: float = 0.05  # m/s: nor while the velocity's 1-sigma uncertainty is above this
 
     def __post_init__(self) -> None:
-        for name in ("accel_noise_h", "accel_noise_v", "initial_speed_std", "initial_vertical_std", "gate",
+        for name in ("accel_noise_h", "depth_noise", "initial_speed_std", "gate",
                      "min_speed", "heading_speed_std"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -42,7 +47,7 @@ class EstimatorConfig:
 
 
 class TargetEstimator:
-    """State [north, east, down, v_north, v_east, v_down] and its covariance; empty until the first detection."""
+    """State [north, east, down, v_north, v_east] and its covariance; empty until the first detection."""
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
         self.config = config or EstimatorConfig()
@@ -71,14 +76,15 @@ class TargetEstimator:
     def _predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The state and covariance propagated to time t (the estimate itself unchanged)."""
         dt = max(t - self.t, 0.0)
-        f = np.eye(6)
-        f[0:3, 3:6] = dt * np.eye(3)
-        q = np.zeros((6, 6))
-        for axis, spectral in ((0, self.config.accel_noise_h), (1, self.config.accel_noise_h),
-                               (2, self.config.accel_noise_v)):
+        f = np.eye(N_STATE)
+        f[0, 3] = f[1, 4] = dt
+        q = np.zeros((N_STATE, N_STATE))
+        spectral = self.config.accel_noise_h
+        for axis in (0, 1):
             q[axis, axis] = spectral * dt**3 / 3.0
             q[axis, axis + 3] = q[axis + 3, axis] = spectral * dt**2 / 2.0
             q[axis + 3, axis + 3] = spectral * dt
+        q[2, 2] = self.config.depth_noise * dt
         return f @ self.x, f @ self.p @ f.T + q
 
     def update(self, eta: np.ndarray, det: Detection) -> bool:
@@ -94,11 +100,10 @@ class TargetEstimator:
             self.refused += 1
             return False
         if self.x is None:
-            self.x = np.concatenate([z, np.zeros(3)])
-            c = self.config
-            self.p = np.zeros((6, 6))
+            self.x = np.concatenate([z, np.zeros(2)])
+            self.p = np.zeros((N_STATE, N_STATE))
             self.p[0:3, 0:3] = r
-            self.p[3:6, 3:6] = np.diag([c.initial_speed_std**2, c.initial_speed_std**2, c.initial_vertical_std**2])
+            self.p[3:5, 3:5] = self.config.initial_speed_std**2 * np.eye(2)
             self.t = self.last_update = det.t
             self.accepted += 1
             return True
@@ -114,7 +119,7 @@ class TargetEstimator:
             self.refused += 1
             return False
         gain = p_pred[:, 0:3] @ s_inv
-        i_kh = np.eye(6)
+        i_kh = np.eye(N_STATE)
         i_kh[:, 0:3] -= gain
         p_new = i_kh @ p_pred @ i_kh.T + gain @ r @ gain.T  # Joseph form: stays symmetric positive definite
         self.x = x_pred + gain @ innovation
@@ -129,29 +134,36 @@ class TargetEstimator:
         return self.x[0:3].copy()
 
     def velocity(self) -> np.ndarray:
+        """[v_north, v_east, v_down]; v_down is 0: the model keeps the target's depth."""
         assert self.x is not None, "no target estimate yet"
-        return self.x[3:6].copy()
+        return np.array([self.x[3], self.x[4], 0.0])
 
-    def heading(self, fallback: float) -> float:
-        """The target's course from its estimated velocity; ``fallback`` while that is too slow or too uncertain to
+    def heading(self, fallback: float, current: np.ndarray | None = None) -> float:
+        """The target's heading: its course through the water (its estimated ground velocity less ``current``, the
+        follower's own estimate of the water's velocity, NED; none: still water), which for a finned target is its
+        heading (measured in the pool: the 0.01 m/s circulation across the run puts the course over ground 1.1
+        degrees off the heading). ``fallback`` while the velocity is too slow or too uncertain to
         tell. Right after acquisition the velocity is a guess (measured: three detections at 15 m put a target moving
         at 0.5 m/s north-east at 0.76 m/s south-west), and a course from it swings the slot to the far side."""
         v = self.velocity()
+        if current is not None and np.all(np.isfinite(current)):
+            v = v - np.asarray(current, dtype=float)[0:3]
         speed = math.hypot(v[0], v[1])
         speed_std = math.sqrt(max(self.p[3, 3], self.p[4, 4]))
         if speed < max(self.config.min_speed, 3.0 * speed_std) or speed_std > self.config.heading_speed_std:
             return float(fallback)
         return math.atan2(v[1], v[0])
 
-    def plan(self, t: float, horizon: int, ts: float, fallback_heading: float) -> Plan:
+    def plan(self, t: float, horizon: int, ts: float, fallback_heading: float,
+             current: np.ndarray | None = None) -> Plan:
         """The estimated trajectory from time t over ``horizon`` periods: constant velocity, level, heading along
-        the velocity. Always finite (a Plan refuses anything else)."""
+        the velocity through the water (:meth:`heading`). Always finite (a Plan refuses anything else)."""
         self.predict(t)
         times = t + ts * np.arange(horizon + 1)
         v = self.velocity()
         eta = np.zeros((horizon + 1, 6))
         eta[:, 0:3] = self.position()[None, :] + (times - t)[:, None] * v[None, :]
-        eta[:, 5] = self.heading(fallback_heading)
+        eta[:, 5] = self.heading(fallback_heading, current)
         nu = np.zeros((horizon + 1, 6))
         nu[:, 0] = math.hypot(v[0], v[1])
         nu[:, 2] = v[2]
