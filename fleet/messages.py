@@ -16,7 +16,6 @@ that names the field and what was expected.
 
 from __future__ import annotations
 
-import itertools
 import math
 import threading
 from dataclasses import dataclass, replace
@@ -176,8 +175,8 @@ def _finite_array(values: list, where: str) -> np.ndarray:
         array = np.array(values, dtype=float)
     except OverflowError:
         raise MessageError("non_finite", f"{where}: a number too large for a float") from None
-    finite = np.isfinite(array)
-    if not finite.all():
+    if not all(map(math.isfinite, values)):  # C-level for the short vectors of every tick; numpy finds which
+        finite = np.isfinite(array)
         index = tuple(int(i) for i in np.argwhere(~finite)[0])
         raise MessageError("non_finite", f"{where}{list(index)}: expected a finite number, "
                                          f"got {float(array[index])}")
@@ -194,18 +193,6 @@ def vector(lo: int, hi: int | None = None) -> Field:
     top = lo if hi is None else hi
     return Field(lambda x, where: _finite_array(_numbers(x, where, lo, top), where),
                  _array_schema({"type": "number"}, lo, top))
-
-
-def matrix(columns: int, lo: int, hi: int) -> Field:
-    """lo to hi rows of ``columns`` finite numbers, decoded to a read-only (n, columns) array."""
-    def check(x: Any, where: str) -> np.ndarray:
-        rows = _list(x, where, lo, hi)
-        if all(type(row) is list and len(row) == columns for row in rows) and \
-                _NUMBER_TYPES.issuperset(map(type, itertools.chain.from_iterable(rows))):
-            return _finite_array(rows, where)  # the common case, checked in bulk
-        return _finite_array([_numbers(row, f"{where}[{i}]", columns, columns) for i, row in enumerate(rows)],
-                             where)
-    return Field(check, _array_schema(vector(columns).schema, lo, hi))
 
 
 FLOAT64 = np.dtype("<f8")
@@ -392,19 +379,25 @@ def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def wire_value(kind: str, name: str, value: Any) -> Any:
-    """A field's value in its wire form: packed bytes for a plan's arrays, plain Python for everything else."""
+    """A field's value in its wire form: packed bytes for a plan's arrays, floats where the field holds numbers
+    (so an integer array is sent as floats), plain Python for everything else."""
     field = KINDS.get(kind, {}).get(name)
-    return field.pack(value) if field is not None and field.pack is not None else _plain(value)
+    if field is None:
+        return _plain(value)
+    if field.pack is not None:
+        return field.pack(value)
+    if isinstance(value, np.ndarray) and field.schema.get("items") == {"type": "number"}:
+        return value.astype(float).tolist()
+    if field.schema.get("type") == "number" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return float(value)
+    return _plain(value)
 
 
 def encode(kind: str, **fields: Any) -> bytes:
     """Check the fields as a receiver would and pack them; garbage raises MessageError here, not at the peer."""
     raw = {"v": VERSION, "kind": kind, **{k: wire_value(kind, k, v) for k, v in fields.items()}}
-    checked = _validate(raw, kind)  # numbers come out as floats: what goes on the wire is the checked form
-    packed_fields = KINDS[kind]
-    wire = {k: raw[k] if k in packed_fields and packed_fields[k].pack is not None else _plain(v)
-            for k, v in checked.items()}
-    payload = msgpack.packb(wire, use_bin_type=True)
+    _validate(raw, kind)
+    payload = msgpack.packb(raw, use_bin_type=True)
     if len(payload) > MAX_PAYLOAD:
         raise MessageError("too_large", f"{kind}: encoded message of {len(payload)} bytes exceeds {MAX_PAYLOAD}",
                            kind)
