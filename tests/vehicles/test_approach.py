@@ -94,3 +94,26 @@ def test_paper_speed_first_phase_settles_with_the_approach(approach):
         assert worst <= 0.1
     else:  # the slot asked for at once: the follower overshoots and does not recover (measured: metres)
         assert worst > 1.0
+
+
+def _paper_speed_case1(relinearise_every: int) -> dict:
+    data = tomllib.loads((SCENARIOS / "case1-paper-speed.toml").read_text())
+    data["duration"] = 300.0  # the straight part: start 20 m out, hold 10 m astern and abeam
+    for v in data["vehicles"]:
+        if v["role"] == "follower":
+            v["mpc"]["relinearise_every"] = relinearise_every
+    return data
+
+
+@pytest.mark.parametrize("relinearise_every", [5, 0])
+def test_paper_speed_case1_auv2_turns_back_when_relinearised(relinearise_every):
+    # auv2 (slot astern on the port side) overshoots at about 35 degrees when the body dynamics are linearised
+    # only at the current state: the MPC overrates the rudder of a vehicle slowing at minimum rpm
+    sc = load_scenario(_paper_speed_case1(relinearise_every))
+    log = Simulation(sc).run()
+    errors = formation_errors(log.times, log.states("auv0"), log.states("auv2"), sc.schedule, "auv2")
+    worst = float(np.max(steady_state_error(log.times, errors, 0.0, 300.0)))
+    if relinearise_every:
+        assert worst <= 0.1
+    else:  # measured: 12.5 m
+        assert worst > 5.0
