@@ -9,6 +9,14 @@ Angles are in the body frame (x forward, y starboard, z down; the camera looks a
 bearing = atan2(y, x), positive to starboard; elevation = atan2(z, hypot(x, y)), positive below the camera's
 horizon (the target is deeper than the observer).
 
+Frames: a camera runs at 10 to 30 Hz, a control period is 1 s. With ``frames`` = n > 1, each detection is the mean
+of a burst of n frames taken around the detection's time (10 frames at 30 Hz span 0.3 s, in which the geometry of
+a follower behind its target changes by centimetres; it is taken as the geometry at that time). Each frame has its
+own dropout and its own noise, independent from frame to frame, so the mean of the k frames kept has, and claims,
+the per-frame noise divided by sqrt(k). That independence is an assumption: it holds for pixel noise of the
+detector's centroid, not for an error common to all frames (a wrong assumed target size biases range from
+apparent size in every frame); such an error is not modelled.
+
 Determinism: each :meth:`Camera.observe` call draws the same count of random numbers whatever the outcome, from a
 seeded generator, so a run is reproducible and two runs with the same seed (in process or as OS processes) see the
 same detections.
@@ -37,6 +45,7 @@ class CameraConfig:
     max_range_m: float = 20.0  # visibility: no detection farther than this
     min_range_m: float = 0.3  # nearer than this the target fills the frame: no detection
     dropout: float = 0.1  # probability that a frame with the target in view gives no detection
+    frames: int = 1  # frames averaged into one detection (a burst around its time; see the module's docstring)
     seed: int = 0  # of the noise and dropout generator
 
     def __post_init__(self) -> None:
@@ -53,6 +62,8 @@ class CameraConfig:
             raise ValueError(f"camera: max_range_m must be finite and > min_range_m, got {self.max_range_m!r}")
         if not (math.isfinite(self.dropout) and 0 <= self.dropout < 1):
             raise ValueError(f"camera: dropout must be a probability in [0, 1), got {self.dropout!r}")
+        if isinstance(self.frames, bool) or not isinstance(self.frames, int) or not 1 <= self.frames <= 100:
+            raise ValueError(f"camera: frames must be an integer in 1..100, got {self.frames!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"camera: seed must be an integer >= 0, got {self.seed!r}")
 
@@ -121,17 +132,22 @@ class Camera:
     def observe(self, t: float, eta: np.ndarray, target: np.ndarray) -> Detection | None:
         """The detection at time t, or None (out of view, out of range, a dropout, or non-finite input)."""
         c = self.config
-        noise = self.rng.standard_normal(3)  # always drawn, so the stream does not depend on the outcome
-        keep = self.rng.random() >= c.dropout
+        n = c.frames
+        noise = self.rng.standard_normal((n, 3)) if n > 1 else self.rng.standard_normal(3)[None, :]
+        keep = self.rng.random(n) >= c.dropout if n > 1 else np.array([self.rng.random() >= c.dropout])
+        # (always drawn, so the stream does not depend on the outcome; frames = 1 draws as it always did)
         eta = np.asarray(eta, dtype=float)
         target = np.asarray(target, dtype=float)
         if eta.shape[0] < 6 or target.shape[0] < 3 or not (np.all(np.isfinite(eta[0:6]))
                                                           and np.all(np.isfinite(target[0:3])) and math.isfinite(t)):
             return None
         bearing, elevation, distance = body_polar(eta, target)
-        if not keep or not self.in_view(bearing, elevation, distance):
+        kept = int(keep.sum())
+        if kept == 0 or not self.in_view(bearing, elevation, distance):
             return None
         sb, se = math.radians(c.bearing_std_deg), math.radians(c.elevation_std_deg)
         sr = c.range_std_m + c.range_std_fraction * distance
-        measured = (bearing + sb * noise[0], elevation + se * noise[1], max(distance + sr * noise[2], 1e-3))
-        return Detection(float(t), *measured, sb, se, sr)
+        mean = noise[keep].mean(axis=0)
+        root = math.sqrt(kept)
+        measured = (bearing + sb * mean[0], elevation + se * mean[1], max(distance + sr * mean[2], 1e-3))
+        return Detection(float(t), *measured, sb / root, se / root, sr / root)

@@ -53,7 +53,8 @@ P_HPINV = P_TCM + 48  # 12 entries: horizontal group, 4 x 3 pseudo-inverse of ro
 P_HNULL = P_HPINV + 12  # 4 entries: horizontal null direction (unit)
 P_VPINV = P_HNULL + 4  # 12 entries: vertical group, 4 x 3 pseudo-inverse of rows Z, K, M
 P_VNULL = P_VPINV + 12  # 4 entries
-N_PARAMS = P_VNULL + 4
+P_YAW_KD = P_VNULL + 4  # yaw-rate stabilisation gain
+N_PARAMS = P_YAW_KD + 1
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,11 @@ class BlueROV2Params:
     # roll and pitch levelling through the vertical thrusters (ArduSub's stabilisation; 0 and 0: none)
     level_kp: float = 20.0  # N m/rad
     level_kd: float = 4.0  # N m s/rad
+    # yaw-rate stabilisation (ArduSub's STABILIZE / ALT_HOLD close a yaw-rate loop on the pilot's yaw input; 0: none,
+    # which is MANUAL): the yaw moment allocated is the demand less yaw_rate_kd times the yaw rate. It is a control
+    # loop in the autopilot, through the horizontal thrusters (it takes their thrust and saturates with them), not
+    # hydrodynamic damping: n_r stays the published one
+    yaw_rate_kd: float = 0.0  # N m s/rad
     # thruster positions from the CG, NED, m (vB22 geometry); horizontal thrusters at 45 degrees
     horizontal_x: float = 0.156
     horizontal_y: float = 0.111
@@ -158,6 +164,7 @@ class BlueROV2Params:
         p[P_DQUAD:P_DQUAD + 6] = [self.x_uu, self.y_vv, self.z_ww, self.k_pp, self.m_qq, self.n_rr]
         p[P_TAU], p[P_FMAX], p[P_FMIN] = self.t_thruster, self.thrust_forward, -self.thrust_reverse
         p[P_LEVEL_KP], p[P_LEVEL_KD] = self.level_kp, self.level_kd
+        p[P_YAW_KD] = self.yaw_rate_kd
         p[P_TCM:P_TCM + 48] = tcm.ravel()
         p[P_HPINV:P_HPINV + 12] = np.linalg.pinv(h_rows).ravel()
         p[P_HNULL:P_HNULL + 4] = _null_direction(h_rows)
@@ -204,9 +211,10 @@ def _group(p: np.ndarray, pinv: int, null: int, d0: float, d1: float, d2: float,
 def allocate_into(u: np.ndarray, x: np.ndarray, p: np.ndarray, out: np.ndarray, first: int) -> None:
     """Commanded thrusts T1..T8 (N) for the demand u = [X, Y, Z, N] in state x, written to out[first:first + 8].
 
-    The roll and pitch moments demanded are the levelling loop's, -kp angle - kd rate (zero when level and still).
+    The roll and pitch moments demanded are the levelling loop's, -kp angle - kd rate (zero when level and still);
+    the yaw moment is the demand less the yaw-rate loop's kd times the yaw rate (``yaw_rate_kd``; 0 by default).
     """
-    _group(p, P_HPINV, P_HNULL, u[0], u[1], u[3], out, first)
+    _group(p, P_HPINV, P_HNULL, u[0], u[1], u[3] - p[P_YAW_KD] * x[11], out, first)
     k_h, m_h = 0.0, 0.0
     for i in range(4):
         k_h += p[P_TCM + 3 * 8 + i] * out[first + i]
