@@ -12,6 +12,7 @@ Foxglove topics, and the run ends with ``summary.json`` beside ``run.mcap``.
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import math
@@ -52,7 +53,9 @@ class SupervisorOptions:
 
 
 SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thread (a full queue pushes back)
-POLL_S = 0.0002  # s between looks at an empty queue
+POLL_S = 0.0002  # s before the second look at an empty queue
+MAX_POLL_S = 0.001  # s between looks at most: the last state of a tick is seen at most this late
+MAX_BACKLOG = 4096  # samples waiting to be decoded and logged (about 16 ticks of a 48-follower fleet)
 CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still running
 
 ChildPoll = Callable[[], "tuple[str, int] | None"]
@@ -87,6 +90,8 @@ class Supervisor:
         self.tick_ms: list[float] = []  # lockstep: clock published -> last vehicle done
         self._tick_sent = 0.0
         self._last_poll = 0.0
+        # (key, payload, decoded message or None, simulation time at arrival): see _drain
+        self._backlog: collections.deque[tuple[str, bytes, dict[str, Any] | None, float]] = collections.deque()
         self.logger = McapLogger(self.out_dir / "run.mcap", self.fleet, scenario_text, scenario.name)
         f = self.fleet
         # A Rust-side FIFO, read by the main thread: no Python callback thread competes for the GIL with the
@@ -115,38 +120,72 @@ class Supervisor:
 
     # --- the main thread's work -------------------------------------------------------------------------------
     def _drain(self, timeout: float) -> None:
-        """Decode, account and log what has arrived, waiting up to ``timeout`` for the first sample."""
+        """Take in what has arrived, waiting up to ``timeout`` for the first sample. States are decoded at once
+        (the tick's barrier and the env wait for them); everything else, and the logging, waits in the backlog,
+        which is worked off whenever nothing new has come: while the fleet computes, not between its ticks."""
         end = time.monotonic() + timeout
         handler = self._sub.handler
+        pause = POLL_S
         while (sample := handler.try_recv()) is None:
+            if self._backlog:
+                self._work_off(*self._backlog.popleft())
+                continue
             if time.monotonic() >= end:
                 return
-            time.sleep(POLL_S)
+            time.sleep(pause)
+            pause = min(2 * pause, MAX_POLL_S)  # a quiet spell (the fleet computing) costs few looks
         while sample is not None:
-            self._handle(str(sample.key_expr), sample.payload.to_bytes())
+            self._take(str(sample.key_expr), sample.payload.to_bytes())
             sample = handler.try_recv()
 
-    def _handle(self, key: str, payload: bytes) -> None:
+    def _take(self, key: str, payload: bytes) -> None:
         self.received += 1
+        if key.endswith("/state"):
+            msg = self._accept(key, payload)
+            if msg is not None:
+                self.states[msg["id"]] = msg
+                self._backlog.append((key, b"", msg, self.t))
+            return
+        self._backlog.append((key, payload, None, self.t))
+        if len(self._backlog) > MAX_BACKLOG:  # falling behind: keep up now rather than hold ever more in memory
+            self._work_off(*self._backlog.popleft())
+
+    def _work_off_backlog(self) -> None:
+        while self._backlog:
+            self._work_off(*self._backlog.popleft())
+
+    def _work_off(self, key: str, payload: bytes, msg: dict[str, Any] | None, arrived_t: float) -> None:
+        if msg is None:
+            msg = self._accept(key, payload)
+            if msg is None:
+                return
+        self._account_and_log(key, msg, arrived_t)
+
+    def _accept(self, key: str, payload: bytes) -> dict[str, Any] | None:
+        """The decoded message, or None when it is refused (and counted)."""
         msg = self.rejects.decode(key, payload)
         if msg is None:
-            return
+            return None
         kind, vid = msg["kind"], msg.get("id")
         if vid is not None and vid not in self.solve_ms:
             self.rejects.add(MessageError("unknown_vehicle", f"{kind} from {vid!r}, not in the scenario", kind))
-            return
+            return None
+        return msg
+
+    def _account_and_log(self, key: str, msg: dict[str, Any], arrived_t: float) -> None:
+        """Statistics and the log; a message without a valid time of its own is logged at the simulation time at
+        which it arrived."""
+        kind, vid = msg["kind"], msg.get("id")
         if kind == "plan" and (not self.options.log_plans or msg["k"] % max(1, self.options.plan_log_every)):
             return
-        if kind == "state":
-            self.states[vid] = msg
-        elif kind == "status":
+        if kind == "status":
             self.solve_ms[vid].append(msg["solve_ms"])
             if "cpu_ms" in msg:
                 self.cpu_ms[vid].append(msg["cpu_ms"])
             self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
             self.vehicle_rejects[vid] = msg["rejected"]
-        t = msg.get("t", self.t)
-        self.logger.log(key, msg, t if math.isfinite(t) and t >= 0 else self.t)
+        t = msg.get("t", arrived_t)
+        self.logger.log(key, msg, t if math.isfinite(t) and t >= 0 else arrived_t)
 
     def _check(self, poll: ChildPoll | None) -> None:
         if self.stop_requested.is_set():
@@ -252,6 +291,7 @@ class Supervisor:
         end = time.monotonic() + 0.3
         while time.monotonic() < end:
             self._drain(0.05)
+        self._work_off_backlog()
 
     def _summary(self, outcome: str, error: str | None, ticks: int, wall: float, startup: float,
                  run_wall: float) -> dict[str, Any]:
