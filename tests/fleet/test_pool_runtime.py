@@ -29,5 +29,5 @@ def test_pool_run_is_measured_from_its_log_and_matches_the_in_process_run(tmp_pa
         for field in ("acquired_s", "rms", "max_abs"):
             assert abs(pool[quantity][field] - expected[quantity][field]) < 1e-9, (quantity, field)
     assert all(scenario.pool.contains(x[0:3]) for x in follower)  # it stayed in the pool
-    # these are the measured numbers of docs/pool.md; the paper's 0.02 m / 0.6 deg RMS are not met in depth
-    assert pool["depth"]["rms"] < 0.07 and pool["heading"]["rms"] < 0.6
+    # the paper's targets (section 6): 0.02 m and 0.6 degrees RMS after acquisition, against the true target
+    assert pool["depth"]["rms"] <= 0.02 and pool["heading"]["rms"] <= 0.6

@@ -84,3 +84,37 @@ def test_covariance_is_the_propagated_noise():
 def test_bad_configuration_is_refused(field, value):
     with pytest.raises(ValueError, match=field):
         CameraConfig(**{field: value})
+
+
+def test_a_burst_of_frames_averages_the_noise_and_claims_what_it_averaged():
+    cam = Camera(CameraConfig(dropout=0.0, frames=10, seed=5))
+    target = ahead(10.0, -8.0, 1.5)
+    b0, e0, r0 = body_polar(EYE, target)
+    dets = [cam.observe(float(k), EYE, target) for k in range(3000)]
+    arr = np.array([[d.bearing, d.elevation, d.range] for d in dets])
+    per_frame = np.array([math.radians(0.5), math.radians(0.5), 0.05 + 0.05 * r0])
+    assert np.allclose(arr.mean(axis=0), [b0, e0, r0], atol=4 * per_frame / math.sqrt(30000))
+    assert np.allclose(arr.std(axis=0), per_frame / math.sqrt(10), rtol=0.06)  # the real spread ...
+    assert dets[0].bearing_std == pytest.approx(per_frame[0] / math.sqrt(10))  # ... is the claimed one
+    assert dets[0].range_std == pytest.approx(per_frame[2] / math.sqrt(10))
+
+
+def test_a_burst_claims_the_noise_of_the_frames_it_kept():
+    cam = Camera(CameraConfig(dropout=0.5, frames=4, seed=8))
+    dets = [cam.observe(float(k), EYE, ahead(8.0)) for k in range(2000)]
+    assert 0.03 < sum(d is None for d in dets) / len(dets) < 0.10  # no frame of four kept: 1/16
+    claimed = {round(d.bearing_std / math.radians(0.5), 6) for d in dets if d is not None}
+    assert claimed == {round(1 / math.sqrt(k), 6) for k in (1, 2, 3, 4)}
+
+
+def test_a_burst_draws_the_same_whatever_happened_before():
+    a, b = Camera(CameraConfig(frames=10, seed=2)), Camera(CameraConfig(frames=10, seed=2))
+    a.observe(0.0, EYE, ahead(50.0))  # out of range: no detection, same draws
+    b.observe(0.0, EYE, ahead(8.0))
+    assert a.observe(1.0, EYE, ahead(8.0)) == b.observe(1.0, EYE, ahead(8.0))
+
+
+@pytest.mark.parametrize("frames", [0, 101, 2.5, True])
+def test_a_bad_frame_count_is_refused(frames):
+    with pytest.raises(ValueError, match="frames"):
+        CameraConfig(frames=frames)

@@ -4,6 +4,7 @@ never takes the target's true state for control."""
 import math
 
 import numpy as np
+import pytest
 
 from vehicles.control.pursuit import SEARCH, TRACK, Pursuit, PursuitConfig, governed_gap
 from vehicles.control.reference import Plan
@@ -67,6 +68,39 @@ def test_governed_gap_closes_at_its_rate_and_never_beyond_the_follower():
     assert governed_gap(5.5, 2.0, 0.5) == 2.0  # the follower is nearer than the governed reference
     assert governed_gap(2.0, -0.3, 0.5) == 0.0  # it passed its slot: nothing left to govern
     assert governed_gap(-1.0, -2.0, 0.25) == -0.75
+
+
+def test_governed_gap_never_leads_the_follower_by_more_than_its_lead():
+    # the estimate jumped 2 m farther away: the reference stays within 0.5 m of the follower instead of 2.1 m
+    assert governed_gap(-9.0, -11.0, 0.1, lead=0.5) == -10.5
+    assert governed_gap(-9.0, -9.2, 0.1, lead=0.5) == -8.9  # within the lead: it closes at its rate
+
+
+def test_the_camera_yaw_stays_within_the_look_off_limit_of_the_line_of_sight():
+    cfg = PursuitConfig(max_look_off_deg=20.0)
+    est = TargetEstimator(EstimatorConfig(initial_speed_std=0.001))
+    pursuit = Pursuit("auv1", est, cfg, ts=1.0, horizon=10)
+    x = np.zeros(12)
+    x[0:6] = [0.0, 0.0, 2.33, 0.0, 0.0, 0.0]
+    # the target due north, 10 m, at the same depth; its velocity is taken as known and due east
+    det = Detection(0.0, 0.0, 0.0, 10.0, 0.001, 0.001, 0.01)
+    pursuit.reference(0.0, x, det, SCHEDULE)
+    est.x[3:5] = [0.0, 0.5]  # heading 90 degrees, 90 degrees off the line of sight
+    pursuit.reference(0.0, x, None, SCHEDULE)
+    assert math.degrees(pursuit.yaw_reference) == pytest.approx(20.0, abs=0.5)
+    est.x[3:5] = [0.5, 0.05]  # heading 5.7 degrees: within the limit, the target's heading itself
+    pursuit.reference(0.0, x, None, SCHEDULE)
+    assert math.degrees(pursuit.yaw_reference) == pytest.approx(math.degrees(math.atan2(0.05, 0.5)), abs=0.5)
+
+
+def test_the_target_heading_is_its_course_through_the_water():
+    est = TargetEstimator(EstimatorConfig(initial_speed_std=0.001))
+    est.update(np.array([0.0, 0.0, 2.0, 0.0, 0.0, 0.0]), Detection(0.0, 0.0, 0.0, 10.0, 0.001, 0.001, 0.01))
+    est.x[3:5] = [0.5 * math.cos(HEADING), 0.5 * math.sin(HEADING)]
+    current = np.array([0.1, -0.1, 0.0])
+    est.x[3:5] += current[0:2]  # over the ground it goes with the current
+    assert math.degrees(est.heading(0.0, current)) == pytest.approx(45.0)
+    assert abs(math.degrees(est.heading(0.0)) - 45.0) > 5.0
 
 
 def test_search_dives_then_sweeps_then_tracks_then_loses():
