@@ -1,0 +1,35 @@
+"""The compiled-code cache is named after the compiled sources: an edit of any of them gives a fresh directory."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from vehicles import _compiled_cache as cc
+
+
+def test_every_numba_source_is_hashed_and_an_edit_of_one_changes_the_key(tmp_path):
+    names = {p.name for p in cc.compiled_sources()}
+    assert {"dynamics.py", "remus100.py", "bluerov2.py", "linearise.py"} <= names
+    assert "mpc.py" not in names  # pure Python: editing it needs no recompilation
+    (tmp_path / "models").mkdir()
+    model = tmp_path / "models" / "model.py"
+    model.write_text("import numba\nK = 1.0\n")
+    (tmp_path / "plain.py").write_text("X = 1\n")
+    before = cc.source_key(tmp_path)
+    (tmp_path / "plain.py").write_text("X = 2\n")
+    assert cc.source_key(tmp_path) == before
+    model.write_text("import numba\nK = 2.0\n")
+    assert cc.source_key(tmp_path) != before
+
+
+def test_numba_uses_the_keyed_directory_unless_the_user_chose_one(tmp_path):
+    probe = "import vehicles, numba; print(numba.config.CACHE_DIR)"
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    out = subprocess.run([sys.executable, "-c", probe], env={**env, "XDG_CACHE_HOME": str(tmp_path)},
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(out) == tmp_path / "auvfleet" / f"numba-{cc.source_key()}" and Path(out).is_dir()
+    mine = tmp_path / "mine"
+    out = subprocess.run([sys.executable, "-c", probe], env={**env, "NUMBA_CACHE_DIR": str(mine)},
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(out) == mine
