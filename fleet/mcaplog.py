@@ -206,6 +206,10 @@ class McapLogger:
             self._write(SCENE_TOPIC, SCENE_UPDATE, {"deletions": [], "entities": entities}, ns)
 
     # --- closing -----------------------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def close(self, summary: Mapping[str, Any] | None = None) -> None:
         """Write the ``summary`` metadata (strings; other values JSON-encoded) and finish the file. Idempotent."""
         with self._lock:

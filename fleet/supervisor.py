@@ -127,11 +127,11 @@ class Supervisor:
         handler = self._sub.handler
         pause = POLL_S
         while (sample := handler.try_recv()) is None:
+            if time.monotonic() >= end:
+                return  # a deadline (real time: the next tick is due) comes before the backlog
             if self._backlog:
                 self._work_off(*self._backlog.popleft())
                 continue
-            if time.monotonic() >= end:
-                return
             time.sleep(pause)
             pause = min(2 * pause, MAX_POLL_S)  # a quiet spell (the fleet computing) costs few looks
         while sample is not None:
@@ -325,6 +325,12 @@ class Supervisor:
         }
 
     def close(self) -> None:
-        self.logger.close()
+        """Close the log (with whatever is still in the backlog, if ``run`` did not end normally) and the
+        subscriptions."""
+        try:
+            if not self.logger.closed:
+                self._work_off_backlog()
+        finally:
+            self.logger.close()
         for entity in (self._sub, self._presence, self._token):
             entity.undeclare()
