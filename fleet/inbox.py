@@ -1,13 +1,16 @@
 """Where a vehicle's subscriptions leave what they received, for the main loop to use.
 
-Two ways in, by what a key carries:
-- ordered keys (the clock, control, formation requests: few messages, each one matters, and the clock is what
-  wakes the loop) have a Python callback that decodes, checks and queues, on Zenoh's callback thread;
-- data keys (env, formation, the plans of the leader and the neighbours: most of the traffic) go into Zenoh FIFO
-  ring channels, which fill without any Python thread and never block the network (a flood displaces the
-  oldest samples); the main loop drains and decodes them when it needs them.
-  A Python callback per data key would wake a Python thread and hand the GIL over for every sample; on two cores
-  shared by dozens of vehicles that cost more than the decoding itself.
+Three ways in, by what a key carries (``subscribe(..., how)``):
+- QUEUE (the clock, control, formation requests): a Python callback decodes, checks and queues every message in
+  order; the clock is what wakes the loop;
+- LATEST (env, formation: one message a tick or rarer): a callback keeps the last few, in arrival order, so that
+  a flood of garbage on the key is refused and counted there and cannot push a good message out;
+- CHANNEL (the plans of the leader and the neighbours: most of the traffic, five a tick): a Zenoh ring channel
+  fills without waking any Python thread, and the main loop drains and decodes it when a tick needs it. A
+  callback per plan would wake a Python thread and hand the interpreter lock over for every sample; on two cores
+  shared by dozens of vehicles that cost more than the decoding. A ring never blocks the network; the price is
+  that more than CHANNEL_DEPTH samples on one plan key within a tick (a flood: a tick brings two) push the good
+  one out uncounted, and a vehicle in lockstep then waits for it until the run fails with a timeout that names it.
 Nothing here solves anything, so the network is never held up by a controller.
 """
 
@@ -24,7 +27,8 @@ from fleet.messages import RejectCounter
 
 
 HISTORY = 4  # messages kept per key: a fast neighbour may already have published tick k+1 when we read tick k
-CHANNEL_DEPTH = 64  # newest samples a data key keeps between drains (a ring: a flood never blocks the network)
+QUEUE, LATEST, CHANNEL = "queue", "latest", "channel"
+CHANNEL_DEPTH = 256  # newest samples a plan key keeps between drains (a ring: a flood never blocks the network)
 POLL_S = 0.0002  # s before the first second look at the data channels while a tick's inputs are on their way
 MAX_POLL_S = 0.005  # s between looks, at most, however long the wait
 
@@ -41,16 +45,18 @@ class Inbox:
         self._cond = threading.Condition()
         self._channels: dict[str, Any] = {}
 
-    def subscribe(self, session: zenoh.Session, key: str, ordered: bool = False) -> zenoh.Subscriber:
-        """Subscribe to ``key``: through a callback if ``ordered``, else through a channel drained by ``drain``."""
-        if ordered:
-            return session.declare_subscriber(key, self.callback(ordered=True))
+    def subscribe(self, session: zenoh.Session, key: str, how: str) -> zenoh.Subscriber:
+        """Subscribe to ``key`` one of the three ways (QUEUE, LATEST, CHANNEL) of the module's docstring."""
+        if how not in (QUEUE, LATEST, CHANNEL):
+            raise ValueError(f"how must be {QUEUE!r}, {LATEST!r} or {CHANNEL!r}, not {how!r}")
+        if how != CHANNEL:
+            return session.declare_subscriber(key, self.callback(ordered=how == QUEUE))
         subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(CHANNEL_DEPTH))
         self._channels[key] = subscriber.handler
         return subscriber
 
     def drain(self) -> None:
-        """Decode and store what the data channels hold (the caller's thread does the work)."""
+        """Decode and store what the plan channels hold (the caller's thread does the work)."""
         for key, handler in self._channels.items():
             while (sample := handler.try_recv()) is not None:
                 msg = self.rejects.decode(key, sample.payload.to_bytes())

@@ -10,7 +10,7 @@ Per tick k (the timing rule of vehicles/agent.py, which the in-process simulatio
 
 A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan, its
 neighbours' plans (a bounded set) and its own env. Malformed messages are dropped and counted (status.rejected).
-The clock and control wake the loop through callbacks; everything else waits in channels that the loop drains
+The clock, control, env and formation come through callbacks; plans wait in channels that the loop drains
 (fleet/inbox.py says why).
 """
 
@@ -30,7 +30,7 @@ import zenoh
 
 from fleet import keys
 from fleet.backend import Backend, make_backend
-from fleet.inbox import Inbox
+from fleet.inbox import CHANNEL, LATEST, QUEUE, Inbox
 from fleet.messages import (MessageError, RejectCounter, decode, decode_schedule, encode, encode_formation,
                             encode_state, env_vector)
 from vehicles.agent import VehicleAgent
@@ -84,13 +84,13 @@ class VehicleProcess:
         self.env_key = keys.env(f, self.id)
         self.leader_plan_key = keys.plan(f, self.scenario.leader.id)
         self.neighbour_keys = [keys.plan(f, n) for n in self.agent.neighbour_ids]
-        subscriptions = [(keys.clock(f), True), (keys.control(f), True), (self.env_key, False)]
+        subscriptions = [(keys.clock(f), QUEUE), (keys.control(f), QUEUE), (self.env_key, LATEST)]
         if self.agent.is_leader:
-            subscriptions.append((keys.formation_request(f), True))
+            subscriptions.append((keys.formation_request(f), QUEUE))
         else:
-            subscriptions += [(keys.formation(f), False), (self.leader_plan_key, False)]
-            subscriptions += [(k, False) for k in self.neighbour_keys]
-        self._subscribers = [self.inbox.subscribe(s, k, ordered) for k, ordered in subscriptions]
+            subscriptions += [(keys.formation(f), LATEST), (self.leader_plan_key, CHANNEL)]
+            subscriptions += [(k, CHANNEL) for k in self.neighbour_keys]
+        self._subscribers = [self.inbox.subscribe(s, k, how) for k, how in subscriptions]
         self._watch = s.liveliness().declare_subscriber(keys.alive(f, SUPERVISOR_ID), self._on_supervisor)
 
         def publisher(key: str) -> zenoh.Publisher:
