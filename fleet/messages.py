@@ -1,17 +1,17 @@
 """Wire messages: versioned msgpack maps, checked field by field on encode and on decode.
 
 Every message is a plain msgpack map of str keys, floats, ints, strs, bools and lists (no ext types, strings as
-str, ``use_bin_type=True``), so any msgpack library can read it. The one exception is the plan's arrays, the
-bulk of the traffic (every follower hears five plans a tick): they travel as msgpack bin, little-endian float64
-in row-major order, which numpy reads without a Python object per number (``numpy.frombuffer(b, "<f8")``). It carries ``v`` (VERSION) and ``kind``; the
-fields of each kind are in KINDS, and docs/messages.md lists them with their units. A receiver accepts exactly
-its own VERSION: every change to any message bumps it (receivers reject unknown fields, so even a new optional
-field would break older ones).
+str, ``use_bin_type=True``), so any msgpack library can read it. The one exception is the plan's arrays, the bulk
+of the traffic (every follower hears five plans a tick): they travel as msgpack bin, little-endian float64 in
+row-major order, which numpy reads without a Python object per number (``numpy.frombuffer(b, "<f8")``). A
+message carries ``v`` (VERSION) and ``kind``; the fields of each kind are in KINDS, and docs/messages.md lists
+them with their units. A receiver accepts exactly its own VERSION: every change to any message bumps it
+(receivers reject unknown fields, so even a new optional field would break older ones).
 
 Decoding returns a dict whose vector fields are read-only numpy float arrays, so callers need not check them
-again; ``to_json`` turns such a dict back into plain lists (the wire form and the MCAP log's JSON are the same).
-Everything rejected raises MessageError with a short ``reason`` (one of REASONS) for counting and a message
-that names the field and what was expected.
+again; ``to_json`` turns such a dict back into plain lists: the MCAP log's JSON, which is also the wire form of
+every field but the plan's packed arrays. Everything rejected raises MessageError with a short ``reason`` (one
+of REASONS) for counting and a message that names the field and what was expected.
 """
 
 from __future__ import annotations
@@ -198,13 +198,21 @@ def vector(lo: int, hi: int | None = None) -> Field:
 FLOAT64 = np.dtype("<f8")
 
 
-def _pack_floats(value: Any) -> Any:
-    """Numbers (an array, or nested lists) as the bytes of a little-endian float64 array; anything that is not
-    numbers is left as it is, for the check to name."""
-    try:
-        return np.ascontiguousarray(value, dtype=FLOAT64).tobytes()
-    except (TypeError, ValueError, OverflowError):
-        return _plain(value)
+def _packer(columns: int) -> Callable[[Any], Any]:
+    """Numbers of shape (n,) (one column) or (n, columns), as an array or nested lists, to the bytes of a
+    little-endian float64 array. Anything else (another shape, bools, strings) is left as it is, for the check
+    to refuse by name: packing must not turn a transposed matrix into rows or "1" into 1.0."""
+    shape_ok = (lambda a: a.ndim == 1) if columns == 1 else (lambda a: a.ndim == 2 and a.shape[1] == columns)
+
+    def pack(value: Any) -> Any:
+        try:
+            array = np.asarray(value)
+        except (TypeError, ValueError, OverflowError):
+            return _plain(value)
+        if array.dtype.kind not in "fiu" or not shape_ok(array):
+            return _plain(value)
+        return np.ascontiguousarray(array, dtype=FLOAT64).tobytes()
+    return pack
 
 
 def packed(columns: int, lo: int, hi: int) -> Field:
@@ -230,7 +238,7 @@ def packed(columns: int, lo: int, hi: int) -> Field:
         return array if columns == 1 else array.reshape(n, columns)
     schema = _array_schema({"type": "number"}, lo, hi) if columns == 1 else \
         _array_schema(vector(columns).schema, lo, hi)
-    return Field(check, schema, pack=_pack_floats)
+    return Field(check, schema, pack=_packer(columns))
 
 
 def _map(x: Any, where: str, max_entries: int) -> dict:
@@ -374,7 +382,7 @@ def _plain(value: Any) -> Any:
 
 
 def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
-    """A decoded message as JSON-ready data (lists, not arrays); also the wire form that ``encode`` packs."""
+    """A decoded message as JSON-ready data (lists, not arrays): what the MCAP log holds."""
     return {k: _plain(v) for k, v in msg.items()}
 
 

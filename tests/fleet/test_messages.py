@@ -86,6 +86,20 @@ def test_a_plan_travels_packed_and_numpy_reads_it_as_it_was_sent():
     assert m.to_json(m.decode(payload, "plan"))["eta"] == eta.tolist()  # the log's JSON keeps lists
 
 
+@pytest.mark.parametrize("change,words", [
+    (dict(eta=np.zeros((6, 41))), "plan.eta: expected packed float64 bytes"),  # transposed: not 6 rows of 41
+    (dict(eta=np.zeros(41 * 6)), "plan.eta: expected packed float64 bytes"),  # flat
+    (dict(times=np.array([True] * 41)), "plan.times: expected packed float64 bytes"),
+    (dict(times=[str(v) for v in range(41)]), "plan.times: expected packed float64 bytes"),
+    (dict(nu=np.full((41, 6), np.nan)), "plan.nu[0, 0]: expected a finite number"),
+])
+def test_encode_refuses_a_plan_that_packing_would_otherwise_disguise(change, words):
+    fields = dict(id="a", k=1, t=1.0, times=np.arange(41.0), eta=np.zeros((41, 6)), nu=np.zeros((41, 6)))
+    with pytest.raises(m.MessageError) as info:
+        m.encode("plan", **{**fields, **change})
+    assert words in str(info.value)
+
+
 def test_encode_accepts_numpy_and_sends_floats():
     payload = m.encode("cmd", id="a", k=np.int64(3), t=np.float64(0.25), u=np.array([1, 2], dtype=np.int32))
     assert msgpack.unpackb(payload) == {"v": m.VERSION, "kind": "cmd", "id": "a", "k": 3, "t": 0.25, "u": [1.0, 2.0]}
