@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import tempfile
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -18,7 +19,7 @@ PACKAGE = Path(__file__).resolve().parent
 
 def compiled_sources(root: Path = PACKAGE) -> list[Path]:
     """The package's Python files that import numba, in a stable order."""
-    return sorted(p for p in root.rglob("*.py") if "import numba" in p.read_text(encoding="utf-8"))
+    return sorted(p for p in root.rglob("*.py") if b"import numba" in p.read_bytes())
 
 
 def source_key(root: Path = PACKAGE) -> str:
@@ -29,19 +30,33 @@ def source_key(root: Path = PACKAGE) -> str:
     return digest.hexdigest()[:16]
 
 
-def cache_dir(root: Path = PACKAGE) -> Path:
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "auvfleet" / f"numba-{source_key(root)}"
+def cache_dirs(root: Path = PACKAGE) -> list[Path]:
+    """Where to keep it, in order of preference: the user's cache directory, else a private temporary one."""
+    name = f"numba-{source_key(root)}"
+    out = []
+    try:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        out.append(base / "auvfleet" / name)
+    except RuntimeError:  # no home directory (a container run under an unknown user id)
+        pass
+    out.append(Path(tempfile.gettempdir()) / f"auvfleet-{os.getuid() if hasattr(os, 'getuid') else 'user'}" / name)
+    return out
 
 
 def configure() -> None:
     """Point numba at the cache of these sources, unless the user chose one; call before numba is imported.
-    Where no cache directory can be made, numba compiles in memory as it would anyway."""
+    If no directory can be made at all, numba falls back to its own cache beside the sources."""
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     try:
-        path = cache_dir()
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError:
+        candidates = cache_dirs()
+    except OSError:  # the sources cannot be read: numba will fail more clearly when it tries
         return
-    os.environ["NUMBA_CACHE_DIR"] = str(path)
+    for path in candidates:
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(path, os.W_OK):
+            os.environ["NUMBA_CACHE_DIR"] = str(path)
+            return

@@ -29,6 +29,11 @@ def test_numba_uses_the_keyed_directory_unless_the_user_chose_one(tmp_path):
     out = subprocess.run([sys.executable, "-c", probe], env={**env, "XDG_CACHE_HOME": str(tmp_path)},
                          capture_output=True, text=True, check=True).stdout.strip()
     assert Path(out) == tmp_path / "auvfleet" / f"numba-{cc.source_key()}" and Path(out).is_dir()
+    locked = tmp_path / "locked"
+    locked.write_text("a file, so no cache directory can be made under it, not even by root")
+    out = subprocess.run([sys.executable, "-c", probe], env={**env, "XDG_CACHE_HOME": str(locked)},
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert Path(out).name == f"numba-{cc.source_key()}" and not Path(out).is_relative_to(locked)
     mine = tmp_path / "mine"
     out = subprocess.run([sys.executable, "-c", probe], env={**env, "NUMBA_CACHE_DIR": str(mine)},
                          capture_output=True, text=True, check=True).stdout.strip()
