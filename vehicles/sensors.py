@@ -150,4 +150,5 @@ class Camera:
         mean = noise[keep].mean(axis=0)
         root = math.sqrt(kept)
         measured = (bearing + sb * mean[0], elevation + se * mean[1], max(distance + sr * mean[2], 1e-3))
-        return Detection(float(t), *measured, sb / root, se / root, sr / root)
+        claimed_sr = c.range_std_m + c.range_std_fraction * measured[2]  # what the sensor can know: its own range
+        return Detection(float(t), *measured, sb / root, se / root, claimed_sr / root)

@@ -24,7 +24,8 @@ def test_noise_has_the_configured_mean_and_spread():
     std = np.array([math.radians(0.5), math.radians(0.5), 0.05 + 0.05 * r0])
     assert np.allclose(arr.mean(axis=0), [b0, e0, r0], atol=4 * std / math.sqrt(4000) + 1e-12)
     assert np.allclose(arr.std(axis=0), std, rtol=0.06)
-    assert dets[0].bearing_std == pytest.approx(std[0]) and dets[0].range_std == pytest.approx(std[2])
+    assert dets[0].bearing_std == pytest.approx(std[0])
+    assert dets[0].range_std == pytest.approx(0.05 + 0.05 * dets[0].range)  # from its measured range, not the truth
 
 
 def test_field_of_view_and_range_limit_detections():
@@ -96,7 +97,8 @@ def test_a_burst_of_frames_averages_the_noise_and_claims_what_it_averaged():
     assert np.allclose(arr.mean(axis=0), [b0, e0, r0], atol=4 * per_frame / math.sqrt(30000))
     assert np.allclose(arr.std(axis=0), per_frame / math.sqrt(10), rtol=0.06)  # the real spread ...
     assert dets[0].bearing_std == pytest.approx(per_frame[0] / math.sqrt(10))  # ... is the claimed one
-    assert dets[0].range_std == pytest.approx(per_frame[2] / math.sqrt(10))
+    assert dets[0].range_std == pytest.approx((0.05 + 0.05 * dets[0].range) / math.sqrt(10))
+    assert dets[0].range_std == pytest.approx(per_frame[2] / math.sqrt(10), rel=0.05)  # near the truth's
 
 
 def test_a_burst_claims_the_noise_of_the_frames_it_kept():
