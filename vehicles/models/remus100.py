@@ -155,13 +155,17 @@ class Remus100Params:
 
 
 @nb.njit(cache=True, inline="always")
+def _row6(p: np.ndarray, k: int, v0: float, v1: float, v2: float, v3: float, v4: float, v5: float) -> float:
+    """p[k:k + 6] . v (no list: a list in compiled code is a heap allocation on every call)."""
+    return p[k] * v0 + p[k + 1] * v1 + p[k + 2] * v2 + p[k + 3] * v3 + p[k + 4] * v4 + p[k + 5] * v5
+
+
+@nb.njit(cache=True, inline="always")
 def _mv6(p: np.ndarray, base: int, v0: float, v1: float, v2: float, v3: float, v4: float, v5: float):
     """Row i of the 6x6 matrix stored row-major at p[base:] times v, as a 6-tuple."""
-    out = [0.0] * 6
-    for i in range(6):
-        k = base + 6 * i
-        out[i] = p[k] * v0 + p[k + 1] * v1 + p[k + 2] * v2 + p[k + 3] * v3 + p[k + 4] * v4 + p[k + 5] * v5
-    return out[0], out[1], out[2], out[3], out[4], out[5]
+    return (_row6(p, base, v0, v1, v2, v3, v4, v5), _row6(p, base + 6, v0, v1, v2, v3, v4, v5),
+            _row6(p, base + 12, v0, v1, v2, v3, v4, v5), _row6(p, base + 18, v0, v1, v2, v3, v4, v5),
+            _row6(p, base + 24, v0, v1, v2, v3, v4, v5), _row6(p, base + 30, v0, v1, v2, v3, v4, v5))
 
 
 @nb.njit(cache=True)
