@@ -26,8 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
-from vehicles.frames import rzyx
-from vehicles.models.dynamics import jacobians, rk4
+from vehicles.models.dynamics import jacobians, xdot
 
 N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
 
@@ -57,27 +56,30 @@ def expm_taylor(a: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, nogil=True)
-def _rotation_and_derivatives(phi: float, theta: float, psi: float, nu_lin: np.ndarray):
-    """R(Theta) and d(R nu)/d(phi, theta, psi) as a 3x3 matrix (columns: phi, theta, psi)."""
+def _rotation_into(phi: float, theta: float, psi: float, u: float, v: float, w: float, r: np.ndarray,
+                   d: np.ndarray) -> None:
+    """R(Theta) (frames.rzyx) and d(R nu)/d(phi, theta, psi) (columns: phi, theta, psi) into given 3x3 arrays."""
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    r = rzyx(phi, theta, psi)
-    u, v, w = nu_lin[0], nu_lin[1], nu_lin[2]
-    d = np.empty((3, 3))
-    # d/dphi
+    r[0, 0] = cpsi * cth
+    r[0, 1] = -spsi * cphi + cpsi * sth * sphi
+    r[0, 2] = spsi * sphi + cpsi * cphi * sth
+    r[1, 0] = spsi * cth
+    r[1, 1] = cpsi * cphi + sphi * sth * spsi
+    r[1, 2] = -cpsi * sphi + sth * spsi * cphi
+    r[2, 0] = -sth
+    r[2, 1] = cth * sphi
+    r[2, 2] = cth * cphi
     d[0, 0] = (spsi * sphi + cpsi * sth * cphi) * v + (spsi * cphi - cpsi * sphi * sth) * w
     d[1, 0] = (-cpsi * sphi + sth * spsi * cphi) * v + (-cpsi * cphi - sth * spsi * sphi) * w
     d[2, 0] = cth * cphi * v - cth * sphi * w
-    # d/dtheta
     d[0, 1] = -cpsi * sth * u + cpsi * cth * sphi * v + cpsi * cphi * cth * w
     d[1, 1] = -spsi * sth * u + sphi * cth * spsi * v + cth * spsi * cphi * w
     d[2, 1] = -cth * u - sth * sphi * v - sth * cphi * w
-    # d/dpsi
     d[0, 2] = -(r[1, 0] * u + r[1, 1] * v + r[1, 2] * w)
     d[1, 2] = r[0, 0] * u + r[0, 1] * v + r[0, 2] * w
     d[2, 2] = 0.0
-    return r, d
 
 
 @nb.njit(cache=True, nogil=True)
@@ -107,16 +109,43 @@ def _propagate(phi: np.ndarray, s: np.ndarray, add: np.ndarray, out: np.ndarray)
 
 
 @nb.njit(cache=True, nogil=True)
+def _rk4_into(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray, h: float,
+              out: np.ndarray, tmp: np.ndarray) -> None:
+    """out = one RK4 step from x: the arithmetic of dynamics.rk4, operation for operation (so the same numbers),
+    without its array temporaries. out must not be x."""
+    n = x.shape[0]
+    half = 0.5 * h
+    k1 = xdot(model_id, x, u, env, p)
+    for i in range(n):
+        tmp[i] = x[i] + half * k1[i]
+    k2 = xdot(model_id, tmp, u, env, p)
+    for i in range(n):
+        tmp[i] = x[i] + half * k2[i]
+    k3 = xdot(model_id, tmp, u, env, p)
+    for i in range(n):
+        tmp[i] = x[i] + h * k3[i]
+    k4 = xdot(model_id, tmp, u, env, p)
+    sixth = h / 6.0
+    for i in range(n):
+        out[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@nb.njit(cache=True, nogil=True)
 def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.ndarray, p: np.ndarray,
                    ts: float, n_sub: int, n_p: int, n_c: int, eps_x: np.ndarray, eps_u: np.ndarray,
                    relinearise_every: int):
     """Free response (n_p + 1, nx) and sensitivities (n_p + 1, nx, n_c * nu) at the sampling instants.
 
-    The body block is re-linearised on the free response every ``relinearise_every`` periods (0: only once)."""
+    The body block is re-linearised on the free response every ``relinearise_every`` periods (0: only once).
+
+    Cost (docs/mpc.md): n_p * n_sub RK4 steps of the model dominate. With one linearisation the body
+    sensitivity is time-invariant: move i's columns are move 0's, i periods later, so only move 0's are
+    propagated (the same operations on the same numbers: the same result)."""
     nx, nu = x0.shape[0], u_prev.shape[0]
     nb_ = nx - N_BODY_OFFSET
     n_dec = n_c * nu
     h = ts / n_sub
+    shift = relinearise_every <= 0  # move i's body columns are move 0's, delayed by i periods
 
     phi_bb, gam_b = _body_discretisation(model_id, x0, u_prev, env, p, eps_x, eps_u, h)
 
@@ -124,33 +153,50 @@ def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.nd
     sens = np.zeros((n_p + 1, nx, n_dec))
     free[0] = x0
     x = x0.copy()
+    x_next = np.empty(nx)
+    tmp = np.empty(nx)
+    n_steps = n_p * n_sub
+    n_prop = nu if shift else n_dec  # body columns propagated
+    # body sensitivity after every sub-step (index g + 1 after sub-step g); row 0 is zero
+    s_hist = np.zeros((n_steps + 1, nb_, n_prop))
     s_body = np.zeros((nb_, n_dec))
     s_pos = np.zeros((3, n_dec))
-    e_k = np.zeros((nu, n_dec))
-    r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
+    gam_e = np.zeros((nb_, n_prop))
+    r_rot = np.empty((3, 3))
+    d_rot = np.empty((3, 3))
     vel_sens = np.zeros((3, n_dec))
-    vel_sens_next = np.zeros((3, n_dec))
-    s_next = np.zeros((nb_, n_dec))
+    g = 0
     for k in range(n_p):
         if relinearise_every > 0 and k > 0 and k % relinearise_every == 0:
             phi_bb, gam_b = _body_discretisation(model_id, x, u_prev, env, p, eps_x, eps_u, h)
-        if k < n_c:
-            for j in range(nu):
-                e_k[j, k * nu + j] = 1.0
-        gam_e = gam_b @ e_k
+        # gam_b @ e_k: input j of every move made so far (only move 0 when shifting)
+        for col in range(n_prop):
+            move, j = col // nu, col % nu
+            if move <= k:
+                for i in range(nb_):
+                    gam_e[i, col] = gam_b[i, j]
         for _ in range(n_sub):
-            x = rk4(model_id, x, u_prev, env, p, h)
-            _propagate(phi_bb, s_body, gam_e, s_next)
-            s_body, s_next = s_next, s_body
-            r_rot, d_rot = _rotation_and_derivatives(x[3], x[4], x[5], x[6:9])
+            _rk4_into(model_id, x, u_prev, env, p, h, x_next, tmp)
+            x, x_next = x_next, x
+            s_new = s_hist[g + 1]
+            _propagate(phi_bb, s_hist[g], gam_e, s_new)
+            g += 1
+            if shift:
+                for move in range(n_c):
+                    src = g - move * n_sub
+                    for i in range(nb_):
+                        for j in range(nu):
+                            s_body[i, move * nu + j] = s_hist[src, i, j] if src >= 0 else 0.0
+            else:
+                s_body[:, :] = s_new
+            _rotation_into(x[3], x[4], x[5], x[6], x[7], x[8], r_rot, d_rot)
             for i in range(3):  # velocity sensitivity: R d(nu_lin) + dR/d(angles) d(angles)
                 for j in range(n_dec):
                     acc = 0.0
                     for m in range(3):
                         acc += r_rot[i, m] * s_body[3 + m, j] + d_rot[i, m] * s_body[m, j]
-                    vel_sens_next[i, j] = acc
                     s_pos[i, j] += 0.5 * h * (vel_sens[i, j] + acc)
-            vel_sens, vel_sens_next = vel_sens_next, vel_sens
+                    vel_sens[i, j] = acc
         free[k + 1] = x
         sens[k + 1, 0:3, :] = s_pos
         sens[k + 1, N_BODY_OFFSET:, :] = s_body
