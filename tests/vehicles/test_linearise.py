@@ -37,3 +37,30 @@ def test_one_step_prediction_from_a_perturbed_state_matches_the_nonlinear_model(
     # and the free response itself (coarser sub-steps) agrees with the plant's integration
     plain = rollout(0, x, np.tile(u_prev, (40, 1)), np.tile(env, (40, 1)), model.params, 1.0, 0.05)
     assert np.abs(plain[:, 0:3] - free[:, 0:3]).max() < 0.01
+
+
+def test_free_response_is_the_models_rk4_and_shifted_sensitivity_is_exact():
+    """The compiled horizon loop must reproduce dynamics.rk4 exactly, and propagating only move 0's body
+    sensitivity (one linearisation) must give what propagating every move gives."""
+    from vehicles.models.dynamics import rk4
+
+    model = get_model("remus100")
+    x = model.initial_state([0.0, 0.0, 20.0, 0.02, 0.05, 0.4], [1.4, 0.05, 0.02, 0.01, 0.0, 0.03])
+    x[12], x[13] = 1100.0, 0.04
+    u_prev = np.array([1250.0, -0.08, 0.03])
+    env = make_env(np.array([0.1, -0.05, 0.0]))
+    eps_x = np.full(model.n_state, 1e-6)
+    eps_x[model.actuator_slice] = 1e-4
+    eps_u = np.maximum(np.abs(model.input_upper - model.input_lower) * 1e-6, 1e-8)
+    n_p, n_sub = 12, 4
+    free, sens = predict_affine(0, x, u_prev, env, model.params, 1.0, n_sub, n_p, 3, eps_x, eps_u, 0)
+    y = x.copy()
+    for k in range(n_p):
+        for _ in range(n_sub):
+            y = rk4(0, y, u_prev, env, model.params, 1.0 / n_sub)
+        assert np.array_equal(free[k + 1], y)
+    # relinearise_every beyond the horizon never re-linearises, but propagates every move's columns
+    free_all, sens_all = predict_affine(0, x, u_prev, env, model.params, 1.0, n_sub, n_p, 3, eps_x, eps_u, n_p + 1)
+    assert np.array_equal(free_all, free)
+    assert np.array_equal(sens_all, sens)
+    assert np.any(sens[n_p, :, 3:] != 0) and np.all(sens[1, :, 3:] == 0)  # move 1 acts from period 1 on
