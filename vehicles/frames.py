@@ -19,10 +19,17 @@ import numpy as np
 @nb.njit(cache=True)
 def rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
     """Rotation matrix from body to NED for zyx Euler angles."""
+    r = np.empty((3, 3))
+    rzyx_into(phi, theta, psi, r)
+    return r
+
+
+@nb.njit(cache=True, nogil=True)
+def rzyx_into(phi: float, theta: float, psi: float, r: np.ndarray) -> None:
+    """``rzyx`` written into a given 3x3 array (the prediction's inner loop allocates nothing)."""
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    r = np.empty((3, 3))
     r[0, 0] = cpsi * cth
     r[0, 1] = -spsi * cphi + cpsi * sth * sphi
     r[0, 2] = spsi * sphi + cpsi * cphi * sth
@@ -32,7 +39,6 @@ def rzyx(phi: float, theta: float, psi: float) -> np.ndarray:
     r[2, 0] = -sth
     r[2, 1] = cth * sphi
     r[2, 2] = cth * cphi
-    return r
 
 
 @nb.njit(cache=True)

@@ -26,6 +26,7 @@ import math
 import numba as nb
 import numpy as np
 
+from vehicles.frames import rzyx_into
 from vehicles.models.dynamics import jacobians, xdot
 
 N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
@@ -59,18 +60,10 @@ def expm_taylor(a: np.ndarray) -> np.ndarray:
 def _rotation_into(phi: float, theta: float, psi: float, u: float, v: float, w: float, r: np.ndarray,
                    d: np.ndarray) -> None:
     """R(Theta) (frames.rzyx) and d(R nu)/d(phi, theta, psi) (columns: phi, theta, psi) into given 3x3 arrays."""
+    rzyx_into(phi, theta, psi, r)
     cphi, sphi = math.cos(phi), math.sin(phi)
     cth, sth = math.cos(theta), math.sin(theta)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    r[0, 0] = cpsi * cth
-    r[0, 1] = -spsi * cphi + cpsi * sth * sphi
-    r[0, 2] = spsi * sphi + cpsi * cphi * sth
-    r[1, 0] = spsi * cth
-    r[1, 1] = cpsi * cphi + sphi * sth * spsi
-    r[1, 2] = -cpsi * sphi + sth * spsi * cphi
-    r[2, 0] = -sth
-    r[2, 1] = cth * sphi
-    r[2, 2] = cth * cphi
     d[0, 0] = (spsi * sphi + cpsi * sth * cphi) * v + (spsi * cphi - cpsi * sphi * sth) * w
     d[1, 0] = (-cpsi * sphi + sth * spsi * cphi) * v + (-cpsi * cphi - sth * spsi * sphi) * w
     d[2, 0] = cth * cphi * v - cth * sphi * w
