@@ -111,6 +111,7 @@ class TestVehicle:
         self.intervals: dict[int, float] = {}
         self.next_send: dict[int, float] = {}
         self.muted = False
+        self._mute_requests = 0  # SIGUSR1s not yet applied by the loop
         self.hold_depth: float | None = None
         self.position_ready = False
         self.running = True
@@ -141,6 +142,9 @@ class TestVehicle:
         log.info("testvehicle: system %d on %s; position estimate after %.0f s", self.config.sysid,
                  self.config.link, self.config.position_delay)
         while self.running:
+            while self._mute_requests:
+                self._mute_requests -= 1
+                self.toggle_mute()
             timeout = max(0.0, next_step - time.monotonic())
             for msg, address in self.link.receive(timeout):
                 self.handle(msg, address)
@@ -353,6 +357,11 @@ class TestVehicle:
             return mav.servo_output_raw_encode(ms * 1000 & 0xFFFFFFFF, 0, *pwm)
         return None
 
+    def request_mute_toggle(self) -> None:
+        """For the SIGUSR1 handler: only count the request. The loop applies it (``toggle_mute``); a handler that
+        wrote the event itself could land inside the loop's own write to the same file and crash the vehicle."""
+        self._mute_requests += 1
+
     def toggle_mute(self) -> None:
         self.muted = not self.muted
         self.event("mute", muted=self.muted)
@@ -393,7 +402,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGUSR1, lambda *_: vehicle.toggle_mute())
+    signal.signal(signal.SIGUSR1, lambda *_: vehicle.request_mute_toggle())
     vehicle.run()
     return 0
 
