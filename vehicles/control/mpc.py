@@ -23,8 +23,8 @@ from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
 from vehicles.control.qp import DenseQp, QpResult
 from vehicles.control.reference import Plan, Reference, follower_reference
-from vehicles.control.rows import cone_terms, reachable_rows, separation_terms
-from vehicles.control.tracking import tracking_cost
+from vehicles.control.rows import follower_rows
+from vehicles.control.tracking import cost_matrices
 from vehicles.formation import FormationSchedule
 from vehicles.models import VehicleModel, make_env
 
@@ -287,73 +287,29 @@ class MpcFollower:
     # ------------------------------------------------------------------------------------------------------------
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
         cfg = self.config
-        h, g = tracking_cost(free, sens, ref.position, ref.heading, ref.heading_valid,
-                             ref.pitch, ref.surge, np.asarray(current, dtype=float), self._w_position,
-                             cfg.heading_weight, cfg.pitch_weight, cfg.surge_weight, self._decay)
-        n_z = n_dec + 3
-        p_mat = np.zeros((n_z, n_z))
-        c_vec = np.zeros(n_z)
-        p_mat[:n_dec, :n_dec] = h + 2.0 * np.diag(self._increment_diag)
-        c_vec[:n_dec] = g
-        for i in range(3):
-            p_mat[n_dec + i, n_dec + i] = 2.0 * cfg.slack_quadratic
-            c_vec[n_dec + i] = cfg.slack_linear
-        return p_mat, c_vec
+        return cost_matrices(free, sens, ref.position, ref.heading, ref.heading_valid, ref.pitch, ref.surge,
+                             np.asarray(current, dtype=float), self._w_position, cfg.heading_weight,
+                             cfg.pitch_weight, cfg.surge_weight, self._decay, self._increment_diag,
+                             cfg.slack_quadratic, cfg.slack_linear)
 
     def _constraints(self, t: float, free: np.ndarray, sens: np.ndarray, ref: Reference,
                      neighbours: Sequence[Plan], n_dec: int, z_reach: np.ndarray):
-        cfg, n_u, n_c = self.config, self.model.n_input, self.config.n_c
-        n_z = n_dec + 3
-        rows: list[np.ndarray] = []
-        lows: list[np.ndarray] = []
-        highs: list[np.ndarray] = []
-
-        def add(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray, slack: int) -> None:
-            g, g_lo, g_hi = reachable_rows(np.ascontiguousarray(nominal), np.ascontiguousarray(grad), lo, hi,
-                                           z_reach, n_dec + slack, n_z)
-            rows.append(g)
-            lows.append(g_lo)
-            highs.append(g_hi)
-
-        # cumulative input bounds beyond the first increment (hard, always in)
-        for i in range(1, n_c):
-            g = np.zeros((n_u, n_z))
-            for j in range(i + 1):
-                g[:, j * n_u:(j + 1) * n_u] = np.diag(self.scale)
-            rows.append(g)
-            lows.append(self.lower - self.u_prev)
-            highs.append(self.upper - self.u_prev)
-
-        k = slice(1, cfg.n_p + 1)
-        # yaw rate from the minimum turning radius, and pitch (soft, slack 0)
-        speed = np.maximum(np.hypot(free[k, 6], free[k, 7]), 0.3)
-        r_max = speed / max(cfg.min_turn_radius, 1e-3)
-        theta_max = np.full(cfg.n_p, math.radians(cfg.max_pitch_deg))
-        add(free[k, 11], sens[k, 11, :], -r_max, r_max, 0)
-        add(free[k, 4], sens[k, 4, :], -theta_max, theta_max, 0)
-
-        # sensor cone: bearing to the leader relative to own heading within +-cone (slack 1)
-        if cfg.cone_mode != "off":
-            cone = math.radians(cfg.sensor_cone_deg)
-            angles, grads = cone_terms(ref.leader_position, free, sens, ref.position, ref.heading, cone,
-                                       cfg.cone_mode == "when_consistent")
-            if len(angles):
-                add(angles, grads, np.full(len(angles), -cone), np.full(len(angles), cone), 1)
-
-        # separation from the leader and neighbours (slack 2), linearised about the free response
-        times = t + cfg.ts * np.arange(cfg.n_p + 1)
+        """Rows and bounds (compiled, rows.follower_rows): cumulative input bounds beyond the first increment
+        (hard), yaw rate from the minimum turning radius and pitch (slack 0), sensor cone (slack 1), separation
+        from the leader and the neighbours, linearised about the free response (slack 2)."""
+        cfg = self.config
+        n_p = cfg.n_p
+        times = t + cfg.ts * np.arange(n_p + 1)
         others = [ref.leader_position] + [plan.sample(times)[:, 0:3] for plan in neighbours]
-        within = cfg.min_separation + cfg.separation_horizon
-        for q in others:
-            if q.shape != (cfg.n_p + 1, 3) or not np.all(np.isfinite(q)):
-                continue
-            dists, grads = separation_terms(free, sens, np.ascontiguousarray(q), within)
-            if len(dists):
-                add(dists, grads, np.full(len(dists), cfg.min_separation), np.full(len(dists), INF), 2)
-
-        if sum(len(lo) for lo in lows) == 0:  # PIQP wants at least one row: a harmless one
-            return np.zeros((1, n_z)), np.array([-INF]), np.array([INF])
-        return np.vstack(rows), np.concatenate(lows), np.concatenate(highs)
+        others = [q for q in others if q.shape == (n_p + 1, 3) and np.all(np.isfinite(q))]
+        stacked = np.array(others) if others else np.empty((0, n_p + 1, 3))
+        cone = math.radians(cfg.sensor_cone_deg)
+        return follower_rows(free, sens, z_reach, n_dec + 3, self.scale, self.lower - self.u_prev,
+                             self.upper - self.u_prev, cfg.n_c, np.hypot(free[:, 6], free[:, 7]),
+                             max(cfg.min_turn_radius, 1e-3), math.radians(cfg.max_pitch_deg), cone,
+                             cfg.cone_mode != "off", cfg.cone_mode == "when_consistent", ref.leader_position,
+                             ref.position, ref.heading, stacked, cfg.min_separation,
+                             cfg.min_separation + cfg.separation_horizon)
 
 
 def warm_up(model: VehicleModel) -> None:

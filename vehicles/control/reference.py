@@ -99,15 +99,6 @@ class Plan:
         return cls(times, etas, np.tile(np.asarray(nu, dtype=float), (len(times), 1)))
 
 
-def _central_difference(values: np.ndarray, step: float) -> np.ndarray:
-    """np.gradient along axis 0 (central inside, one-sided at the ends), without its overhead."""
-    out = np.empty_like(values)
-    out[1:-1] = (values[2:] - values[:-2]) / (2.0 * step)
-    out[0] = (values[1] - values[0]) / step
-    out[-1] = (values[-1] - values[-2]) / step
-    return out
-
-
 def _approach(slot: np.ndarray, position_now: np.ndarray, leader: np.ndarray, ts: float, speed: float,
               clearance: float = 0.0, taper: float = 0.0) -> np.ndarray:
     """Slot positions (n, 3) offset by the follower's present error, which shrinks at ``speed`` (m/s) along the
@@ -202,15 +193,69 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     if not preview:
         leader = np.tile(plan.sample(np.array([t0]))[0], (n_p + 1, 1))
         times = np.full(n_p + 1, t0)
-    offset_times = None if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
-    position = schedule.desired_positions(follower, times, leader, offset_times)
+    offset_times = times if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
+    # schedule.desired_positions, the rotation and sum compiled (the same operations in the same order)
+    position = _slot(leader, np.cos(leader[:, 5]), np.sin(leader[:, 5]), schedule.offsets(follower, offset_times))
     if approach_speed > 0 and position_now is not None and preview:
         position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
                              approach_clearance, approach_taper)
-    velocity = _central_difference(position, ts) if preview else np.zeros_like(position)
-    water = velocity - np.asarray(current, dtype=float)[None, :]
+    water = _water(position, ts, np.asarray(current, dtype=float), preview)
     horizontal = np.hypot(water[:, 0], water[:, 1])
+    course, path, valid, unwrapped = _course_path(horizontal, np.arctan2(water[:, 1], water[:, 0]),
+                                                  np.arctan2(water[:, 2], np.maximum(horizontal, 1e-6)), leader)
+    if not unwrapped:  # a jump of pi or more: np.unwrap's own correction
+        course = np.unwrap(course)
+    return Reference(position, course, path, horizontal, valid, leader[:, 0:3])
+
+
+@nb.njit(cache=True, nogil=True)
+def _slot(leader: np.ndarray, c: np.ndarray, s: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """FormationSchedule.desired_positions from the offsets and the cosine and sine of the leader's yaw."""
+    n = leader.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        out[k, 0] = leader[k, 0] + (c[k] * off[k, 0] - s[k] * off[k, 1])
+        out[k, 1] = leader[k, 1] + (s[k] * off[k, 0] + c[k] * off[k, 1])
+        out[k, 2] = leader[k, 2] + off[k, 2]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _water(position: np.ndarray, ts: float, current: np.ndarray, preview: bool) -> np.ndarray:
+    """The slot's velocity (central differences inside, one-sided at the ends; zero without preview) less the
+    current."""
+    n = position.shape[0]
+    out = np.empty((n, 3))
+    two = 2.0 * ts
+    for i in range(3):
+        for k in range(n):
+            if not preview:
+                v = 0.0
+            elif k == 0:
+                v = (position[1, i] - position[0, i]) / ts
+            elif k == n - 1:
+                v = (position[n - 1, i] - position[n - 2, i]) / ts
+            else:
+                v = (position[k + 1, i] - position[k - 1, i]) / two
+            out[k, i] = v - current[i]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _course_path(horizontal: np.ndarray, course_angle: np.ndarray, path_angle: np.ndarray, leader: np.ndarray):
+    """Course (np.unwrap's, when no step reaches pi), flight-path angle and where the course is defined."""
+    n = horizontal.shape[0]
+    course = np.empty(n)
+    path = np.empty(n)
     valid = horizontal > 0.1
-    course = np.where(valid, np.arctan2(water[:, 1], water[:, 0]), leader[:, 5])
-    path = np.where(valid, -np.arctan2(water[:, 2], np.maximum(horizontal, 1e-6)), 0.0)
-    return Reference(position, np.unwrap(course), path, horizontal, valid, leader[:, 0:3])
+    for k in range(n):
+        course[k] = course_angle[k] if valid[k] else leader[k, 5]
+        path[k] = -path_angle[k] if valid[k] else 0.0
+    unwrapped = True
+    for k in range(1, n):
+        if not abs(course[k] - course[k - 1]) < math.pi:
+            unwrapped = False
+    if unwrapped:  # np.unwrap: no correction, p[1:] + 0.0
+        for k in range(n - 1, 0, -1):
+            course[k] = course[k] + 0.0
+    return course, path, valid, unwrapped

@@ -102,3 +102,71 @@ def separation_terms(free: np.ndarray, sens: np.ndarray, other: np.ndarray, with
             grads[m, j] = (d0 * sens[k, 0, j] + d1 * sens[k, 1, j] + d2 * sens[k, 2, j]) * inv
         m += 1
     return dists[:m], grads[:m]
+
+
+@nb.njit(cache=True, nogil=True)
+def _emit(rows: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, m: int, nominal: float, grad: np.ndarray,
+          lo: float, hi: float, z_reach: np.ndarray, slack_column: int) -> int:
+    """One bound of :func:`reachable_rows`, written at row m; returns the next free row."""
+    n_dec = grad.shape[0]
+    reach = 0.0
+    for j in range(n_dec):
+        reach += abs(grad[j]) * z_reach[j]
+    if nominal + reach > hi:
+        rows[m, :n_dec] = grad
+        rows[m, slack_column] = -1.0
+        row_lo[m] = -np.inf
+        row_hi[m] = hi - nominal
+        m += 1
+    if nominal - reach < lo:
+        rows[m, :n_dec] = grad
+        rows[m, slack_column] = 1.0
+        row_lo[m] = lo - nominal
+        row_hi[m] = np.inf
+        m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
+def follower_rows(free: np.ndarray, sens: np.ndarray, z_reach: np.ndarray, n_z: int, scale: np.ndarray,
+                  du_lo: np.ndarray, du_hi: np.ndarray, n_c: int, speed: np.ndarray, turn_radius: float,
+                  theta_max: float, cone: float, cone_on: bool, only_when_consistent: bool,
+                  leader_position: np.ndarray, slot: np.ndarray, slot_course: np.ndarray, others: np.ndarray,
+                  min_separation: float, within: float):
+    """Every constraint row of the follower's QP, in MpcFollower's order: cumulative input bounds beyond the first
+    increment (hard; ``du_lo``, ``du_hi`` = input bounds less the previous input), then, by
+    :func:`reachable_rows`, yaw rate (|r| <= max(speed, 0.3) / turn_radius) and pitch (slack 0),
+    sensor cone (slack 1) and separation from each of ``others`` (k, Np + 1, 3) (slack 2)."""
+    n_p = free.shape[0] - 1
+    n_u = scale.shape[0]
+    n_dec = sens.shape[2]
+    rows = np.zeros(((n_c - 1) * n_u + 2 * n_p * (3 + others.shape[0]), n_z))
+    row_lo = np.empty(rows.shape[0])
+    row_hi = np.empty(rows.shape[0])
+    m = 0
+    for i in range(1, n_c):
+        for a in range(n_u):
+            for j in range(i + 1):
+                rows[m, j * n_u + a] = scale[a]
+            row_lo[m] = du_lo[a]
+            row_hi[m] = du_hi[a]
+            m += 1
+    for k in range(1, n_p + 1):
+        r_max = max(speed[k], 0.3) / turn_radius
+        m = _emit(rows, row_lo, row_hi, m, free[k, 11], sens[k, 11, :], -r_max, r_max, z_reach, n_dec)
+    for k in range(1, n_p + 1):
+        m = _emit(rows, row_lo, row_hi, m, free[k, 4], sens[k, 4, :], -theta_max, theta_max, z_reach, n_dec)
+    if cone_on:
+        angles, grads = cone_terms(leader_position, free, sens, slot, slot_course, cone, only_when_consistent)
+        for i in range(angles.shape[0]):
+            m = _emit(rows, row_lo, row_hi, m, angles[i], grads[i], -cone, cone, z_reach, n_dec + 1)
+    for q in range(others.shape[0]):
+        dists, grads = separation_terms(free, sens, others[q], within)
+        for i in range(dists.shape[0]):
+            m = _emit(rows, row_lo, row_hi, m, dists[i], grads[i], min_separation, np.inf, z_reach, n_dec + 2)
+    if m == 0:  # PIQP wants at least one row: a harmless one
+        rows = np.zeros((1, n_z))
+        row_lo = np.full(1, -np.inf)
+        row_hi = np.full(1, np.inf)
+        return rows, row_lo, row_hi
+    return rows[:m], row_lo[:m], row_hi[:m]

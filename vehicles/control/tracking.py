@@ -67,3 +67,26 @@ def tracking_cost(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, 
             row[j] = (u_r * sens[k, 6, j] + v_r * sens[k, 7, j]) / speed
         _accumulate(h, g, row, speed - ref_speed[k], w_speed * d)
     return h, g
+
+
+@nb.njit(cache=True, nogil=True)
+def cost_matrices(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, ref_course: np.ndarray,
+                  course_valid: np.ndarray, ref_path: np.ndarray, ref_speed: np.ndarray, current: np.ndarray,
+                  w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, decay: np.ndarray,
+                  increment_diag: np.ndarray, slack_quadratic: float, slack_linear: float):
+    """The follower QP's P (n_z, n_z) and c (n_z,), n_z = n_dec + 3: the tracking cost, plus the increments'
+    weights on P's diagonal, and each of the three slacks' quadratic and linear penalties."""
+    h, g = tracking_cost(free, sens, ref_position, ref_course, course_valid, ref_path, ref_speed, current,
+                         w_position, w_course, w_path, w_speed, decay)
+    n_dec = g.shape[0]
+    n_z = n_dec + 3
+    p_mat = np.zeros((n_z, n_z))
+    c_vec = np.zeros(n_z)
+    for i in range(n_dec):
+        for j in range(n_dec):
+            p_mat[i, j] = h[i, j] + (2.0 * increment_diag[i] if i == j else 0.0)  # h + 2 diag(increment)
+        c_vec[i] = g[i]
+    for i in range(3):
+        p_mat[n_dec + i, n_dec + i] = 2.0 * slack_quadratic
+        c_vec[n_dec + i] = slack_linear
+    return p_mat, c_vec
