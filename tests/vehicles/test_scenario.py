@@ -18,6 +18,11 @@ def test_case1_loads():
     (lambda d: d["formation"].update(phases=[]), r"formation\.phases: expected a non-empty list"),
     (lambda d: d["vehicles"].pop(), r"schedule names followers"),
     (lambda d: d["vehicles"][1].update(eta=[0, 0]), r"vehicles\[1\]\.eta: expected a list of 6"),
+    (lambda d: d["vehicles"][1].update(model_params={"rho": float("nan")}),
+     r"vehicles\[1\]\.model: parameter 'rho' must be a finite number, not nan"),
+    (lambda d: d["vehicles"][1].update(model_params={"rho": True}), r"parameter 'rho' must be a finite number"),
+    (lambda d: d["vehicles"][1].update(model="bluerov2", model_params={"yaw_rate_kd": -1.0}, actuators=[0.0] * 8),
+     r"yaw_rate_kd must be >= 0"),
 ])
 def test_errors_name_the_file_and_the_field(mutate, match):
     data = case1()

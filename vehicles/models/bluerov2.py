@@ -116,6 +116,9 @@ class BlueROV2Params:
         unknown = set(overrides) - {f.name for f in fields(self)}
         if unknown:
             raise ValueError(f"unknown BlueROV2 parameter(s): {sorted(unknown)}")
+        if overrides.get("yaw_rate_kd", 0.0) < 0:
+            raise ValueError(f"yaw_rate_kd must be >= 0 (a negative gain drives the yaw rate up), "
+                             f"not {overrides['yaw_rate_kd']!r}")
         return replace(self, **overrides)
 
     @property
