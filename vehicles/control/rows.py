@@ -14,33 +14,43 @@ import numpy as np
 
 
 @nb.njit(cache=True, nogil=True)
+def _emit(rows: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, m: int, nominal: float, grad: np.ndarray,
+          lo: float, hi: float, z_reach: np.ndarray, slack_column: int) -> int:
+    """The rows of one bound  lo <= nominal + grad . z <= hi  that the box can reach, written from row m (see
+    :func:`reachable_rows`); returns the next free row."""
+    n_dec = grad.shape[0]
+    reach = 0.0
+    for j in range(n_dec):
+        reach += abs(grad[j]) * z_reach[j]
+    if nominal + reach > hi:
+        rows[m, :n_dec] = grad
+        rows[m, slack_column] = -1.0
+        row_lo[m] = -np.inf
+        row_hi[m] = hi - nominal
+        m += 1
+    if nominal - reach < lo:
+        rows[m, :n_dec] = grad
+        rows[m, slack_column] = 1.0
+        row_lo[m] = lo - nominal
+        row_hi[m] = np.inf
+        m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
 def reachable_rows(nominal: np.ndarray, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray, z_reach: np.ndarray,
                    slack_column: int, n_z: int):
     """Rows (m, n_z), lower and upper bounds (m,) of the reachable bounds among lo <= nominal + grad . z <= hi.
 
     An upper bound becomes  grad . z - slack <= hi - nominal,  a lower bound  grad . z + slack >= lo - nominal;
     infinite bounds give no row."""
-    n, n_dec = grad.shape
+    n = grad.shape[0]
     rows = np.zeros((2 * n, n_z))
     row_lo = np.empty(2 * n)
     row_hi = np.empty(2 * n)
     m = 0
     for i in range(n):
-        reach = 0.0
-        for j in range(n_dec):
-            reach += abs(grad[i, j]) * z_reach[j]
-        if nominal[i] + reach > hi[i]:
-            rows[m, :n_dec] = grad[i]
-            rows[m, slack_column] = -1.0
-            row_lo[m] = -np.inf
-            row_hi[m] = hi[i] - nominal[i]
-            m += 1
-        if nominal[i] - reach < lo[i]:
-            rows[m, :n_dec] = grad[i]
-            rows[m, slack_column] = 1.0
-            row_lo[m] = lo[i] - nominal[i]
-            row_hi[m] = np.inf
-            m += 1
+        m = _emit(rows, row_lo, row_hi, m, nominal[i], grad[i], lo[i], hi[i], z_reach, slack_column)
     return rows[:m], row_lo[:m], row_hi[:m]
 
 
@@ -102,29 +112,6 @@ def separation_terms(free: np.ndarray, sens: np.ndarray, other: np.ndarray, with
             grads[m, j] = (d0 * sens[k, 0, j] + d1 * sens[k, 1, j] + d2 * sens[k, 2, j]) * inv
         m += 1
     return dists[:m], grads[:m]
-
-
-@nb.njit(cache=True, nogil=True)
-def _emit(rows: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, m: int, nominal: float, grad: np.ndarray,
-          lo: float, hi: float, z_reach: np.ndarray, slack_column: int) -> int:
-    """One bound of :func:`reachable_rows`, written at row m; returns the next free row."""
-    n_dec = grad.shape[0]
-    reach = 0.0
-    for j in range(n_dec):
-        reach += abs(grad[j]) * z_reach[j]
-    if nominal + reach > hi:
-        rows[m, :n_dec] = grad
-        rows[m, slack_column] = -1.0
-        row_lo[m] = -np.inf
-        row_hi[m] = hi - nominal
-        m += 1
-    if nominal - reach < lo:
-        rows[m, :n_dec] = grad
-        rows[m, slack_column] = 1.0
-        row_lo[m] = lo - nominal
-        row_hi[m] = np.inf
-        m += 1
-    return m
 
 
 @nb.njit(cache=True, nogil=True)
