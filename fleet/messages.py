@@ -67,7 +67,7 @@ def _sized(x: Any, where: str, typ: type, noun: str, lo: int, hi: int, unit: str
 @dataclass(frozen=True)
 class Field:
     """``check`` turns a wire value into its decoded form; ``schema`` is the JSON Schema of the logged (JSON) form;
-    ``pack``, where the wire form is not the plain JSON one, turns a value for sending into its wire form."""
+    ``pack`` turns a value given to ``encode`` into its wire form (None: plain Python, as it is)."""
 
     check: Callable[[Any, str], Any]
     schema: Mapping[str, Any]
@@ -105,7 +105,19 @@ def number(minimum: float | None = None, exclusive: bool = False) -> Field:
     schema: dict[str, Any] = {"type": "number"}
     if minimum is not None:
         schema["exclusiveMinimum" if exclusive else "minimum"] = minimum
-    return Field(check, schema)
+    return Field(check, schema, pack=_as_float)
+
+
+def _as_float(value: Any) -> Any:
+    """A number field's wire form: an integer goes as a float (anything else as it is, for the check to name)."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return float(value)
+    return _plain(value)
+
+
+def _as_float_list(value: Any) -> Any:
+    """A vector field's wire form: an array goes as a list of floats, whatever its dtype."""
+    return value.astype(float).tolist() if isinstance(value, np.ndarray) else _plain(value)
 
 
 def count() -> Field:
@@ -176,12 +188,18 @@ def _finite_array(values: list, where: str) -> np.ndarray:
     except OverflowError:
         raise MessageError("non_finite", f"{where}: a number too large for a float") from None
     if not all(map(math.isfinite, values)):  # C-level for the short vectors of every tick; numpy finds which
-        finite = np.isfinite(array)
+        _refuse_non_finite(array, where)
+    array.flags.writeable = False
+    return array
+
+
+def _refuse_non_finite(array: np.ndarray, where: str) -> None:
+    """MessageError naming the first infinite or NaN element of ``array`` by its index, if there is one."""
+    finite = np.isfinite(array)
+    if not finite.all():
         index = tuple(int(i) for i in np.argwhere(~finite)[0])
         raise MessageError("non_finite", f"{where}{list(index)}: expected a finite number, "
                                          f"got {float(array[index])}")
-    array.flags.writeable = False
-    return array
 
 
 def _array_schema(items: Mapping[str, Any], lo: int, hi: int) -> dict[str, Any]:
@@ -192,7 +210,7 @@ def vector(lo: int, hi: int | None = None) -> Field:
     """A list of lo (to hi) finite numbers, decoded to a read-only float array."""
     top = lo if hi is None else hi
     return Field(lambda x, where: _finite_array(_numbers(x, where, lo, top), where),
-                 _array_schema({"type": "number"}, lo, top))
+                 _array_schema({"type": "number"}, lo, top), pack=_as_float_list)
 
 
 FLOAT64 = np.dtype("<f8")
@@ -230,12 +248,10 @@ def packed(columns: int, lo: int, hi: int) -> Field:
             raise MessageError("size", f"{where}: expected {lo} to {hi} {'items' if columns == 1 else 'rows'}, "
                                        f"got {n}")
         array = np.frombuffer(x, dtype=FLOAT64)  # read-only: it views the payload's bytes
-        finite = np.isfinite(array)
-        if not finite.all():
-            i = int(np.argmin(finite))
-            index = [i] if columns == 1 else [i // columns, i % columns]
-            raise MessageError("non_finite", f"{where}{index}: expected a finite number, got {float(array[i])}")
-        return array if columns == 1 else array.reshape(n, columns)
+        if columns > 1:
+            array = array.reshape(n, columns)
+        _refuse_non_finite(array, where)
+        return array
     schema = _array_schema({"type": "number"}, lo, hi) if columns == 1 else \
         _array_schema(vector(columns).schema, lo, hi)
     return Field(check, schema, pack=_packer(columns))
@@ -387,18 +403,10 @@ def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def wire_value(kind: str, name: str, value: Any) -> Any:
-    """A field's value in its wire form: packed bytes for a plan's arrays, floats where the field holds numbers
-    (so an integer array is sent as floats), plain Python for everything else."""
+    """A field's value in its wire form, by the field's own ``pack`` (packed bytes for a plan's arrays, floats
+    for numbers, so that an integer array is sent as floats); plain Python for everything else."""
     field = KINDS.get(kind, {}).get(name)
-    if field is None:
-        return _plain(value)
-    if field.pack is not None:
-        return field.pack(value)
-    if isinstance(value, np.ndarray) and field.schema.get("items") == {"type": "number"}:
-        return value.astype(float).tolist()
-    if field.schema.get("type") == "number" and isinstance(value, (int, np.integer)) and not isinstance(value, bool):
-        return float(value)
-    return _plain(value)
+    return field.pack(value) if field is not None and field.pack is not None else _plain(value)
 
 
 def encode(kind: str, **fields: Any) -> bytes:
