@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from vehicles.frames import ned_to_level
+from vehicles.frames import ned_to_level, offsets_to_ned
 
 TRANSITIONS = ("instant", "smooth")
 
@@ -106,10 +106,8 @@ class FormationSchedule:
         ``offset_times`` (default: ``times``) are the times whose offsets are used: a follower that does not
         look ahead in the schedule passes the times clamped to now."""
         off = self.offsets(follower, np.asarray(times if offset_times is None else offset_times, dtype=float))
-        c, s = np.cos(leader_eta[:, 5]), np.sin(leader_eta[:, 5])
-        north = c * off[:, 0] - s * off[:, 1]
-        east = s * off[:, 0] + c * off[:, 1]
-        return leader_eta[:, 0:3] + np.stack([north, east, off[:, 2]], axis=1)
+        leader_eta = np.ascontiguousarray(leader_eta, dtype=float)
+        return offsets_to_ned(leader_eta, np.cos(leader_eta[:, 5]), np.sin(leader_eta[:, 5]), off)
 
     def desired_position(self, follower: str, t: float, leader_eta: np.ndarray) -> np.ndarray:
         """NED position of a follower's slot at time t, from the leader's eta at that time."""

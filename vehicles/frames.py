@@ -82,6 +82,19 @@ def level_to_ned(psi: float, vector: np.ndarray) -> np.ndarray:
     return np.array([c * vector[0] - s * vector[1], s * vector[0] + c * vector[1], vector[2]])
 
 
+@nb.njit(cache=True, nogil=True)
+def offsets_to_ned(origin: np.ndarray, c: np.ndarray, s: np.ndarray, off: np.ndarray) -> np.ndarray:
+    """Positions (n, 3): ``origin[k, 0:3]`` plus offsets ``off[k]`` given in a level frame whose yaw has cosine
+    ``c[k]`` and sine ``s[k]`` (formation slots from the leader's track)."""
+    n = origin.shape[0]
+    out = np.empty((n, 3))
+    for k in range(n):
+        out[k, 0] = origin[k, 0] + (c[k] * off[k, 0] - s[k] * off[k, 1])
+        out[k, 1] = origin[k, 1] + (s[k] * off[k, 0] + c[k] * off[k, 1])
+        out[k, 2] = origin[k, 2] + off[k, 2]
+    return out
+
+
 def ned_to_level(psi: float, vector: np.ndarray) -> np.ndarray:
     """Inverse of :func:`level_to_ned`."""
     c, s = math.cos(psi), math.sin(psi)

@@ -194,8 +194,7 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
         leader = np.tile(plan.sample(np.array([t0]))[0], (n_p + 1, 1))
         times = np.full(n_p + 1, t0)
     offset_times = times if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
-    # schedule.desired_positions, the rotation and sum compiled (the same operations in the same order)
-    position = _slot(leader, np.cos(leader[:, 5]), np.sin(leader[:, 5]), schedule.offsets(follower, offset_times))
+    position = schedule.desired_positions(follower, times, leader, offset_times)
     if approach_speed > 0 and position_now is not None and preview:
         position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
                              approach_clearance, approach_taper)
@@ -206,18 +205,6 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     if not unwrapped:  # a jump of pi or more: np.unwrap's own correction
         course = np.unwrap(course)
     return Reference(position, course, path, horizontal, valid, leader[:, 0:3])
-
-
-@nb.njit(cache=True, nogil=True)
-def _slot(leader: np.ndarray, c: np.ndarray, s: np.ndarray, off: np.ndarray) -> np.ndarray:
-    """FormationSchedule.desired_positions from the offsets and the cosine and sine of the leader's yaw."""
-    n = leader.shape[0]
-    out = np.empty((n, 3))
-    for k in range(n):
-        out[k, 0] = leader[k, 0] + (c[k] * off[k, 0] - s[k] * off[k, 1])
-        out[k, 1] = leader[k, 1] + (s[k] * off[k, 0] + c[k] * off[k, 1])
-        out[k, 2] = leader[k, 2] + off[k, 2]
-    return out
 
 
 @nb.njit(cache=True, nogil=True)
