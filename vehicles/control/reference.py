@@ -13,6 +13,7 @@ import numba as nb
 import numpy as np
 
 from vehicles.formation import FormationSchedule
+from vehicles.frames import ned_to_level, offsets_to_ned
 
 
 @nb.njit(cache=True, nogil=True)
@@ -108,13 +109,8 @@ def _approach(slot: np.ndarray, position_now: np.ndarray, leader: np.ndarray, ts
     horizontally) of the leader, through a waypoint ``clearance`` from the leader, astern of it (the side a slow
     vehicle can always reach: it slows down). With ``taper`` > 0 (s) the last ``speed * taper`` metres close
     exponentially with that time constant, so the approach velocity asked for eases off before the slot."""
-    c0, s0 = math.cos(leader[0, 5]), math.sin(leader[0, 5])
-
-    def to_level(v: np.ndarray) -> np.ndarray:
-        return np.array([c0 * v[0] + s0 * v[1], -s0 * v[0] + c0 * v[1], v[2]])
-
-    here = to_level(position_now - leader[0, 0:3])  # the follower, relative to the leader
-    goal = to_level(slot[0] - leader[0, 0:3])  # its slot
+    here = ned_to_level(leader[0, 5], position_now - leader[0, 0:3])  # the follower, relative to the leader
+    goal = ned_to_level(leader[0, 5], slot[0] - leader[0, 0:3])  # its slot
     points = [here]
     if clearance > 0:
         seg = goal[0:2] - here[0:2]
@@ -151,12 +147,7 @@ def _approach(slot: np.ndarray, position_now: np.ndarray, leader: np.ndarray, ts
             along[on] = a + np.outer((arc[on] - done) / leg, b - a)
         done += leg
     left = along - goal  # what is left of the error at each instant, leader's level frame
-    c, s = np.cos(leader[:, 5]), np.sin(leader[:, 5])
-    out = slot.copy()
-    out[:, 0] += c * left[:, 0] - s * left[:, 1]
-    out[:, 1] += s * left[:, 0] + c * left[:, 1]
-    out[:, 2] += left[:, 2]
-    return out
+    return offsets_to_ned(slot, np.cos(leader[:, 5]), np.sin(leader[:, 5]), left)
 
 
 @dataclass(frozen=True)
