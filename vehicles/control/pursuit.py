@@ -27,6 +27,7 @@ import numpy as np
 from vehicles.control.reference import Plan
 from vehicles.control.target import TargetEstimator
 from vehicles.formation import FormationSchedule
+from vehicles.frames import ned_to_level
 from vehicles.sensors import Detection
 
 SEARCH, TRACK = "search", "track"
@@ -154,8 +155,8 @@ class Pursuit:
         self.yaw_reference = line_of_sight + min(max(off, -limit), limit)
         c, s = math.cos(heading), math.sin(heading)
         slot = schedule.desired_positions(self.id, plan.times[0:1], plan.eta[0:1])[0]
-        d = eta[0:3] - slot  # the follower's position relative to its slot: along, across (target's level frame), down
-        now = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+        # the follower's position relative to its slot: along, across (the target's level frame), down
+        now = tuple(float(v) for v in ned_to_level(heading, eta[0:3] - slot))
         cfg = self.config
         rates = (cfg.closing_speed_m_s, cfg.closing_speed_m_s, cfg.depth_rate_m_s)
         self._gap = tuple(governed_gap(prev, n, rate * self.ts, cfg.max_lead_m) if rate > 0 else 0.0
