@@ -30,7 +30,8 @@ import numpy as np
 
 from fleet import keys
 from vehicles.formation import FormationSchedule, ScheduleError
-from vehicles.metrics import formation_errors, steady_state_error
+from vehicles.metrics import (POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG, formation_errors,
+                              steady_state_error)
 
 REPORT_VERSION = 1
 TOLERANCE_M = 0.5  # settling band on every axis, m
@@ -39,8 +40,6 @@ PART_MODES = ("program", "phases")
 MIN_BEARING_RANGE_M = 1.0  # closer than this (horizontally) the bearing to the leader is not defined
 STRAIGHT_YAW_RATE_DEG_S = 0.1  # a part whose leader turns slower than this on average is "straight"
 DEPTH_CHANGE_M = 1.0  # depth changes beyond this make a 3D trajectory figure and a "diving"/"climbing" label
-POOL_DEPTH_TOLERANCE_M = 0.1  # pool runs: depth is acquired when |error| first comes within this
-POOL_HEADING_TOLERANCE_DEG = 1.0  # pool runs: heading is acquired when |error| first comes within this
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _WANTED = ("state", "cmd", "status", "formation")
 _AXES = ("x", "y", "z")

@@ -6,6 +6,11 @@ import numpy as np
 
 from vehicles.formation import FormationSchedule, level_frame_error
 
+# pool runs: depth and heading count as acquired when |error| first comes within these (a scenario's [pool] may
+# set its own; fleet/report.py applies them)
+POOL_DEPTH_TOLERANCE_M = 0.1
+POOL_HEADING_TOLERANCE_DEG = 1.0
+
 
 def formation_errors(times: np.ndarray, leader_eta: np.ndarray, follower_eta: np.ndarray,
                      schedule: FormationSchedule, follower: str) -> np.ndarray:

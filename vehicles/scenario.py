@@ -23,6 +23,7 @@ from vehicles.control.pursuit import PursuitConfig
 from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import FormationSchedule, Phase, ScheduleError
+from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
 from vehicles.sensors import CameraConfig
 
@@ -59,8 +60,8 @@ class PoolSpec:
     acquisition rule (fleet/report.py reads these fields from the scenario attachment)."""
 
     size: np.ndarray  # north, east, depth extents, m
-    depth_tolerance_m: float = 0.1
-    heading_tolerance_deg: float = 1.0
+    depth_tolerance_m: float = POOL_DEPTH_TOLERANCE_M
+    heading_tolerance_deg: float = POOL_HEADING_TOLERANCE_DEG
     acquisition_s: float | None = None
 
     def contains(self, position: np.ndarray, margin: float = 0.0) -> bool:
@@ -277,8 +278,9 @@ def _pool(r: _Reader, data: Any, vehicles: list[VehicleSpec]) -> PoolSpec:
     if np.any(size <= 0):
         raise r.fail("pool.size_m", "three extents > 0 (north, east, depth), m", table["size_m"])
     acquisition = r.number(table, "acquisition_s", "pool", minimum=0.0) if "acquisition_s" in table else None
-    pool = PoolSpec(size, r.number(table, "depth_tolerance_m", "pool", 0.1, positive=True),
-                    r.number(table, "heading_tolerance_deg", "pool", 1.0, positive=True), acquisition)
+    pool = PoolSpec(size, r.number(table, "depth_tolerance_m", "pool", POOL_DEPTH_TOLERANCE_M, positive=True),
+                    r.number(table, "heading_tolerance_deg", "pool", POOL_HEADING_TOLERANCE_DEG, positive=True),
+                    acquisition)
     for i, v in enumerate(vehicles):
         if not pool.contains(v.x0[0:3]):
             raise r.fail(f"vehicles[{i}].eta", f"a start inside the pool (0..{size.tolist()} m north, east, down)",
