@@ -27,7 +27,7 @@ import numba as nb
 import numpy as np
 
 from vehicles.frames import rzyx_into
-from vehicles.models.dynamics import jacobians, xdot
+from vehicles.models.dynamics import jacobians, rk4_into
 
 N_BODY_OFFSET = 3  # state index where the body block (phi, theta, psi, nu, actuators) starts
 
@@ -102,28 +102,6 @@ def _propagate(phi: np.ndarray, s: np.ndarray, add: np.ndarray, out: np.ndarray)
 
 
 @nb.njit(cache=True, nogil=True)
-def _rk4_into(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray, h: float,
-              out: np.ndarray, tmp: np.ndarray) -> None:
-    """out = one RK4 step from x: the arithmetic of dynamics.rk4, operation for operation (so the same numbers),
-    without its array temporaries. out must not be x."""
-    n = x.shape[0]
-    half = 0.5 * h
-    k1 = xdot(model_id, x, u, env, p)
-    for i in range(n):
-        tmp[i] = x[i] + half * k1[i]
-    k2 = xdot(model_id, tmp, u, env, p)
-    for i in range(n):
-        tmp[i] = x[i] + half * k2[i]
-    k3 = xdot(model_id, tmp, u, env, p)
-    for i in range(n):
-        tmp[i] = x[i] + h * k3[i]
-    k4 = xdot(model_id, tmp, u, env, p)
-    sixth = h / 6.0
-    for i in range(n):
-        out[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-
-
-@nb.njit(cache=True, nogil=True)
 def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.ndarray, p: np.ndarray,
                    ts: float, n_sub: int, n_p: int, n_c: int, eps_x: np.ndarray, eps_u: np.ndarray,
                    relinearise_every: int):
@@ -169,7 +147,7 @@ def predict_affine(model_id: int, x0: np.ndarray, u_prev: np.ndarray, env: np.nd
                 for i in range(nb_):
                     gam_e[i, col] = gam_b[i, j]
         for _ in range(n_sub):
-            _rk4_into(model_id, x, u_prev, env, p, h, x_next, tmp)
+            rk4_into(model_id, x, u_prev, env, p, h, x_next, tmp)
             x, x_next = x_next, x
             s_new = s_hist[g + 1]
             _propagate(phi_bb, s_hist[g], gam_e, s_new)

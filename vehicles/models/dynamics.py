@@ -26,11 +26,31 @@ def xdot(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.nda
 @nb.njit(cache=True)
 def rk4(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray, h: float) -> np.ndarray:
     """One classical Runge-Kutta step of length h with the command and environment held."""
+    out = np.empty(x.shape[0])
+    rk4_into(model_id, x, u, env, p, h, out, np.empty(x.shape[0]))
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def rk4_into(model_id: int, x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray, h: float,
+             out: np.ndarray, tmp: np.ndarray) -> None:
+    """:func:`rk4` into ``out``, with ``tmp`` as its scratch state, allocating nothing else (the MPC's prediction
+    calls it hundreds of times a step). ``out`` must not be ``x``."""
+    n = x.shape[0]
+    half = 0.5 * h
     k1 = xdot(model_id, x, u, env, p)
-    k2 = xdot(model_id, x + 0.5 * h * k1, u, env, p)
-    k3 = xdot(model_id, x + 0.5 * h * k2, u, env, p)
-    k4 = xdot(model_id, x + h * k3, u, env, p)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    for i in range(n):
+        tmp[i] = x[i] + half * k1[i]
+    k2 = xdot(model_id, tmp, u, env, p)
+    for i in range(n):
+        tmp[i] = x[i] + half * k2[i]
+    k3 = xdot(model_id, tmp, u, env, p)
+    for i in range(n):
+        tmp[i] = x[i] + h * k3[i]
+    k4 = xdot(model_id, tmp, u, env, p)
+    sixth = h / 6.0
+    for i in range(n):
+        out[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @nb.njit(cache=True)
