@@ -100,18 +100,20 @@ class ProximityForce:
         if not self.enabled:
             return out
         pos = np.array([[e[0], e[1]] for e in etas])
-        for i in range(n):
-            for j in range(i + 1, n):
-                delta = pos[i] - pos[j]
-                dist = float(math.hypot(delta[0], delta[1]))
-                force = self.magnitude(dist)
-                if force == 0.0:
-                    continue
-                away = delta / max(dist, 1e-9)
-                for k, sign in ((i, 1.0), (j, -1.0)):
-                    psi = etas[k][5]
-                    sway_axis = np.array([-math.sin(psi), math.cos(psi)])
-                    out[k, 1] += sign * force * float(away @ sway_axis)
+        # Only a pair closer than the cutoff on both axes can push (beyond it the force is zero): found at once,
+        # then visited in the same order as every pair would be, so the sums are the same to the last bit.
+        near = np.abs(pos[:, None, :] - pos[None, :, :]).max(axis=2) < self.cutoff
+        for i, j in zip(*np.nonzero(np.triu(near, 1))):
+            delta = pos[i] - pos[j]
+            dist = float(math.hypot(delta[0], delta[1]))
+            force = self.magnitude(dist)
+            if force == 0.0:
+                continue
+            away = delta / max(dist, 1e-9)
+            for k, sign in ((i, 1.0), (j, -1.0)):
+                psi = etas[k][5]
+                sway_axis = np.array([-math.sin(psi), math.cos(psi)])
+                out[k, 1] += sign * force * float(away @ sway_axis)
         return out
 
 

@@ -36,3 +36,33 @@ def test_proximity_pushes_vehicles_apart_along_sway():
 def test_bad_current_is_rejected(kwargs):
     with pytest.raises(ValueError):
         Current(**kwargs)
+
+
+def _every_pair(force: ProximityForce, etas: list[np.ndarray]) -> np.ndarray:
+    """The sway forces with every pair visited, in order: what body_forces' search for near pairs must equal."""
+    out = np.zeros((len(etas), 6))
+    for i in range(len(etas)):
+        for j in range(i + 1, len(etas)):
+            delta = etas[i][0:2] - etas[j][0:2]
+            dist = math.hypot(delta[0], delta[1])
+            magnitude = force.magnitude(dist)
+            for k, sign in ((i, 1.0), (j, -1.0)):
+                sway_axis = np.array([-math.sin(etas[k][5]), math.cos(etas[k][5])])
+                out[k, 1] += sign * magnitude * float(delta / max(dist, 1e-9) @ sway_axis) if magnitude else 0.0
+    return out
+
+
+def test_proximity_forces_of_a_fleet_equal_every_pair_to_the_last_bit():
+    rng = np.random.default_rng(3)
+    force = ProximityForce()
+    pushed = 0
+    for trial in range(60):
+        n = int(rng.integers(2, 50))
+        etas = [np.array([*rng.normal(0.0, rng.choice([3.0, 10.0, 40.0]), 3), 0.0, 0.0, rng.uniform(-4, 4)])
+                for _ in range(n)]
+        if trial % 5 == 0:  # a pair exactly one cutoff apart along one axis: no force
+            etas[1][0:2] = etas[0][0:2] + np.array([force.cutoff, 0.0])
+        got = force.body_forces(etas)
+        np.testing.assert_array_equal(got, _every_pair(force, etas))
+        pushed += bool(np.any(got))
+    assert pushed > 30
