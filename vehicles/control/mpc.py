@@ -19,6 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
+from vehicles.control.dropback import Loop, LoopSettings, plan_loop
 from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
 from vehicles.control.qp import DenseQp, QpResult
@@ -65,6 +66,12 @@ class MpcConfig:
     approach_speed: float = 0.0  # m/s: a far slot is approached at this speed relative to it (0: asked at once)
     approach_clearance: float = 0.0  # m: an approach that would pass closer to the leader goes round astern of it
     approach_taper: float = 0.0  # s: time constant of the approach's exponential end (0: straight in at speed)
+    loop_radius: float = 0.0  # m: drop back on a far slot by a full turn of this radius (0: never; dropback.py)
+    loop_trigger: float = 14.0  # m ahead of the slot that starts a loop (at least what one loop loses at full speed)
+    loop_depth_trigger: float = 4.0  # m of depth error that starts a loop (0: depth alone starts none)
+    loop_min_speed: float = 0.5  # m/s through the water on a loop
+    loop_max_speed: float = 1.5  # m/s
+    loop_descent: float = 0.25  # m/s: vertical speed asked for on a loop that changes depth
 
     def __post_init__(self) -> None:
         if self.cone_mode not in CONE_MODES:
@@ -77,6 +84,8 @@ class MpcConfig:
                    *self.position_weight]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights and limits must be finite and >= 0")
+        LoopSettings(self.loop_radius, self.loop_trigger, self.loop_depth_trigger, self.loop_min_speed,
+                     self.loop_max_speed, self.loop_descent)  # raises on bad values
         trust = np.atleast_1d(np.asarray(self.trust_region, dtype=float))
         if not (np.all(np.isfinite(trust)) and np.all(trust >= 0)):
             raise ValueError(f"mpc: trust_region must be fractions >= 0, got {self.trust_region!r}")
@@ -176,10 +185,15 @@ class MpcFollower:
         self.steps = 0
         self._cpu_start = 0.0
         self.measurement_fresh = True  # False while a bridge reports stale telemetry: the current estimate holds
+        self._loop_settings = LoopSettings(cfg.loop_radius, cfg.loop_trigger, cfg.loop_depth_trigger,
+                                           cfg.loop_min_speed, cfg.loop_max_speed, cfg.loop_descent)
+        self.loop: Loop | None = None  # the drop-back loop being flown (dropback.py), if any
+        self._loop_offset = np.zeros(3)  # the slot's offset when it started
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
         self.estimator.reset()
+        self.loop = None
 
     # ------------------------------------------------------------------------------------------------------------
     def step(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan] = ()) -> ControlOutput:
@@ -234,9 +248,11 @@ class MpcFollower:
         dscale = np.tile(self.scale, n_c)
         sens = np.ascontiguousarray(sens * dscale[None, None, :])  # sensitivities to normalised increments
 
+        self._update_loop(t, x, leader)
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
                                  cfg.schedule_preview, x[0:3], cfg.approach_speed,
-                                 cfg.approach_clearance, cfg.approach_taper)
+                                 cfg.approach_clearance, cfg.approach_taper,
+                                 None if self.loop is None else self.loop.positions)
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)
@@ -277,12 +293,29 @@ class MpcFollower:
             breakdown[name] = (mark - previous) * 1e3
             previous = mark
         breakdown["finish"] = (end - previous) * 1e3
-        return ControlOutput(u, "solved", "mpc", solve_ms=(end - problem.start) * 1e3, qp_ms=result.solve_ms,
+        mode = "mpc" if self.loop is None else "mpc-loop"
+        return ControlOutput(u, "solved", mode, solve_ms=(end - problem.start) * 1e3, qp_ms=result.solve_ms,
                              cpu_ms=(time.thread_time() - self._cpu_start) * 1e3,
                              iterations=result.iterations,
                              slack={"dynamic": float(z[n_dec]), "cone": float(z[n_dec + 1]),
                                     "separation": float(z[n_dec + 2])},
                              plan=plan, breakdown=breakdown, current_estimate=problem.current)
+
+    def _update_loop(self, t: float, x: np.ndarray, leader: Plan) -> None:
+        """End a drop-back loop that is done, or whose slot has moved (a new phase or schedule); start one when
+        loops are on and the follower is far ahead of, or off the depth of, its slot (dropback.py)."""
+        if self._loop_settings.radius <= 0 or not self.config.preview:
+            return
+        offset = self.schedule.offsets(self.id, np.array([t]))[0]
+        if self.loop is not None and (self.loop.done(t) or not np.array_equal(offset, self._loop_offset)):
+            self.loop = None
+        if self.loop is not None:
+            return
+        now = leader.sample(np.array([t, t + self.config.ts]))
+        slot = self.schedule.desired_position(self.id, t, now[0])
+        speed = math.hypot(now[1, 0] - now[0, 0], now[1, 1] - now[0, 1]) / self.config.ts
+        self.loop = plan_loop(t, x[0:3], float(x[5]), slot, float(now[0, 5]), speed, self._loop_settings)
+        self._loop_offset = offset
 
     # ------------------------------------------------------------------------------------------------------------
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numba as nb
 import numpy as np
@@ -167,7 +168,8 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
                        n_p: int, current: np.ndarray, preview: bool = True,
                        schedule_preview: float | None = None, position_now: np.ndarray | None = None,
                        approach_speed: float = 0.0, approach_clearance: float = 0.0,
-                       approach_taper: float = 0.0) -> Reference:
+                       approach_taper: float = 0.0,
+                       position_path: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Reference:
     """The reference over the horizon: the slot's position and, from the slot's velocity less the current, the
     course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``).
 
@@ -178,7 +180,9 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     flight-path references then include that approach velocity. A far slot is then asked for at a pace the
     vehicle can fly rather than at once. Near the slot (|error| < approach_speed * ts) it is the slot itself.
     ``approach_clearance`` (m): a path that would pass closer than this to the leader goes round astern of it;
-    ``approach_taper`` (s): the approach eases off exponentially with this time constant near the slot."""
+    ``approach_taper`` (s): the approach eases off exponentially with this time constant near the slot.
+    ``position_path(times, slot)``: NED positions that replace the position reference (a drop-back loop,
+    dropback.py)."""
     times = t0 + ts * np.arange(n_p + 1)
     leader = plan.sample(times)
     if not preview:
@@ -189,6 +193,8 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     if approach_speed > 0 and position_now is not None and preview:
         position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
                              approach_clearance, approach_taper)
+    if position_path is not None and preview:
+        position = position_path(times, position)
     water = _water(position, ts, np.asarray(current, dtype=float), preview)
     horizontal = np.hypot(water[:, 0], water[:, 1])
     course, path, valid, unwrapped = _course_path(horizontal, np.arctan2(water[:, 1], water[:, 0]),

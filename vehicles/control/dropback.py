@@ -1,0 +1,105 @@
+"""Dropping back at low speed: one full turn, flown fast enough for the fins to work.
+
+A finned vehicle cannot fall back on its leader faster than the leader's speed less its own slowest speed (at
+0.25 m/s, about 0.1 m/s), and at that speed its fins barely steer it (shared/notes/control.md). A full turn of
+radius R at speed v brings it back to the point of the water it started from, after 2 pi R / v seconds in which
+the leader has gone on: it has lost the leader's speed times that time, at a speed where its rudder has authority.
+The speed is chosen so that the loss is the follower's lead on its slot. Depth can change on the way (a helix),
+at the flight-path angle the faster vehicle can hold.
+
+The loop is planned once, when a follower is far ahead of its slot (or far above or below it), and the follower's
+MPC tracks it as its position reference; when it is done, the approach reference (reference.py) takes over.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicles.frames import ned_to_level
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    radius: float  # m: the turn's radius (at least the vehicle's minimum turning radius)
+    trigger: float  # m: a lead on the slot beyond which a loop starts
+    depth_trigger: float  # m: a depth error beyond which a loop starts (0: depth alone starts none)
+    min_speed: float  # m/s through the water: slower than this, the fins would not hold the turn
+    max_speed: float  # m/s
+    max_descent: float  # m/s: the vertical speed asked for on the way round
+
+    def __post_init__(self) -> None:
+        values = (self.radius, self.trigger, self.depth_trigger, self.min_speed, self.max_speed, self.max_descent)
+        if not all(math.isfinite(v) and v >= 0 for v in values):
+            raise ValueError("mpc: loop settings must be finite and >= 0")
+        if self.radius > 0 and not 0 < self.min_speed <= self.max_speed:
+            raise ValueError("mpc: need 0 < loop_min_speed <= loop_max_speed")
+
+
+@dataclass(frozen=True)
+class Loop:
+    """A circle in NED flown from ``t0``: centre, radius, start angle, direction (+1 starboard), speed, and a depth
+    that goes from ``z0`` toward ``z1`` at ``descent`` m/s."""
+
+    t0: float
+    centre: np.ndarray
+    radius: float
+    angle0: float
+    direction: float
+    speed: float
+    z0: float
+    z1: float
+    descent: float
+
+    @property
+    def duration(self) -> float:
+        return 2.0 * math.pi * self.radius / self.speed
+
+    def done(self, t: float) -> bool:
+        return t >= self.t0 + self.duration
+
+    def positions(self, times: np.ndarray, slot: np.ndarray) -> np.ndarray:
+        """NED positions at ``times``; after the loop's end, its end point moving with the slot."""
+        end = self.t0 + self.duration
+        tau = np.minimum(times, end) - self.t0
+        angle = self.angle0 + self.direction * self.speed / self.radius * tau
+        out = np.empty((len(times), 3))
+        out[:, 0] = self.centre[0] + self.radius * np.cos(angle)
+        out[:, 1] = self.centre[1] + self.radius * np.sin(angle)
+        dz = self.z1 - self.z0
+        out[:, 2] = self.z0 + np.sign(dz) * np.minimum(abs(dz), self.descent * tau)
+        after = times > end
+        if np.any(after):  # hold the end point relative to the slot from the first sample past the end
+            first = int(np.argmax(after))
+            out[after] = out[first - 1] + (slot[after] - slot[first - 1]) if first > 0 else out[after]
+        return out
+
+
+def plan_loop(t: float, position: np.ndarray, heading: float, slot: np.ndarray, leader_yaw: float,
+              leader_speed: float, settings: LoopSettings) -> Loop | None:
+    """A loop that loses the follower's lead on its slot, or None when no loop is needed.
+
+    ``position`` and ``slot`` are NED (the slot's at time t), ``heading`` the follower's yaw. The turn goes away
+    from the slot's side of the follower, so that it swings out rather than across the formation."""
+    if settings.radius <= 0 or leader_speed <= 0:
+        return None
+    error = ned_to_level(leader_yaw, position - slot)  # surge, sway, heave: positive surge = ahead of the slot
+    lead, depth_error = float(error[0]), float(slot[2] - position[2])
+    far_ahead = lead > settings.trigger
+    off_depth = settings.depth_trigger > 0 and abs(depth_error) > settings.depth_trigger
+    if not (far_ahead or off_depth):
+        return None
+    # the leader gains speed * duration on the loop: pick the speed that makes that the lead, within the vehicle's
+    # useful range (for depth alone, the fastest: the fins pitch it most and it loses least)
+    circumference = 2.0 * math.pi * settings.radius
+    speed = circumference * leader_speed / lead if far_ahead else settings.max_speed
+    speed = min(max(speed, settings.min_speed), settings.max_speed)
+    direction = 1.0 if error[1] >= 0.0 else -1.0  # starboard of the slot (or on its line): turn to starboard
+    side = heading + direction * math.pi / 2.0
+    centre = np.array([position[0] + settings.radius * math.cos(side),
+                       position[1] + settings.radius * math.sin(side)])
+    angle0 = side + math.pi
+    return Loop(t, centre, settings.radius, angle0, direction, speed, float(position[2]), float(slot[2]),
+                settings.max_descent)
