@@ -188,8 +188,8 @@ class VehicleProcess:
 
     def _checked(self, command: np.ndarray) -> np.ndarray:
         """Only a finite command within the actuator bounds goes to the backend."""
-        if command.shape == (self.model.n_input,) and np.all(np.isfinite(command)) \
-                and np.all(command >= self.model.input_lower) and np.all(command <= self.model.input_upper):
+        if command.shape == (self.model.n_input,) and np.isfinite(command).all() \
+                and (command >= self.model.input_lower).all() and (command <= self.model.input_upper).all():
             return command
         log.error("%s: controller produced an unusable command %s; applying the safe command", self.id, command)
         return safe_command(self.model, self.agent.controller.u_prev, self.scenario.ts)

@@ -105,7 +105,7 @@ class VehicleAgent:
         if self.is_leader:
             return self.controller.plan(t, x)
         out = self._last_output
-        if out is not None and out.plan is not None and np.all(np.isfinite(out.plan)):
+        if out is not None and out.plan is not None and np.isfinite(out.plan).all():
             times = (t - self.ts) + self.ts * np.arange(out.plan.shape[0])
             return Plan(times, out.plan.copy(), np.tile(x[6:12], (out.plan.shape[0], 1)))
         return Plan.from_state(t, x[0:6], x[6:12], PLAN_HORIZON * self.ts, self.ts)

@@ -27,7 +27,7 @@ class SimulatedPlant:
     def apply(self, u: np.ndarray, env: np.ndarray, period: float) -> np.ndarray:
         """Hold command u (saturated to the actuator bounds) and environment env for one period."""
         u = self.model.clip_input(np.asarray(u, dtype=float))
-        if not np.all(np.isfinite(u)) or not np.all(np.isfinite(env)):
+        if not np.isfinite(u).all() or not np.isfinite(env).all():
             raise ValueError("plant: non-finite command or environment")
         self.x = advance(self.model.model_id, self.x, u, np.asarray(env, dtype=float), self.model.params,
                          period, self.step)

@@ -54,7 +54,7 @@ class CurrentEstimator:
                     sens[:, i] = (self._predict(x_prev, u_prev, probe)[_ROWS] - base) / 0.01
                 self._step_matrix = np.linalg.pinv(sens, rcond=1e-6)  # the least-squares step, for reuse
             delta = self._step_matrix @ (x[_ROWS] - base)
-            if np.all(np.isfinite(delta)):
+            if np.isfinite(delta).all():
                 change = self.gain * delta
                 size = float(np.linalg.norm(change))
                 if size > self.max_change:

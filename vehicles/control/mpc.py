@@ -204,7 +204,7 @@ class MpcFollower:
         start = time.perf_counter()
         self._cpu_start = time.thread_time()
         x = np.asarray(x, dtype=float)
-        if x.shape != (self.model.n_state,) or not np.all(np.isfinite(x)) or not math.isfinite(t):
+        if x.shape != (self.model.n_state,) or not np.isfinite(x).all() or not math.isfinite(t):
             return self._fallback("invalid_input", start)
         try:
             return self._solve(t, x, leader, neighbours, start)
@@ -241,7 +241,7 @@ class MpcFollower:
         free, sens = predict_affine(model.model_id, x, self.u_prev, env, model.params, cfg.ts, cfg.n_sub,
                                     cfg.n_p, cfg.n_c, self._eps_x, self._eps_u, cfg.relinearise_every)
         marks["predict"] = time.perf_counter()
-        if not (np.all(np.isfinite(free)) and np.all(np.isfinite(sens))):
+        if not (np.isfinite(free).all() and np.isfinite(sens).all()):
             return self._fallback("prediction_not_finite", start)
         n_u, n_c, n_p = model.n_input, cfg.n_c, cfg.n_p
         n_dec = n_u * n_c
@@ -334,7 +334,7 @@ class MpcFollower:
         n_p = cfg.n_p
         times = t + cfg.ts * np.arange(n_p + 1)
         others = [ref.leader_position] + [plan.sample(times)[:, 0:3] for plan in neighbours]
-        others = [q for q in others if q.shape == (n_p + 1, 3) and np.all(np.isfinite(q))]
+        others = [q for q in others if q.shape == (n_p + 1, 3) and np.isfinite(q).all()]
         stacked = np.array(others) if others else np.empty((0, n_p + 1, 3))
         cone = math.radians(cfg.sensor_cone_deg)
         return follower_rows(free, sens, z_reach, n_dec + 3, self.scale, self.lower - self.u_prev,

@@ -43,6 +43,6 @@ class DenseQp:
         if status != piqp.PIQP_SOLVED:
             return QpResult(None, str(status).split(".")[-1], elapsed, iterations)
         z = np.array(solver.result.x, dtype=float)
-        if not np.all(np.isfinite(z)):
+        if not np.isfinite(z).all():
             return QpResult(None, "non_finite", elapsed, iterations)
         return QpResult(z, "solved", elapsed, iterations)

@@ -72,9 +72,9 @@ class Plan:
         if n < 2 or self.eta.shape != (n, 6) or self.nu.shape != (n, 6):
             raise ValueError(f"plan: need n >= 2 times with (n, 6) eta and nu, got {len(self.times)}, "
                              f"{self.eta.shape}, {self.nu.shape}")
-        if not (np.all(np.isfinite(self.times)) and np.all(np.isfinite(self.eta)) and np.all(np.isfinite(self.nu))):
+        if not (np.isfinite(self.times).all() and np.isfinite(self.eta).all() and np.isfinite(self.nu).all()):
             raise ValueError("plan: non-finite values")
-        if np.any(np.diff(self.times) <= 0):
+        if (np.diff(self.times) <= 0).any():
             raise ValueError("plan: times must increase")
 
     def sample(self, times: np.ndarray) -> np.ndarray:
