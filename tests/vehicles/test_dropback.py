@@ -111,3 +111,24 @@ def test_case4_at_paper_speed_reaches_every_depth_with_loops():
         for start, end in zip(starts, starts[1:]):
             assert steady_state_error(log.times, errors, start, end).max() <= 0.1, (vid, start)
     assert all(steps > 60 for steps in looping.values()), looping  # each flew at least one loop
+
+
+def test_a_loop_is_given_up_when_the_slot_moves():
+    """A new phase (or a formation change at run time) abandons the loop; the follower then heads for the new slot."""
+    from vehicles.control.mpc import MpcFollower
+    from vehicles.control.reference import Plan
+    from vehicles.formation import FormationSchedule, Phase
+    from vehicles.models import get_model
+
+    model = get_model("remus100")
+    schedule = FormationSchedule((Phase(0.0, {"f": (-30.0, 0.0, 0.0)}), Phase(3.0, {"f": (0.0, 10.0, 0.0)})))
+    follower = MpcFollower(model, "f", schedule, MpcConfig(loop_radius=15.0, min_input=(100.0, -1.0, -1.0)))
+    x = model.initial_state([0.0, 10.0, 20.0, 0.0, 0.0, 0.0], [0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
+    follower.reset(x[model.actuator_slice])
+    nu = np.array([0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
+    leader = Plan.from_state(0.0, np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0]), nu, 60.0, 1.0)
+    out = follower.step(0.0, x, leader)
+    assert out.mode == "mpc-loop" and follower.loop is not None  # 30 m ahead of its slot
+    assert follower.step(1.0, x, leader).mode == "mpc-loop"  # still flying it
+    out = follower.step(3.0, x, leader)  # the slot is now 10 m abeam, where the follower already is
+    assert follower.loop is None and out.mode == "mpc"
