@@ -73,6 +73,11 @@ class MpcConfig:
     loop_max_speed: float = 1.5  # m/s
     loop_descent: float = 0.25  # m/s: vertical speed asked for on a loop that changes depth
 
+    def loop_settings(self) -> LoopSettings:
+        """The drop-back loop's settings (dropback.py), checked."""
+        return LoopSettings(self.loop_radius, self.loop_trigger, self.loop_depth_trigger, self.loop_min_speed,
+                            self.loop_max_speed, self.loop_descent)
+
     def __post_init__(self) -> None:
         if self.cone_mode not in CONE_MODES:
             raise ValueError(f"mpc: cone_mode must be one of {CONE_MODES}, not {self.cone_mode!r}")
@@ -84,8 +89,7 @@ class MpcConfig:
                    *self.position_weight]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights and limits must be finite and >= 0")
-        LoopSettings(self.loop_radius, self.loop_trigger, self.loop_depth_trigger, self.loop_min_speed,
-                     self.loop_max_speed, self.loop_descent)  # raises on bad values
+        self.loop_settings()  # raises on bad values
         trust = np.atleast_1d(np.asarray(self.trust_region, dtype=float))
         if not (np.all(np.isfinite(trust)) and np.all(trust >= 0)):
             raise ValueError(f"mpc: trust_region must be fractions >= 0, got {self.trust_region!r}")
@@ -185,8 +189,7 @@ class MpcFollower:
         self.steps = 0
         self._cpu_start = 0.0
         self.measurement_fresh = True  # False while a bridge reports stale telemetry: the current estimate holds
-        self._loop_settings = LoopSettings(cfg.loop_radius, cfg.loop_trigger, cfg.loop_depth_trigger,
-                                           cfg.loop_min_speed, cfg.loop_max_speed, cfg.loop_descent)
+        self._loop_settings = cfg.loop_settings()
         self.loop: Loop | None = None  # the drop-back loop being flown (dropback.py), if any
         self._loop_offset = np.zeros(3)  # the slot's offset when it started
 
