@@ -94,10 +94,11 @@ class ProximityForce:
         return self.max_force * min(1.0, scale)
 
     def body_forces(self, etas: Sequence[np.ndarray]) -> np.ndarray:
-        """Body-frame generalised forces (n x 6) on n vehicles from all pairs, given their eta vectors."""
+        """Body-frame generalised forces (n x 6) on n vehicles from all pairs, given their eta vectors (finite: the
+        supervisor refuses a non-finite state; a non-finite position would push nothing)."""
         n = len(etas)
         out = np.zeros((n, 6))
-        if not self.enabled:
+        if not self.enabled or n < 2:
             return out
         pos = np.array([[e[0], e[1]] for e in etas])
         # Only a pair closer than the cutoff on both axes can push (beyond it the force is zero): found at once,

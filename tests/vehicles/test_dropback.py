@@ -132,3 +132,30 @@ def test_a_loop_is_given_up_when_the_slot_moves():
     assert follower.step(1.0, x, leader).mode == "mpc-loop"  # still flying it
     out = follower.step(3.0, x, leader)  # the slot is now 10 m abeam, where the follower already is
     assert follower.loop is None and out.mode == "mpc"
+
+
+def test_a_smooth_blend_within_a_phase_does_not_restart_the_loop():
+    from vehicles.control.mpc import MpcFollower
+    from vehicles.control.reference import Plan
+    from vehicles.formation import FormationSchedule, Phase
+    from vehicles.models import get_model
+
+    model = get_model("remus100")
+    phases = (Phase(0.0, {"f": (-30.0, 0.0, 0.0)}), Phase(1.0, {"f": (-32.0, 0.0, 0.0)}))
+    schedule = FormationSchedule(phases, transition="smooth", blend_time=30.0)
+    follower = MpcFollower(model, "f", schedule, MpcConfig(loop_radius=15.0, min_input=(100.0, -1.0, -1.0)))
+    x = model.initial_state([0.0, 10.0, 20.0, 0.0, 0.0, 0.0], [0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
+    follower.reset(x[model.actuator_slice])
+    leader = Plan.from_state(0.0, np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0]),
+                             np.array([0.25, 0.0, 0.0, 0.0, 0.0, 0.0]), 60.0, 1.0)
+    follower.step(1.0, x, leader)  # the new phase has begun: a loop for it
+    planned = follower.loop
+    for t in (2.0, 3.0, 10.0):  # the offset is still blending toward -32 m
+        follower.step(t, x, leader)
+        assert follower.loop is planned
+
+
+def test_no_depth_loop_for_a_follower_far_behind_its_slot():
+    assert _loop(lead=0.0, depth=10.0)[0] is not None
+    assert _loop(lead=-40.0, depth=10.0)[0] is None  # a loop would lose more ground: it catches up first
+    assert _loop(lead=-10.0, depth=10.0)[0] is not None

@@ -66,3 +66,9 @@ def test_proximity_forces_of_a_fleet_equal_every_pair_to_the_last_bit():
         np.testing.assert_array_equal(got, _every_pair(force, etas))
         pushed += bool(np.any(got))
     assert pushed > 30
+
+
+def test_proximity_forces_of_no_vehicle_or_one_are_none():
+    force = ProximityForce()
+    assert force.body_forces([]).shape == (0, 6)
+    np.testing.assert_array_equal(force.body_forces([np.zeros(6)]), np.zeros((1, 6)))

@@ -2,8 +2,9 @@
 
 A finned vehicle cannot fall back on its leader faster than the leader's speed less its own slowest speed (at
 0.25 m/s, about 0.1 m/s), and at that speed its fins barely steer it (shared/notes/control.md). A full turn of
-radius R at speed v brings it back to the point of the water it started from, after 2 pi R / v seconds in which
-the leader has gone on: it has lost the leader's speed times that time, at a speed where its rudder has authority.
+radius R at speed v brings it back to the point it started from (the circle is fixed to the ground; the MPC
+allows for the current), after 2 pi R / v seconds in which the leader has gone on: it has lost the leader's speed
+times that time, at a speed where its rudder has authority.
 The speed is chosen so that the loss is the follower's lead on its slot. Depth can change on the way (a helix),
 at the flight-path angle the faster vehicle can hold.
 
@@ -26,7 +27,7 @@ class LoopSettings:
     radius: float  # m: the turn's radius (at least the vehicle's minimum turning radius)
     trigger: float  # m: a lead on the slot beyond which a loop starts
     depth_trigger: float  # m: a depth error beyond which a loop starts (0: depth alone starts none)
-    min_speed: float  # m/s through the water: slower than this, the fins would not hold the turn
+    min_speed: float  # m/s along the circle: slower than this, the fins would not hold the turn
     max_speed: float  # m/s
     max_descent: float  # m/s: the vertical speed asked for on the way round
 
@@ -61,7 +62,8 @@ class Loop:
         return t >= self.t0 + self.duration
 
     def positions(self, times: np.ndarray, slot: np.ndarray) -> np.ndarray:
-        """NED positions at ``times``; after the loop's end, its end point moving with the slot."""
+        """NED positions at ``times``; after the loop's end, the last point before it, moving as ``slot`` (the
+        position reference the loop replaces: the slot, or the approach toward it) moves."""
         end = self.t0 + self.duration
         tau = np.minimum(times, end) - self.t0
         angle = self.angle0 + self.direction * self.speed / self.radius * tau
@@ -81,14 +83,18 @@ def plan_loop(t: float, position: np.ndarray, heading: float, slot: np.ndarray, 
               leader_speed: float, settings: LoopSettings) -> Loop | None:
     """A loop that loses the follower's lead on its slot, or None when no loop is needed.
 
-    ``position`` and ``slot`` are NED (the slot's at time t), ``heading`` the follower's yaw. The turn goes away
-    from the slot's side of the follower, so that it swings out rather than across the formation."""
-    if settings.radius <= 0 or leader_speed <= 0:
+    ``position`` and ``slot`` are NED (the slot's at time t), ``heading`` the follower's yaw. The turn is to
+    starboard when the follower is to starboard of its slot in the leader's frame (or on its line), else to port:
+    for a follower heading roughly as the leader does, it swings away from the slot. (Judged from the follower's
+    own heading instead, case 5 at 0.25 m/s was worse: auv3 0.53 m off in line instead of 0.001 m.) A depth
+    change alone starts no loop for a follower already more than ``trigger`` behind its slot: a loop would lose
+    more ground, and it catches up first."""
+    if not (settings.radius > 0 and leader_speed > 0):  # (also refuses NaN)
         return None
     error = ned_to_level(leader_yaw, position - slot)  # surge, sway, heave: positive surge = ahead of the slot
     lead, depth_error = float(error[0]), float(slot[2] - position[2])
     far_ahead = lead > settings.trigger
-    off_depth = settings.depth_trigger > 0 and abs(depth_error) > settings.depth_trigger
+    off_depth = settings.depth_trigger > 0 and abs(depth_error) > settings.depth_trigger and lead > -settings.trigger
     if not (far_ahead or off_depth):
         return None
     # the leader gains speed * duration on the loop: pick the speed that makes that the lead, within the vehicle's
@@ -96,7 +102,7 @@ def plan_loop(t: float, position: np.ndarray, heading: float, slot: np.ndarray, 
     circumference = 2.0 * math.pi * settings.radius
     speed = circumference * leader_speed / lead if far_ahead else settings.max_speed
     speed = min(max(speed, settings.min_speed), settings.max_speed)
-    direction = 1.0 if error[1] >= 0.0 else -1.0  # starboard of the slot (or on its line): turn to starboard
+    direction = 1.0 if error[1] >= 0.0 else -1.0
     side = heading + direction * math.pi / 2.0
     centre = np.array([position[0] + settings.radius * math.cos(side),
                        position[1] + settings.radius * math.sin(side)])

@@ -191,7 +191,7 @@ class MpcFollower:
         self.measurement_fresh = True  # False while a bridge reports stale telemetry: the current estimate holds
         self._loop_settings = cfg.loop_settings()
         self.loop: Loop | None = None  # the drop-back loop being flown (dropback.py), if any
-        self._loop_offset = np.zeros(3)  # the slot's offset when it started
+        self._loop_phase: tuple[FormationSchedule, int] | None = None  # the schedule and phase it was planned in
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
@@ -305,12 +305,14 @@ class MpcFollower:
                              plan=plan, breakdown=breakdown, current_estimate=problem.current)
 
     def _update_loop(self, t: float, x: np.ndarray, leader: Plan) -> None:
-        """End a drop-back loop that is done, or whose slot has moved (a new phase or schedule); start one when
-        loops are on and the follower is far ahead of, or off the depth of, its slot (dropback.py)."""
+        """End a drop-back loop that is done, or whose slot has moved (a new phase, or a new schedule; a smooth
+        blend within a phase does not count); start one when loops are on and the follower is far ahead of, or off
+        the depth of, its slot (dropback.py)."""
         if self._loop_settings.radius <= 0 or not self.config.preview:
             return
-        offset = self.schedule.offsets(self.id, np.array([t]))[0]
-        if self.loop is not None and (self.loop.done(t) or not np.array_equal(offset, self._loop_offset)):
+        phase = (self.schedule, self.schedule.phase_index(t))
+        moved = self._loop_phase is None or phase[0] is not self._loop_phase[0] or phase[1] != self._loop_phase[1]
+        if self.loop is not None and (self.loop.done(t) or moved):
             self.loop = None
         if self.loop is not None:
             return
@@ -318,7 +320,7 @@ class MpcFollower:
         slot = self.schedule.desired_position(self.id, t, now[0])
         speed = math.hypot(now[1, 0] - now[0, 0], now[1, 1] - now[0, 1]) / self.config.ts
         self.loop = plan_loop(t, x[0:3], float(x[5]), slot, float(now[0, 5]), speed, self._loop_settings)
-        self._loop_offset = offset
+        self._loop_phase = phase
 
     # ------------------------------------------------------------------------------------------------------------
     def _cost(self, free: np.ndarray, sens: np.ndarray, ref: Reference, current: np.ndarray, n_dec: int):
