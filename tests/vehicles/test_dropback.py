@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 
 from vehicles.control.dropback import LoopSettings, plan_loop
-from vehicles.control.mpc import MpcConfig
+from vehicles.control.mpc import MpcConfig, MpcFollower
+from vehicles.control.reference import Plan
+from vehicles.formation import FormationSchedule, Phase
 from vehicles.metrics import formation_errors, steady_state_error
+from vehicles.models import get_model
 from vehicles.scenario import load_scenario
 from vehicles.sim import Simulation
 
@@ -113,20 +116,21 @@ def test_case4_at_paper_speed_reaches_every_depth_with_loops():
     assert all(steps > 60 for steps in looping.values()), looping  # each flew at least one loop
 
 
+def _follower_ahead_of(schedule: FormationSchedule):
+    """An MPC follower with loops on, 10 m east of a leader sailing north at 0.25 m/s, and the leader's plan."""
+    model = get_model("remus100")
+    follower = MpcFollower(model, "f", schedule, MpcConfig(loop_radius=15.0, min_input=(100.0, -1.0, -1.0)))
+    x = model.initial_state([0.0, 10.0, 20.0, 0.0, 0.0, 0.0], [LEADER_SPEED, 0.0, 0.0, 0.0, 0.0, 0.0])
+    follower.reset(x[model.actuator_slice])
+    leader = Plan.from_state(0.0, np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0]),
+                             np.array([LEADER_SPEED, 0.0, 0.0, 0.0, 0.0, 0.0]), 60.0, 1.0)
+    return follower, x, leader
+
+
 def test_a_loop_is_given_up_when_the_slot_moves():
     """A new phase (or a formation change at run time) abandons the loop; the follower then heads for the new slot."""
-    from vehicles.control.mpc import MpcFollower
-    from vehicles.control.reference import Plan
-    from vehicles.formation import FormationSchedule, Phase
-    from vehicles.models import get_model
-
-    model = get_model("remus100")
     schedule = FormationSchedule((Phase(0.0, {"f": (-30.0, 0.0, 0.0)}), Phase(3.0, {"f": (0.0, 10.0, 0.0)})))
-    follower = MpcFollower(model, "f", schedule, MpcConfig(loop_radius=15.0, min_input=(100.0, -1.0, -1.0)))
-    x = model.initial_state([0.0, 10.0, 20.0, 0.0, 0.0, 0.0], [0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
-    follower.reset(x[model.actuator_slice])
-    nu = np.array([0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
-    leader = Plan.from_state(0.0, np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0]), nu, 60.0, 1.0)
+    follower, x, leader = _follower_ahead_of(schedule)
     out = follower.step(0.0, x, leader)
     assert out.mode == "mpc-loop" and follower.loop is not None  # 30 m ahead of its slot
     assert follower.step(1.0, x, leader).mode == "mpc-loop"  # still flying it
@@ -135,21 +139,11 @@ def test_a_loop_is_given_up_when_the_slot_moves():
 
 
 def test_a_smooth_blend_within_a_phase_does_not_restart_the_loop():
-    from vehicles.control.mpc import MpcFollower
-    from vehicles.control.reference import Plan
-    from vehicles.formation import FormationSchedule, Phase
-    from vehicles.models import get_model
-
-    model = get_model("remus100")
     phases = (Phase(0.0, {"f": (-30.0, 0.0, 0.0)}), Phase(1.0, {"f": (-32.0, 0.0, 0.0)}))
-    schedule = FormationSchedule(phases, transition="smooth", blend_time=30.0)
-    follower = MpcFollower(model, "f", schedule, MpcConfig(loop_radius=15.0, min_input=(100.0, -1.0, -1.0)))
-    x = model.initial_state([0.0, 10.0, 20.0, 0.0, 0.0, 0.0], [0.25, 0.0, 0.0, 0.0, 0.0, 0.0])
-    follower.reset(x[model.actuator_slice])
-    leader = Plan.from_state(0.0, np.array([0.0, 0.0, 20.0, 0.0, 0.0, 0.0]),
-                             np.array([0.25, 0.0, 0.0, 0.0, 0.0, 0.0]), 60.0, 1.0)
+    follower, x, leader = _follower_ahead_of(FormationSchedule(phases, transition="smooth", blend_time=30.0))
     follower.step(1.0, x, leader)  # the new phase has begun: a loop for it
     planned = follower.loop
+    assert planned is not None
     for t in (2.0, 3.0, 10.0):  # the offset is still blending toward -32 m
         follower.step(t, x, leader)
         assert follower.loop is planned

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicles.frames import ned_to_level
+from vehicles.formation import level_frame_error
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ def plan_loop(t: float, position: np.ndarray, heading: float, slot: np.ndarray, 
     more ground, and it catches up first."""
     if not (settings.radius > 0 and leader_speed > 0):  # (also refuses NaN)
         return None
-    error = ned_to_level(leader_yaw, position - slot)  # surge, sway, heave: positive surge = ahead of the slot
+    error = level_frame_error(position, slot, leader_yaw)  # surge, sway, heave: positive surge = ahead of the slot
     lead, depth_error = float(error[0]), float(slot[2] - position[2])
     far_ahead = lead > settings.trigger
     off_depth = settings.depth_trigger > 0 and abs(depth_error) > settings.depth_trigger and lead > -settings.trigger
