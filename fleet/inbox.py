@@ -3,8 +3,8 @@
 Three ways in, by what a key carries (``subscribe(..., how)``):
 - QUEUE (the clock, control, formation requests): a Python callback decodes, checks and queues every message in
   order; the clock is what wakes the loop;
-- LATEST (env, formation: one message a tick or rarer): a callback keeps the last few, in arrival order, so that
-  a flood of garbage on the key is refused and counted there and cannot push a good message out;
+- LATEST (the formation: rare): a callback keeps the last few, in arrival order, so that a flood of garbage on
+  the key is refused and counted there and cannot push a good message out;
 - CHANNEL (the plans of the leader and the neighbours: most of the traffic, five a tick): a Zenoh ring channel
   fills without waking any Python thread, and the main loop drains and decodes it when a tick needs it. A
   callback per plan would wake a Python thread and hand the interpreter lock over for every sample; on two cores

@@ -1,9 +1,9 @@
 """The Zenoh key space of a fleet, in one place so that no process spells a key by hand.
 
-    fleet/<fleet>/auv/<id>/{state,plan,cmd,env,status}   per-vehicle messages
+    fleet/<fleet>/auv/<id>/{state,plan,cmd,status}       per-vehicle messages
     fleet/<fleet>/formation                            the schedule in force (published by the leader)
     fleet/<fleet>/formation/request                    a user asks the leader to change the schedule
-    fleet/<fleet>/clock                                simulation ticks (supervisor)
+    fleet/<fleet>/clock                                simulation ticks, with every vehicle's environment
     fleet/<fleet>/control                              supervisor -> vehicles ("stop")
     fleet/<fleet>/alive/<id>                           liveliness tokens (no payload)
 
@@ -19,7 +19,7 @@ import re
 from typing import Callable
 
 ROOT = "fleet"
-VEHICLE_KINDS = ("state", "plan", "cmd", "env", "status")
+VEHICLE_KINDS = ("state", "plan", "cmd", "status")
 FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
                "clock": ("clock",), "control": ("control",)}
 ID_PATTERN = "[A-Za-z0-9_-]{1,64}"
@@ -38,6 +38,10 @@ def check_id(value: object, what: str = "vehicle id") -> str:
         raise ValueError(f"{what} {value[:20]!r}...: at most 64 characters, got {len(value)}")
     bad = sorted({c for c in value if not re.fullmatch("[A-Za-z0-9_-]", c)})
     raise ValueError(f"{what} {value!r}: only letters, digits, '_' and '-' are allowed, not {''.join(bad)!r}")
+
+
+def valid_id(value: object) -> bool:
+    return isinstance(value, str) and _ID.fullmatch(value) is not None
 
 
 def _fleet(fleet: str) -> str:
@@ -62,7 +66,6 @@ def _per_vehicle(kind: str) -> Callable[[str, str], str]:
 state = _per_vehicle("state")
 plan = _per_vehicle("plan")
 cmd = _per_vehicle("cmd")
-env = _per_vehicle("env")
 status = _per_vehicle("status")
 
 

@@ -17,6 +17,7 @@ of REASONS) for counting and a message that names the field and what was expecte
 from __future__ import annotations
 
 import math
+import re
 import threading
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Mapping
@@ -28,9 +29,10 @@ from fleet import keys
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_SIZE, ETA, NU
 
-VERSION = 2  # 2: a plan's times, eta and nu are packed float64 (bin), not lists
+VERSION = 3  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
+MAX_VEHICLES = 1024  # ids (and environment rows) one clock message may carry
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
            "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
 
@@ -148,6 +150,22 @@ def ident() -> Field:
         except ValueError as exc:
             raise MessageError("value", f"{where}: {exc}") from None
     return Field(check, {"type": "string", "pattern": f"^{keys.ID_PATTERN}$"})
+
+
+def id_list(max_items: int) -> Field:
+    """Distinct vehicle ids: checked with one regular-expression match over the whole list (the clock carries
+    every vehicle's id, and every vehicle reads every clock)."""
+    joined = re.compile(f"{keys.ID_PATTERN}(?:,{keys.ID_PATTERN})*")
+
+    def check(x: Any, where: str) -> list[str]:
+        items = _list(x, where, 1, max_items)
+        if not all(type(v) is str for v in items) or not joined.fullmatch(",".join(items)):
+            bad = next(i for i, v in enumerate(items) if type(v) is not str or not keys.valid_id(v))
+            ident().check(items[bad], f"{where}[{bad}]")  # raises, naming what is wrong with it
+        if len(set(items)) != len(items):
+            raise MessageError("value", f"{where}: ids must be distinct")
+        return items
+    return Field(check, _array_schema(ident().schema, 1, max_items))
 
 
 def boolean() -> Field:
@@ -312,14 +330,14 @@ KINDS: dict[str, dict[str, Field]] = {
     "state": {**_VEHICLE, "eta": vector(6), "nu": vector(6), "act": vector(0, 16)},
     "plan": {**_VEHICLE, "times": packed(1, 2, 200), "eta": packed(6, 2, 200), "nu": packed(6, 2, 200)},
     "cmd": {**_VEHICLE, "u": vector(1, 16)},
-    "env": {**_VEHICLE, "current": vector(3), "current_gradient": vector(3), "tau_ext": vector(6)},
     "status": {**_VEHICLE, "solve_ms": number(0.0), "cpu_ms": optional(number(0.0)), "qp_ms": number(0.0),
                "status": text(), "mode": text(),
                "iterations": count(), "slack": float_map(16), "rejected": count(),
                "deadline_misses": optional(count())},
     "formation": {"seq": count(), **_SCHEDULE},
     "formation_request": {**_SCHEDULE, "from": optional(text())},
-    "clock": {"k": count(), "t": number(), "stop": optional(boolean())},
+    "clock": {"k": count(), "t": number(), "stop": optional(boolean()),
+              "ids": optional(id_list(MAX_VEHICLES)), "env": optional(packed(ENV_SIZE, 1, MAX_VEHICLES))},
     "control": {"command": choice("stop")},
 }
 
@@ -334,7 +352,14 @@ def _check_plan(msg: dict[str, Any]) -> None:
         raise MessageError("value", "plan.times: must be strictly increasing")
 
 
-_CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan}
+def _check_clock(msg: dict[str, Any]) -> None:
+    if ("ids" in msg) != ("env" in msg):
+        raise MessageError("missing_field", "clock: ids and env come together (one environment row per id)")
+    if "ids" in msg and len(msg["ids"]) != msg["env"].shape[0]:
+        raise MessageError("size", f"clock: {len(msg['ids'])} ids but {msg['env'].shape[0]} environment rows")
+
+
+_CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan, "clock": _check_clock}
 
 
 def _validate(raw: Any, expected_kind: str | None) -> dict[str, Any]:
@@ -482,18 +507,25 @@ def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
     return np.concatenate([msg["eta"], msg["nu"], msg["act"]])
 
 
-def encode_env(vid: str, k: int, t: float, env: np.ndarray) -> bytes:
-    """An env message from a model environment array (layout in vehicles.models.base)."""
-    env = np.asarray(env, dtype=float)
-    if env.shape != (ENV_SIZE,):
-        raise MessageError("size", f"env: expected an environment array of {ENV_SIZE} numbers, got {env.shape}",
-                           "env")
-    return encode("env", id=vid, k=k, t=t, current=env[0:3], current_gradient=env[3:6], tau_ext=env[6:12])
+def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray]) -> bytes:
+    """Tick k at simulation time t, with each vehicle's environment array for the tick (layout in
+    vehicles.models.base): one message for the whole fleet, not one per vehicle, because every message on the
+    tick's critical path costs the supervisor, the router and each vehicle a wake-up."""
+    rows = [np.asarray(env, dtype=float) for env in envs.values()]
+    if any(row.shape != (ENV_SIZE,) for row in rows):
+        shapes = sorted({row.shape for row in rows if row.shape != (ENV_SIZE,)})
+        raise MessageError("size", f"clock: expected environment arrays of {ENV_SIZE} numbers, got {shapes}",
+                           "clock")
+    return encode("clock", k=k, t=t, ids=list(envs), env=np.stack(rows) if rows else np.empty((0, ENV_SIZE)))
 
 
-def env_vector(msg: Mapping[str, Any]) -> np.ndarray:
-    """The model environment array back from a decoded env message."""
-    return np.concatenate([msg["current"], msg["current_gradient"], msg["tau_ext"]])
+def clock_env(msg: Mapping[str, Any], vid: str) -> np.ndarray | None:
+    """Vehicle ``vid``'s environment array from a decoded clock message (a writable copy), or None if the clock
+    carries none for it."""
+    ids = msg.get("ids")
+    if not ids or vid not in ids:
+        return None
+    return np.array(msg["env"][ids.index(vid)])
 
 
 def encode_formation(schedule: FormationSchedule, seq: int) -> bytes:

@@ -1,8 +1,8 @@
 """The supervisor: hosts the router (by default), drives the clock, injects the environment, logs everything.
 
 Per tick k in lockstep (the default): with every vehicle's state of tick k in hand, compute each vehicle's current
-and the proximity forces from all states (vehicles.environment, the in-process simulation's code), publish env(k)
-to each vehicle, publish clock(k), and wait until every vehicle has published its state of tick k+1. A run is
+and the proximity forces from all states (vehicles.environment, the in-process simulation's code), publish clock(k)
+with every vehicle's environment in it, and wait until every vehicle has published its state of tick k+1. A run is
 then as fast as the machine allows and deterministic. In real time the clock ticks on the wall clock and a vehicle
 whose state of tick k+1 has not come when tick k+1 is due has missed a deadline (counted, per vehicle).
 
@@ -27,7 +27,7 @@ import zenoh
 
 from fleet import keys
 from fleet.mcaplog import McapLogger
-from fleet.messages import MessageError, RejectCounter, encode, encode_env
+from fleet.messages import MessageError, RejectCounter, encode, encode_clock
 from fleet.vehicle import CLOCKS, SUPERVISOR_ID
 from vehicles.metrics import percentiles
 from vehicles.scenario import Scenario
@@ -104,7 +104,6 @@ class Supervisor:
             return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
                                              reliability=zenoh.Reliability.RELIABLE)
 
-        self._env_pub = {vid: publisher(keys.env(f, vid)) for vid in self.ids}
         self._clock_pub = publisher(keys.clock(f))
         self._control_pub = publisher(keys.control(f))
         self._token = session.liveliness().declare_token(keys.alive(f, SUPERVISOR_ID))
@@ -217,14 +216,13 @@ class Supervisor:
             self.tick_ms.append((time.perf_counter() - self._tick_sent) * 1e3)
 
     def _step_out(self, k: int) -> None:
-        """Env of tick k for every vehicle (from all states of tick k), then the clock."""
+        """The clock of tick k, with every vehicle's environment for the tick (from all states of tick k)."""
         t = k * self.scenario.ts
         self.t = t
         etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
-        for vid, env in zip(self.ids, self.scenario.environment.envs_for(etas)):
-            self._env_pub[vid].put(encode_env(vid, k, t, env))
+        clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))))
         self._tick_sent = time.perf_counter()
-        self._clock_pub.put(encode("clock", k=k, t=t))
+        self._clock_pub.put(clock)
 
     # --- a run --------------------------------------------------------------------------------------------------
     def run(self, duration: float | None = None, poll: ChildPoll | None = None,

@@ -2,16 +2,17 @@
 
 Per tick k (the timing rule of vehicles/agent.py, which the in-process simulation follows too):
 
-1. wait for the supervisor's clock tick k, this vehicle's env for tick k and the plans of tick k of the leader and
-   the neighbours (in lockstep until they come; in real time for a bounded wait, then with the latest);
+1. wait for the supervisor's clock tick k (which carries every vehicle's environment for the tick) and the plans
+   of tick k of the leader and the neighbours (in lockstep until they come; in real time for a bounded wait, then
+   with the latest);
 2. the controller computes the command from the own state at t_k (nothing is solved in a Zenoh callback);
 3. the command is checked (finite, within bounds) and applied for one period;
 4. publish cmd(k), status(k), plan(k+1) and, last, state(k+1): the supervisor's sign that this tick is done.
 
-A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan, its
-neighbours' plans (a bounded set) and its own env. Malformed messages are dropped and counted (status.rejected).
-The clock, control, env and formation come through callbacks; plans wait in channels that the loop drains
-(fleet/inbox.py says why).
+A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan and its
+neighbours' plans (a bounded set). Malformed messages are dropped and counted (status.rejected). The clock,
+control and formation come through callbacks; plans wait in channels that the loop drains (fleet/inbox.py says
+why).
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ import zenoh
 from fleet import keys
 from fleet.backend import Backend, make_backend
 from fleet.inbox import CHANNEL, LATEST, QUEUE, Inbox
-from fleet.messages import (MessageError, RejectCounter, decode, decode_schedule, encode, encode_formation,
-                            encode_state, env_vector)
+from fleet.messages import (MessageError, RejectCounter, clock_env, decode, decode_schedule, encode,
+                            encode_clock, encode_formation, encode_state)
 from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.mpc import warm_up as mpc_warm_up
@@ -51,7 +52,7 @@ SUPERVISOR_ID = "supervisor"
 class VehicleOptions:
     clock: str = "lockstep"
     idle_timeout: float = 60.0  # s without a clock tick before the vehicle gives up on its supervisor
-    input_wait: float = 0.3  # real time: fraction of a period to wait for a tick's env and plans
+    input_wait: float = 0.3  # real time: fraction of a period to wait for a tick's plans
 
 
 class VehicleProcess:
@@ -81,10 +82,9 @@ class VehicleProcess:
     # --- Zenoh wiring ------------------------------------------------------------------------------------------
     def _declare(self) -> None:
         f, s = self.fleet, self.session
-        self.env_key = keys.env(f, self.id)
         self.leader_plan_key = keys.plan(f, self.scenario.leader.id)
         self.neighbour_keys = [keys.plan(f, n) for n in self.agent.neighbour_ids]
-        subscriptions = [(keys.clock(f), QUEUE), (keys.control(f), QUEUE), (self.env_key, LATEST)]
+        subscriptions = [(keys.clock(f), QUEUE), (keys.control(f), QUEUE)]
         if self.agent.is_leader:
             subscriptions.append((keys.formation_request(f), QUEUE))
         else:
@@ -140,8 +140,8 @@ class VehicleProcess:
 
     # --- one tick ----------------------------------------------------------------------------------------------
     def _inputs(self, k: int) -> None:
-        """Wait for this tick's env and plans: in lockstep until they come, in real time for a bounded time."""
-        needed = [self.env_key] + ([] if self.agent.is_leader else [self.leader_plan_key, *self.neighbour_keys])
+        """Wait for this tick's plans: in lockstep until they come, in real time for a bounded time."""
+        needed = [] if self.agent.is_leader else [self.leader_plan_key, *self.neighbour_keys]
         if self.options.clock == "realtime":
             if not self.inbox.wait_until(lambda: self.inbox.have_tick(needed, k),
                                          self.options.input_wait * self.scenario.ts):
@@ -157,9 +157,15 @@ class VehicleProcess:
             return None
         return Plan(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
 
-    def _env(self, k: int) -> np.ndarray:
-        msg = self.inbox.at_tick(self.env_key, k)
-        return make_env(np.zeros(3)) if msg is None else env_vector(msg)
+    def _env(self, clock: dict[str, Any]) -> np.ndarray:
+        """This vehicle's environment from the tick's clock; still water if the clock carries none for it (a
+        supervisor with another scenario: counted as a rejected clock)."""
+        env = clock_env(clock, self.id)
+        if env is None:
+            self.rejects.add(MessageError("value", f"clock of tick {clock['k']} carries no environment for "
+                                                   f"{self.id}", "clock"))
+            return make_env(np.zeros(3))
+        return env
 
     def _apply_formation_updates(self) -> None:
         if self.agent.is_leader:
@@ -194,7 +200,9 @@ class VehicleProcess:
         log.error("%s: controller produced an unusable command %s; applying the safe command", self.id, command)
         return safe_command(self.model, self.agent.controller.u_prev, self.scenario.ts)
 
-    def tick(self, k: int, t: float) -> None:
+    def tick(self, clock: dict[str, Any]) -> None:
+        """One period, on the supervisor's clock message of tick k (module docstring)."""
+        k, t = int(clock["k"]), float(clock["t"])
         if not self._started:
             # The first plans go out on the first tick, not at start-up: by then every vehicle has subscribed
             # (the supervisor saw all their first states), so none of them is lost.
@@ -213,7 +221,7 @@ class VehicleProcess:
             self.agent.controller.measurement_fresh = not getattr(self.backend, "faults", ())
         result = self.agent.tick(t, x, leader_plan, neighbours)
         command = self._checked(np.asarray(result.command, dtype=float))
-        x_next = self.backend.apply(command, self._env(k), self.scenario.ts)
+        x_next = self.backend.apply(command, self._env(clock), self.scenario.ts)
         self._publish_tick(k, t, command, result.output)
         self._publish_plan(k + 1, t + self.scenario.ts, x_next)
         self._publish_state(k + 1, t + self.scenario.ts, x_next)
@@ -249,7 +257,7 @@ class VehicleProcess:
                 last_tick = time.monotonic()
                 if clock.get("stop"):
                     return 0
-                self.tick(int(clock["k"]), float(clock["t"]))
+                self.tick(clock)
         except _Stop:
             pass
         return 0
@@ -286,6 +294,7 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
     decode(encode("plan", id=spec.id, k=1, t=ts, times=plan.times, eta=plan.eta, nu=plan.nu), "plan")
     decode(encode_state(spec.id, 1, ts, x_next), "state")
     decode(encode("cmd", id=spec.id, k=0, t=0.0, u=out.command), "cmd")
+    clock_env(decode(encode_clock(1, ts, {spec.id: make_env(np.zeros(3))}), "clock"), spec.id)
 
 
 class _Stop(Exception):

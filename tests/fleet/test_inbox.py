@@ -34,14 +34,16 @@ def test_queued_keys_keep_every_message_in_order_and_real_time_skips_to_the_newe
     assert inbox.next_queued_of("clock", timeout=0.01) is None
 
 
-def test_plans_wait_in_channels_until_drained_env_survives_a_flood_and_nothing_blocks():
+def test_plans_wait_in_channels_until_drained_the_formation_survives_a_flood_and_nothing_blocks():
     """Through a real router on loopback: a plan sits in its channel until the main thread drains it; a flood of
     malformed samples on a plan key blocks nothing (the clock's callback comes through at once) and displaces only
-    older samples; a flood on env, a callback key, is refused sample by sample and the good env stays."""
+    older samples; a flood on the formation, a callback key, is refused sample by sample and the good formation
+    stays."""
     import numpy as np
 
     from fleet import keys
-    from fleet.messages import encode, encode_env
+    from fleet.messages import encode, encode_formation
+    from vehicles.formation import FormationSchedule, Phase
     from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
 
     endpoint = free_loopback_endpoint()
@@ -49,25 +51,25 @@ def test_plans_wait_in_channels_until_drained_env_survives_a_flood_and_nothing_b
             open_session(client_config(endpoint), "vehicle") as vehicle:
         rejects = RejectCounter()
         inbox = Inbox(rejects)
-        plan_key, clock_key, env_key = keys.plan("t", "auv0"), keys.clock("t"), keys.env("t", "auv1")
+        plan_key, clock_key, formation_key = keys.plan("t", "auv0"), keys.clock("t"), keys.formation("t")
         subscriptions = [inbox.subscribe(vehicle, plan_key, CHANNEL), inbox.subscribe(vehicle, clock_key, QUEUE),
-                         inbox.subscribe(vehicle, env_key, LATEST)]
+                         inbox.subscribe(vehicle, formation_key, LATEST)]
         time.sleep(0.5)  # the subscriptions reach the router
         plan = encode("plan", id="auv0", k=1, t=1.0, times=[1.0, 2.0], eta=np.zeros((2, 6)), nu=np.zeros((2, 6)))
         router.put(plan_key, plan)
         assert inbox.wait_until(lambda: inbox.have_tick([plan_key], 1), 2.0)
-        router.put(env_key, encode_env("auv1", 1, 1.0, np.zeros(12)))
+        router.put(formation_key, encode_formation(FormationSchedule((Phase(0.0, {"auv1": (0, 5, 0)}),)), 1))
         for _ in range(3 * CHANNEL_DEPTH):
             router.put(plan_key, b"\x00garbage")
-            router.put(env_key, b"\x00garbage")
+            router.put(formation_key, b"\x00garbage")
         router.put(clock_key, encode("clock", k=2, t=2.0))
         assert inbox.next_queued_of(clock_key, timeout=2.0)["k"] == 2
         deadline = time.monotonic() + 5.0
         while rejects.total < 4 * CHANNEL_DEPTH and time.monotonic() < deadline:
             inbox.drain()
             time.sleep(0.01)
-        assert 4 * CHANNEL_DEPTH <= rejects.total <= 6 * CHANNEL_DEPTH  # every env counted, plans as drained
+        assert 4 * CHANNEL_DEPTH <= rejects.total <= 6 * CHANNEL_DEPTH  # every formation counted, plans as drained
         assert inbox.at_tick(plan_key, 1)["k"] == 1  # the good plan, drained before the flood, is still there
-        assert inbox.at_tick(env_key, 1)["k"] == 1  # and the good env, pushed out by nothing
+        assert inbox.latest(formation_key)["seq"] == 1  # and the good formation, pushed out by nothing
         for subscriber in subscriptions:
             subscriber.undeclare()

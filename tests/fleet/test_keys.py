@@ -8,7 +8,6 @@ def test_key_layout():
     assert keys.state("f1", "auv3") == "fleet/f1/auv/auv3/state"
     assert keys.plan("f1", "leader") == "fleet/f1/auv/leader/plan"
     assert keys.cmd("f1", "a_b-2") == "fleet/f1/auv/a_b-2/cmd"
-    assert keys.env("f1", "x") == "fleet/f1/auv/x/env"
     assert keys.status("f1", "x") == "fleet/f1/auv/x/status"
     assert keys.formation("f1") == "fleet/f1/formation"
     assert keys.formation_request("f1") == "fleet/f1/formation/request"
@@ -24,7 +23,6 @@ CONCRETE = [
     (keys.state("f1", "a"), ("f1", "state", "a")),
     (keys.plan("f1", "a"), ("f1", "plan", "a")),
     (keys.cmd("f1", "a"), ("f1", "cmd", "a")),
-    (keys.env("f1", "a"), ("f1", "env", "a")),
     (keys.status("f1", "a"), ("f1", "status", "a")),
     (keys.formation("f1"), ("f1", "formation", None)),
     (keys.formation_request("f1"), ("f1", "formation_request", None)),

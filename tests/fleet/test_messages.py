@@ -19,16 +19,14 @@ SAMPLES = {
     "plan": dict(id="leader", k=3, t=0.3, times=[0.3, 0.4, 0.5], eta=np.arange(18.0).reshape(3, 6),
                  nu=np.ones((3, 6))),
     "cmd": dict(id="auv1", k=4, t=0.4, u=[1500.0, 0.1, -0.1]),
-    "env": dict(id="auv2", k=4, t=0.4, current=[0.1, 0.2, 0.0], current_gradient=[0.0, -0.01, 0.0],
-                tau_ext=[0, 0.5, 0, 0, 0, 0.1]),
     "status": dict(id="auv1", k=5, t=0.5, solve_ms=3.2, qp_ms=2.1, status="solved", mode="track",
                    iterations=7, slack={"depth": 0.0, "separation": 0.3}, rejected=2, deadline_misses=1),
     "formation": dict(seq=2, transition="smooth", blend_time=30.0, phases=PHASES),
     "formation_request": {"transition": "instant", "blend_time": 60.0, "phases": PHASES[:1], "from": "operator"},
-    "clock": dict(k=10, t=1.0, stop=False),
+    "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12)),
     "control": dict(command="stop"),
 }
-ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "current", "current_gradient", "tau_ext"}
+ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env"}
 
 
 def raw(sample, **changes):
@@ -105,13 +103,37 @@ def test_encode_accepts_numpy_and_sends_floats():
     assert msgpack.unpackb(payload) == {"v": m.VERSION, "kind": "cmd", "id": "a", "k": 3, "t": 0.25, "u": [1.0, 2.0]}
 
 
-def test_state_and_env_vectors_round_trip():
+def test_state_vector_round_trips():
     x = np.linspace(-1, 1, 15)
     assert np.array_equal(m.state_vector(m.decode(m.encode_state("a", 0, 0.0, x))), x)
-    env = np.linspace(0, 1, 12)
-    assert np.array_equal(m.env_vector(m.decode(m.encode_env("a", 0, 0.0, env))), env)
+
+
+def test_the_clock_carries_each_vehicle_its_own_environment():
+    envs = {"auv0": np.linspace(0, 1, 12), "auv1": np.linspace(-1, 0, 12), "auv2": np.zeros(12)}
+    clock = m.decode(m.encode_clock(7, 0.7, envs), "clock")
+    assert clock["k"] == 7 and clock["ids"] == ["auv0", "auv1", "auv2"]
+    for vid, env in envs.items():
+        mine = m.clock_env(clock, vid)
+        assert np.array_equal(mine, env) and mine.flags.writeable  # a copy the plant may use as it likes
+    assert m.clock_env(clock, "auv9") is None  # a vehicle the supervisor does not know of gets nothing
+    assert m.clock_env(m.decode(m.encode("clock", k=0, t=0.0, stop=True)), "auv0") is None
     with pytest.raises(m.MessageError, match="12 numbers"):
-        m.encode_env("a", 0, 0.0, np.zeros(6))
+        m.encode_clock(0, 0.0, {"a": np.zeros(6)})
+
+
+@pytest.mark.parametrize("change,reason,words", [
+    (dict(ids=DROP), "missing_field", "ids and env come together"),
+    (dict(ids=["auv0"]), "size", "1 ids but 2 environment rows"),
+    (dict(ids=["auv0", "auv0"]), "value", "ids must be distinct"),
+    (dict(ids=["auv0", "a/b"]), "value", "clock.ids[1]"),
+    (dict(ids=AsIs(["auv0", 3])), "type", "clock.ids[1]"),
+    (dict(env=AsIs(np.zeros(23).tobytes())), "size", "not a whole number of rows of 12"),
+    (dict(env=np.full((2, 12), np.inf)), "non_finite", "clock.env[0, 0]"),
+])
+def test_a_clock_whose_environment_does_not_add_up_is_refused(change, reason, words):
+    with pytest.raises(m.MessageError) as info:
+        m.decode(raw("clock", **change), "clock")
+    assert info.value.reason == reason and words in str(info.value)
 
 
 def test_schedule_round_trip_and_semantic_check():

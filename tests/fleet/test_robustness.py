@@ -38,12 +38,13 @@ def malformed_payloads() -> list[bytes]:
         msgpack.packb({**good_state, "t": True}),
         msgpack.packb({**good_state, "id": "auv9"}),
         msgpack.packb({"v": VERSION, "kind": "clock", "k": -1, "t": 0.0}),
-        msgpack.packb({"v": VERSION, "kind": "env", "id": "auv1", "k": 0, "t": 0.0, "current": [math.inf, 0, 0],
-                       "current_gradient": [0, 0, 0], "tau_ext": [0] * 6}),
+        msgpack.packb({"v": VERSION, "kind": "clock", "k": 0, "t": 0.0, "ids": ["auv1"],  # a NaN current
+                       "env": np.full(12, math.nan).tobytes()}, use_bin_type=True),
     ]
 
 
 def every_key(fleet: str) -> list[str]:
+    # "env" is no message kind (the clock carries the environment): a key outside the space, refused too
     per_vehicle = [f"fleet/{fleet}/auv/{vid}/{kind}" for vid in IDS for kind in ("state", "plan", "cmd", "env",
                                                                                    "status")]
     return per_vehicle + [f"fleet/{fleet}/{k}" for k in ("formation", "formation/request", "clock", "control")]

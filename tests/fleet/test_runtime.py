@@ -68,7 +68,7 @@ def test_every_json_message_validates_against_its_channel_schema(case1_run):
             topics.add(channel.topic)
     expected = {"/tf", "/scene", "fleet/case1/formation", "fleet/case1/clock"}
     for vid in ("auv0", "auv1", "auv2"):
-        expected |= {f"fleet/case1/auv/{vid}/{kind}" for kind in ("state", "plan", "cmd", "env", "status")}
+        expected |= {f"fleet/case1/auv/{vid}/{kind}" for kind in ("state", "plan", "cmd", "status")}
     assert expected <= topics
 
 
