@@ -123,6 +123,7 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
         "tick_ms_p99": summary["tick_ms"]["p99"] if summary["tick_ms"] else None,
         "startup_s": summary["startup_s"], "memory_mb": round(sampler.peak_memory / 2**20, 1),
         "memory_kind": sampler.memory_kind, "cpu_percent": round(100 * cpu / wall, 1),
+        "cpu_ms_per_tick": round(1e3 * cpu / summary["ticks"], 1) if summary["ticks"] else None,
         "msgs_per_tick": summary["msgs_per_tick"],
         "dropped": summary["rejected_total"], "deadline_misses": summary["deadline_misses_total"],
         "deadline_misses_first": summary.get("deadline_misses_first", []),
@@ -177,9 +178,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--plan-every", type=int, default=1, help="log every N-th tick's plans")
     parser.add_argument("--centralised", default="2,6,12,24", help="sizes for the centralised baseline ('' none)")
+    parser.add_argument("--floor", action="store_true",
+                        help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
     sizes = [int(v) for v in args.followers.split(",") if v]
+    if args.floor:
+        return _floor(sizes, int(round(args.duration)), args.json)
     runs = []
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
         for n in sizes:
@@ -205,11 +210,27 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _floor(sizes: list[int], ticks: int, json_path: Path | None) -> int:
+    from fleet.floor import run_floor
+
+    rows = []
+    for n in sizes:
+        r = run_floor(n, ticks)
+        rows.append(r)
+        print(f"floor N={n:3d}: {r['ticks_per_s']} ticks/s, CPU {r['cpu_ms_per_tick']} ms a tick "
+              f"({r['cpu_ms_per_process_tick']} ms per process), {r['processes']} processes, {ticks} ticks",
+              flush=True)
+    if json_path:
+        json_path.write_text(json.dumps({"floor": rows}, indent=2) + "\n")
+    return 0
+
+
 def _row(r: dict[str, Any]) -> str:
     tick = f"tick p50 {r['tick_ms_p50']:.1f} p99 {r['tick_ms_p99']:.1f} ms" if r["tick_ms_p50"] is not None else ""
     return (f"N={r['followers']:3d} {r['clock']}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
             f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, startup {r['startup_s']} s, {r['memory_kind']} "
-            f"{r['memory_mb']} MB, cpu {r['cpu_percent']} %, {r['msgs_per_tick']} msgs/tick, "
+            f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "
+            f"{r['msgs_per_tick']} msgs/tick, "
             f"dropped {r['dropped']}, misses {r['deadline_misses']}")
 
 

@@ -1,0 +1,155 @@
+"""The messaging floor: what a fleet's traffic alone costs on this machine, with no controller, plant or log.
+
+``fleet bench --floor`` runs, for each N, a router and N + 1 Python processes that exchange exactly the fleet's
+messages per tick, in lockstep, and do nothing else: each waits for the clock, empties its plan channels (the
+leader's and up to four neighbours', as a follower's are), and publishes a command, a status, a plan and a state of
+the real encoded sizes; the router's process takes in everything, as the supervisor does, without decoding it.
+What the real fleet costs beyond this floor is our own work (checking, decoding, the controller, the log), not
+Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from typing import Any
+
+import numpy as np
+import psutil
+import zenoh
+
+from fleet import keys
+from fleet.messages import encode, encode_clock, encode_state
+from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
+
+FLEET = "floor"
+KINDS = ("cmd", "status", "plan", "state")  # in the order a vehicle publishes them; the state ends its tick
+NEIGHBOURS = 4
+START_TIMEOUT_S = 120.0
+TICK_TIMEOUT_S = 30.0
+POLL_S, MAX_POLL_S = 0.0002, 0.001
+
+
+def ids(n_followers: int) -> list[str]:
+    return [f"auv{i}" for i in range(n_followers + 1)]
+
+
+def heard_by(index: int, n_followers: int) -> list[int]:
+    """Whose plans vehicle ``index`` hears: none for the leader (0); for a follower, the leader's and those of
+    up to four other followers next to it in the list."""
+    if index == 0:
+        return []
+    others = [1 + (index - 1 + d) % n_followers for d in (-2, -1, 1, 2)]
+    return [0] + sorted({o for o in others if o != index})[:NEIGHBOURS]
+
+
+def payloads(vid: str) -> dict[str, bytes]:
+    """A vehicle's four messages, encoded as the fleet encodes them (a 41-point plan)."""
+    n = 41
+    return {
+        "cmd": encode("cmd", id=vid, k=1, t=1.0, u=np.array([900.0, 0.01, -0.02])),
+        "status": encode("status", id=vid, k=1, t=1.0, solve_ms=1.0, cpu_ms=1.0, qp_ms=0.2, status="solved",
+                         mode="mpc", iterations=8, slack={"dynamic": 0.0, "cone": 0.0, "separation": 0.0},
+                         rejected=0),
+        "plan": encode("plan", id=vid, k=1, t=1.0, times=np.arange(n, dtype=float), eta=np.ones((n, 6)),
+                       nu=np.ones((n, 6))),
+        "state": encode_state(vid, 1, 1.0, np.ones(15)),
+    }
+
+
+def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
+    """One process: hear the clock and the plans, publish four messages a tick, until the clock says stop."""
+    names = ids(n_followers)
+    vid = names[index]
+    with open_session(client_config(endpoint), f"floor {vid}") as session:
+        clock = session.declare_subscriber(keys.clock(FLEET), zenoh.handlers.FifoChannel(64))
+        plans = [session.declare_subscriber(keys.plan(FLEET, names[j]), zenoh.handlers.RingChannel(256))
+                 for j in heard_by(index, n_followers)]
+        publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind)) for kind in KINDS]
+        messages = payloads(vid)
+        bodies = [messages[kind] for kind in KINDS]
+        token = session.liveliness().declare_token(keys.alive(FLEET, vid))
+        while True:
+            sample = clock.handler.recv()
+            if b"stop" in sample.payload.to_bytes():
+                break
+            for plan in plans:
+                while plan.handler.try_recv() is not None:
+                    pass
+            for publisher, body in zip(publishers, bodies):
+                publisher.put(body)
+        token.undeclare()
+
+
+def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
+    """Lockstep ticks of n_followers + 1 message-only vehicles; ticks per second and CPU per tick."""
+    endpoint = free_loopback_endpoint()
+    names = ids(n_followers)
+    with open_session(router_config(endpoint), "floor router") as hub:
+        everything = hub.declare_subscriber(keys.all_keys(FLEET), zenoh.handlers.FifoChannel(1 << 16))
+        alive = hub.liveliness().declare_subscriber(keys.alive_pattern(FLEET), zenoh.handlers.FifoChannel(4096),
+                                                    history=True)
+        clock = hub.declare_publisher(keys.clock(FLEET))
+        spawn = multiprocessing.get_context("spawn")  # a fork would copy the router's running threads
+        procs = [spawn.Process(target=_vehicle, args=(i, n_followers, endpoint), daemon=True)
+                 for i in range(len(names))]
+        for proc in procs:
+            proc.start()
+        try:
+            _wait_for_all(alive, len(names))
+            time.sleep(0.5)  # every vehicle's subscriptions reach the router
+            tick = encode_clock(0, 0.0, {vid: np.zeros(12) for vid in names})
+            _tick(clock, everything, tick, len(names))  # first messages on every route: not counted
+            me = psutil.Process()
+            cpu0, wall0 = _tree_cpu(me), time.monotonic()
+            for _ in range(ticks):
+                _tick(clock, everything, tick, len(names))
+            wall, cpu = time.monotonic() - wall0, _tree_cpu(me) - cpu0
+        finally:
+            clock.put(b"stop")
+            for proc in procs:
+                proc.join(10)
+                if proc.is_alive():
+                    proc.terminate()
+    return {"followers": n_followers, "processes": len(names), "ticks": ticks,
+            "ticks_per_s": round(ticks / wall, 1), "cpu_ms_per_tick": round(1e3 * cpu / ticks, 2),
+            "cpu_ms_per_process_tick": round(1e3 * cpu / ticks / len(names), 3)}
+
+
+def _wait_for_all(alive: zenoh.Subscriber, n: int) -> None:
+    seen: set[str] = set()
+    end = time.monotonic() + START_TIMEOUT_S
+    while len(seen) < n:
+        if time.monotonic() > end:
+            raise RuntimeError(f"messaging floor: only {len(seen)} of {n} processes came up")
+        sample = alive.handler.try_recv()
+        if sample is None:
+            time.sleep(0.01)
+        elif sample.kind == zenoh.SampleKind.PUT:
+            seen.add(str(sample.key_expr))
+
+
+def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: int) -> None:
+    """Publish the clock; take in every sample until each vehicle's state has come (the tick's end)."""
+    clock.put(tick)
+    states, pause, end = 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
+    while states < n:
+        sample = everything.handler.try_recv()
+        if sample is None:  # polled as the supervisor does (fleet/supervisor.py)
+            if time.monotonic() > end:
+                raise RuntimeError(f"messaging floor: {n - states} of {n} states missing after {TICK_TIMEOUT_S} s")
+            time.sleep(pause)
+            pause = min(2 * pause, MAX_POLL_S)
+        elif str(sample.key_expr).endswith("/state"):
+            states += 1
+
+
+def _tree_cpu(process: psutil.Process) -> float:
+    total = 0.0
+    for p in [process, *process.children(recursive=True)]:
+        try:
+            times = p.cpu_times()
+            total += times.user + times.system
+        except psutil.NoSuchProcess:
+            pass
+    return total
