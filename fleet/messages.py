@@ -1,9 +1,10 @@
 """Wire messages: versioned msgpack maps, checked field by field on encode and on decode.
 
 Every message is a plain msgpack map of str keys, floats, ints, strs, bools and lists (no ext types, strings as
-str, ``use_bin_type=True``), so any msgpack library can read it. The one exception is the plan's arrays, the bulk
-of the traffic (every follower hears five plans a tick): they travel as msgpack bin, little-endian float64 in
-row-major order, which numpy reads without a Python object per number (``numpy.frombuffer(b, "<f8")``). A
+str, ``use_bin_type=True``), so any msgpack library can read it. The exceptions are the plan's arrays, the bulk
+of the traffic (every follower hears five plans a tick), and the clock's environment rows: they travel as msgpack
+bin, little-endian float64 in row-major order, which numpy reads without a Python object per number
+(``numpy.frombuffer(b, "<f8")``). A
 message carries ``v`` (VERSION) and ``kind``; the fields of each kind are in KINDS, and docs/messages.md lists
 them with their units. A receiver accepts exactly its own VERSION: every change to any message bumps it
 (receivers reject unknown fields, so even a new optional field would break older ones).
@@ -32,7 +33,12 @@ from vehicles.models.base import ENV_SIZE, ETA, NU
 VERSION = 3  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
-MAX_VEHICLES = 1024  # ids (and environment rows) one clock message may carry
+MAX_VEHICLES = 1025  # ids (and environment rows) one clock may carry: a formation's 1024 followers and the leader
+# The largest magnitudes a clock's environment row may hold, column by column (layout in vehicles.models.base):
+# current (m/s; the strongest tidal streams run at about 5), its change with depth (1/s), external force (N) and
+# moment (N m) on a vehicle of tens of kilograms. Beyond them a finite value is still garbage, which would drive the
+# simulated plant to a non-finite state.
+ENV_LIMITS = np.array([10.0] * 3 + [10.0] * 3 + [1e4] * 6)
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
            "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
 
@@ -165,7 +171,7 @@ def id_list(max_items: int) -> Field:
         if len(set(items)) != len(items):
             raise MessageError("value", f"{where}: ids must be distinct")
         return items
-    return Field(check, _array_schema(ident().schema, 1, max_items))
+    return Field(check, {**_array_schema(ident().schema, 1, max_items), "uniqueItems": True})
 
 
 def boolean() -> Field:
@@ -355,8 +361,16 @@ def _check_plan(msg: dict[str, Any]) -> None:
 def _check_clock(msg: dict[str, Any]) -> None:
     if ("ids" in msg) != ("env" in msg):
         raise MessageError("missing_field", "clock: ids and env come together (one environment row per id)")
-    if "ids" in msg and len(msg["ids"]) != msg["env"].shape[0]:
-        raise MessageError("size", f"clock: {len(msg['ids'])} ids but {msg['env'].shape[0]} environment rows")
+    if "ids" not in msg:
+        return
+    env = msg["env"]
+    if len(msg["ids"]) != env.shape[0]:
+        raise MessageError("size", f"clock: {len(msg['ids'])} ids but {env.shape[0]} environment rows")
+    beyond = np.abs(env) > ENV_LIMITS
+    if beyond.any():
+        row, col = (int(i) for i in np.argwhere(beyond)[0])
+        raise MessageError("value", f"clock.env[{row}, {col}]: {float(env[row, col])!r} is beyond the physical "
+                                    f"limit {ENV_LIMITS[col]:g} of that column")
 
 
 _CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan, "clock": _check_clock}

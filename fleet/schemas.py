@@ -1,8 +1,9 @@
 """JSON Schemas (draft 2020-12) of what the MCAP log holds: one per message kind, plus the Foxglove ones.
 
 The message schemas are built from the same field table that ``fleet.messages`` checks with, so the log's
-schema cannot drift from the decoder. Two rules JSON Schema cannot say are checked by the decoder only: a plan's
-eta and nu have one row per entry of ``times``, and ``times`` strictly increases.
+schema cannot drift from the decoder. Rules JSON Schema cannot say are checked by the decoder only: a plan's
+eta and nu have one row per entry of ``times``, and ``times`` strictly increases; a clock's ``ids`` and ``env``
+come together, with one row per id, each within ``messages.ENV_LIMITS``.
 
 The Foxglove schemas keep Foxglove's names and field layout (``@foxglove/schemas``) but list only the fields the
 logger writes; Foxglove picks its 3D renderers by the schema name.

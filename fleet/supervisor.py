@@ -55,7 +55,7 @@ class SupervisorOptions:
 SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thread (a full queue pushes back)
 POLL_S = 0.0002  # s before the second look at an empty queue
 MAX_POLL_S = 0.001  # s between looks at most: the last state of a tick is seen at most this late
-MAX_BACKLOG = 4096  # samples waiting to be decoded and logged (about 16 ticks of a 48-follower fleet)
+MAX_BACKLOG = 4096  # samples waiting to be decoded and logged (about 20 ticks of a 48-follower fleet)
 CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still running
 
 ChildPoll = Callable[[], "tuple[str, int] | None"]
@@ -220,7 +220,10 @@ class Supervisor:
         t = k * self.scenario.ts
         self.t = t
         etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
-        clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))))
+        try:
+            clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))))
+        except MessageError as exc:  # e.g. a scenario whose current is beyond what any vehicle can be sent
+            raise FleetError(f"tick {k}: the environment cannot be sent: {exc}") from None
         self._tick_sent = time.perf_counter()
         self._clock_pub.put(clock)
 

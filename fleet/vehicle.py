@@ -221,7 +221,11 @@ class VehicleProcess:
             self.agent.controller.measurement_fresh = not getattr(self.backend, "faults", ())
         result = self.agent.tick(t, x, leader_plan, neighbours)
         command = self._checked(np.asarray(result.command, dtype=float))
-        x_next = self.backend.apply(command, self._env(clock), self.scenario.ts)
+        try:
+            x_next = self.backend.apply(command, self._env(clock), self.scenario.ts)
+        except ValueError as exc:  # a simulated plant that diverged keeps its state: the fleet goes on, logged
+            log.error("%s: tick %d: %s", self.id, k, exc)
+            x_next = self.backend.state()
         self._publish_tick(k, t, command, result.output)
         self._publish_plan(k + 1, t + self.scenario.ts, x_next)
         self._publish_state(k + 1, t + self.scenario.ts, x_next)

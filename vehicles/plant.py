@@ -25,10 +25,14 @@ class SimulatedPlant:
         return self.x.copy()
 
     def apply(self, u: np.ndarray, env: np.ndarray, period: float) -> np.ndarray:
-        """Hold command u (saturated to the actuator bounds) and environment env for one period."""
+        """Hold command u (saturated to the actuator bounds) and environment env for one period. A step that
+        would leave the state non-finite (the integration diverged) raises ValueError and keeps the state."""
         u = self.model.clip_input(np.asarray(u, dtype=float))
         if not np.isfinite(u).all() or not np.isfinite(env).all():
             raise ValueError("plant: non-finite command or environment")
-        self.x = advance(self.model.model_id, self.x, u, np.asarray(env, dtype=float), self.model.params,
-                         period, self.step)
+        x = advance(self.model.model_id, self.x, u, np.asarray(env, dtype=float), self.model.params, period,
+                    self.step)
+        if not np.isfinite(x).all():
+            raise ValueError("plant: the integration diverged (a non-finite state); the state is kept")
+        self.x = x
         return self.x.copy()

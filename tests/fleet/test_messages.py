@@ -23,7 +23,7 @@ SAMPLES = {
                    iterations=7, slack={"depth": 0.0, "separation": 0.3}, rejected=2, deadline_misses=1),
     "formation": dict(seq=2, transition="smooth", blend_time=30.0, phases=PHASES),
     "formation_request": {"transition": "instant", "blend_time": 60.0, "phases": PHASES[:1], "from": "operator"},
-    "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12)),
+    "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12) / 4),
     "control": dict(command="stop"),
 }
 ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env"}
@@ -129,6 +129,8 @@ def test_the_clock_carries_each_vehicle_its_own_environment():
     (dict(ids=AsIs(["auv0", 3])), "type", "clock.ids[1]"),
     (dict(env=AsIs(np.zeros(23).tobytes())), "size", "not a whole number of rows of 12"),
     (dict(env=np.full((2, 12), np.inf)), "non_finite", "clock.env[0, 0]"),
+    (dict(env=np.vstack([np.zeros(12), np.r_[np.zeros(6), 1e12, np.zeros(5)]])), "value",  # finite, absurd
+     "clock.env[1, 6]: 1000000000000.0 is beyond the physical limit"),
 ])
 def test_a_clock_whose_environment_does_not_add_up_is_refused(change, reason, words):
     with pytest.raises(m.MessageError) as info:
