@@ -179,11 +179,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plan-every", type=int, default=1, help="log every N-th tick's plans")
     parser.add_argument("--centralised", default="2,6,12,24", help="sizes for the centralised baseline ('' none)")
     parser.add_argument("--floor", action="store_true",
-                        help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py)")
+                        help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py); "
+                             "--duration ticks, --clock and --plan-every do not apply")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
     sizes = [int(v) for v in args.followers.split(",") if v]
-    if args.floor:
+    if args.floor:  # one tick a simulated second, as in the bench's fleets (ts = 1 s)
+        if args.duration < 1:
+            parser.error("--floor needs --duration of at least 1 (one tick a second)")
         return _floor(sizes, int(round(args.duration)), args.json)
     runs = []
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:

@@ -1,16 +1,20 @@
 """The messaging floor: what a fleet's traffic alone costs on this machine, with no controller, plant or log.
 
 ``fleet bench --floor`` runs, for each N, a router and N + 1 Python processes that exchange exactly the fleet's
-messages per tick, in lockstep, and do nothing else: each waits for the clock, empties its plan channels (the
-leader's and up to four neighbours', as a follower's are), and publishes a command, a status, a plan and a state of
-the real encoded sizes; the router's process takes in everything, as the supervisor does, without decoding it.
+messages per tick, in lockstep, with the fleet's reliable, blocking publishers, and do nothing else: each waits
+for the clock, empties its plan channels (the leader's and up to four neighbours', as a follower's are) without
+decoding them, and publishes a command, a status, a plan and a state of the real encoded sizes; the router's
+process takes in everything, as the supervisor does, without decoding it either.
 What the real fleet costs beyond this floor is our own work (checking, decoding, the controller, the log), not
 Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import signal
+import sys
 import time
 from typing import Any
 
@@ -25,6 +29,7 @@ from fleet.session import client_config, free_loopback_endpoint, open_session, r
 FLEET = "floor"
 KINDS = ("cmd", "status", "plan", "state")  # in the order a vehicle publishes them; the state ends its tick
 NEIGHBOURS = 4
+PR_SET_PDEATHSIG = 1  # prctl(2)
 START_TIMEOUT_S = 120.0
 TICK_TIMEOUT_S = 30.0
 POLL_S, MAX_POLL_S = 0.0002, 0.001
@@ -59,13 +64,17 @@ def payloads(vid: str) -> dict[str, bytes]:
 
 def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
     """One process: hear the clock and the plans, publish four messages a tick, until the clock says stop."""
+    _die_with_parent()
     names = ids(n_followers)
     vid = names[index]
     with open_session(client_config(endpoint), f"floor {vid}") as session:
         clock = session.declare_subscriber(keys.clock(FLEET), zenoh.handlers.FifoChannel(64))
         plans = [session.declare_subscriber(keys.plan(FLEET, names[j]), zenoh.handlers.RingChannel(256))
                  for j in heard_by(index, n_followers)]
-        publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind)) for kind in KINDS]
+        publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind),
+                                                congestion_control=zenoh.CongestionControl.BLOCK,
+                                                reliability=zenoh.Reliability.RELIABLE) for kind in KINDS]
+
         messages = payloads(vid)
         bodies = [messages[kind] for kind in KINDS]
         token = session.liveliness().declare_token(keys.alive(FLEET, vid))
@@ -81,15 +90,24 @@ def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
         token.undeclare()
 
 
+def _die_with_parent() -> None:
+    """Linux: this process gets SIGKILL when the measuring process dies, killed or not (no stop would come)."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
     """Lockstep ticks of n_followers + 1 message-only vehicles; ticks per second and CPU per tick."""
+    if n_followers < 1 or ticks < 1:
+        raise ValueError(f"messaging floor: need at least one follower and one tick, got {n_followers} and {ticks}")
     endpoint = free_loopback_endpoint()
     names = ids(n_followers)
     with open_session(router_config(endpoint), "floor router") as hub:
         everything = hub.declare_subscriber(keys.all_keys(FLEET), zenoh.handlers.FifoChannel(1 << 16))
         alive = hub.liveliness().declare_subscriber(keys.alive_pattern(FLEET), zenoh.handlers.FifoChannel(4096),
                                                     history=True)
-        clock = hub.declare_publisher(keys.clock(FLEET))
+        clock = hub.declare_publisher(keys.clock(FLEET), congestion_control=zenoh.CongestionControl.BLOCK,
+                                      reliability=zenoh.Reliability.RELIABLE)
         spawn = multiprocessing.get_context("spawn")  # a fork would copy the router's running threads
         procs = [spawn.Process(target=_vehicle, args=(i, n_followers, endpoint), daemon=True)
                  for i in range(len(names))]

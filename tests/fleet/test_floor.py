@@ -22,3 +22,29 @@ def test_a_small_floor_runs_and_reports_its_figures():
     result = run_floor(2, 20)
     assert result["processes"] == 3 and result["ticks"] == 20
     assert result["ticks_per_s"] > 0 and result["cpu_ms_per_tick"] > 0 and result["cpu_ms_per_process_tick"] > 0
+
+
+def test_the_floor_leaves_no_process_behind_when_it_is_killed():
+    import subprocess
+    import sys
+    import time
+
+    import psutil
+
+    from tests.fleet.runs import ENV
+
+    bench = subprocess.Popen([sys.executable, "-m", "fleet", "bench", "--floor", "--followers", "2",
+                              "--duration", "1000000"], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 60
+        while len(children := psutil.Process(bench.pid).children(recursive=True)) < 3:
+            assert time.monotonic() < end, "the floor's vehicles did not start"
+            time.sleep(0.2)
+        time.sleep(1.0)  # ticking now
+    finally:
+        bench.kill()
+        bench.wait()
+    gone, alive = psutil.wait_procs(children, timeout=20)
+    for p in alive:
+        p.kill()
+    assert not alive, f"left running: {[p.pid for p in alive]}"
