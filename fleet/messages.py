@@ -348,6 +348,22 @@ KINDS: dict[str, dict[str, Field]] = {
 }
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """A kind's fields as ``_validate`` walks them, worked out once: every message of every tick goes through it
+    (set checks in C instead of a Python loop over the fields for the unknown and the missing ones)."""
+
+    fields: tuple[tuple[str, Field, str], ...]  # (name, field, where: "kind.name" for error messages)
+    allowed: frozenset[str]
+    required: frozenset[str]
+
+
+_LAYOUTS = {kind: _Layout(tuple((name, f, f"{kind}.{name}") for name, f in fields.items()),
+                          frozenset(fields) | {"v", "kind"},
+                          frozenset(name for name, f in fields.items() if f.required))
+            for kind, fields in KINDS.items()}
+
+
 def _check_plan(msg: dict[str, Any]) -> None:
     times = msg["times"]
     n = len(times)
@@ -388,19 +404,19 @@ def _validate(raw: Any, expected_kind: str | None) -> dict[str, Any]:
         raise MessageError("kind", f"unknown message kind {_show(kind)}; known: {sorted(KINDS)}", expected_kind)
     if expected_kind is not None and kind != expected_kind:
         raise MessageError("kind", f"expected a {expected_kind!r} message, got {kind!r}", expected_kind)
-    fields = KINDS[kind]
-    unknown = [name for name in raw if name not in fields and name not in ("v", "kind")]
-    if unknown:
+    layout = _LAYOUTS[kind]
+    if not layout.allowed.issuperset(raw):
+        unknown = [name for name in raw if name not in layout.allowed]
         raise MessageError("unknown_field", f"{kind}: unknown field(s) {sorted(map(str, unknown))}; known: "
-                                            f"{list(fields)}", kind)
-    missing = [name for name, f in fields.items() if f.required and name not in raw]
-    if missing:
+                                            f"{list(KINDS[kind])}", kind)
+    if not layout.required.issubset(raw):
+        missing = [name for name, f in KINDS[kind].items() if f.required and name not in raw]
         raise MessageError("missing_field", f"{kind}: missing field(s) {missing}", kind)
     msg: dict[str, Any] = {"v": VERSION, "kind": kind}
     try:
-        for name, f in fields.items():
+        for name, f, where in layout.fields:
             if name in raw:
-                msg[name] = f.check(raw[name], f"{kind}.{name}")
+                msg[name] = f.check(raw[name], where)
         if kind in _CROSS_CHECKS:
             _CROSS_CHECKS[kind](msg)
     except MessageError as exc:
