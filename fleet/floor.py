@@ -30,6 +30,7 @@ FLEET = "floor"
 KINDS = ("cmd", "status", "plan", "state")  # in the order a vehicle publishes them; the state ends its tick
 NEIGHBOURS = 4
 PR_SET_PDEATHSIG = 1  # prctl(2)
+STOP = b"stop"  # the clock's payload that ends the run (no fleet message is these four bytes)
 START_TIMEOUT_S = 120.0
 TICK_TIMEOUT_S = 30.0
 POLL_S, MAX_POLL_S = 0.0002, 0.001
@@ -74,13 +75,12 @@ def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
         publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind),
                                                 congestion_control=zenoh.CongestionControl.BLOCK,
                                                 reliability=zenoh.Reliability.RELIABLE) for kind in KINDS]
-
         messages = payloads(vid)
         bodies = [messages[kind] for kind in KINDS]
         token = session.liveliness().declare_token(keys.alive(FLEET, vid))
         while True:
             sample = clock.handler.recv()
-            if b"stop" in sample.payload.to_bytes():
+            if sample.payload.to_bytes() == STOP:
                 break
             for plan in plans:
                 while plan.handler.try_recv() is not None:
@@ -124,7 +124,7 @@ def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
                 _tick(clock, everything, tick, len(names))
             wall, cpu = time.monotonic() - wall0, _tree_cpu(me) - cpu0
         finally:
-            clock.put(b"stop")
+            clock.put(STOP)
             for proc in procs:
                 proc.join(10)
                 if proc.is_alive():
