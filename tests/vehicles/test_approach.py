@@ -39,6 +39,23 @@ def test_approach_closes_on_the_slot_at_its_speed():
     assert np.all(ref.surge[1:-1] > slot.surge[1:-1])
 
 
+def test_a_slot_far_ahead_is_caught_up_at_the_catch_up_speed_and_others_at_the_approach_speed():
+    catch_up = dict(approach_speed=0.1, approach_catch_up_speed=0.3, approach_catch_up_distance=15.0)
+    for start, offset, closing in [
+        ([-20.0, 0.0, 20.0], (0.0, 0.0, 0.0), 0.3),  # 20 m astern of its slot: catching up
+        ([-10.0, 0.0, 20.0], (0.0, 0.0, 0.0), 0.1),  # 10 m astern: within the distance
+        ([20.0, 0.0, 20.0], (0.0, 0.0, 0.0), 0.1),  # 20 m ahead: dropping back stays slow
+        ([0.0, 20.0, 20.0], (0.0, 0.0, 0.0), 0.1),  # 20 m abeam
+    ]:
+        ref = reference(start, offset, **catch_up)
+        slot = reference(start, offset)
+        gap = np.linalg.norm(ref.position - slot.position, axis=1)
+        assert -np.diff(gap)[:5] == pytest.approx([closing] * 5), (start, closing)
+    plain = reference([-20.0, 0.0, 20.0], (0.0, 0.0, 0.0), approach_speed=0.1)  # no catch-up speed: as before
+    gap = np.linalg.norm(plain.position - reference([-20.0, 0.0, 20.0], (0.0, 0.0, 0.0)).position, axis=1)
+    assert -np.diff(gap)[:5] == pytest.approx([0.1] * 5)
+
+
 def test_approach_near_the_slot_is_the_slot():
     near = reference([0.0, 10.05, 20.0], (0.0, 10.0, 0.0), approach_speed=0.12, approach_taper=0.0)
     slot = reference([0.0, 10.05, 20.0], (0.0, 10.0, 0.0))

@@ -66,6 +66,8 @@ class MpcConfig:
     approach_speed: float = 0.0  # m/s: a far slot is approached at this speed relative to it (0: asked at once)
     approach_clearance: float = 0.0  # m: an approach that would pass closer to the leader goes round astern of it
     approach_taper: float = 0.0  # s: time constant of the approach's exponential end (0: straight in at speed)
+    approach_catch_up_speed: float = 0.0  # m/s: the approach's speed when the slot is far ahead (0: approach_speed)
+    approach_catch_up_distance: float = 15.0  # m the slot must be ahead of the follower for that speed
     loop_radius: float = 0.0  # m: drop back on a far slot by a full turn of this radius (0: never; dropback.py)
     loop_trigger: float = 14.0  # m ahead of the slot that starts a loop (at least what one loop loses at full speed)
     loop_depth_trigger: float = 4.0  # m of depth error that starts a loop (0: depth alone starts none)
@@ -86,7 +88,7 @@ class MpcConfig:
         numbers = [self.ts, self.increment_weight, self.heading_weight, self.pitch_weight, self.surge_weight,
                    self.min_turn_radius, self.max_pitch_deg, self.sensor_cone_deg, self.min_separation,
                    self.approach_speed, self.approach_clearance, self.approach_taper,
-                   *self.position_weight]
+                   self.approach_catch_up_speed, self.approach_catch_up_distance, *self.position_weight]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights and limits must be finite and >= 0")
         self.loop_settings()  # raises on bad values
@@ -255,7 +257,8 @@ class MpcFollower:
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
                                  cfg.schedule_preview, x[0:3], cfg.approach_speed,
                                  cfg.approach_clearance, cfg.approach_taper,
-                                 None if self.loop is None else self.loop.positions)
+                                 None if self.loop is None else self.loop.positions,
+                                 cfg.approach_catch_up_speed, cfg.approach_catch_up_distance)
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)

@@ -102,16 +102,23 @@ class Plan:
 
 
 def _approach(slot: np.ndarray, position_now: np.ndarray, leader: np.ndarray, ts: float, speed: float,
-              clearance: float = 0.0, taper: float = 0.0) -> np.ndarray:
+              clearance: float = 0.0, taper: float = 0.0, catch_up_speed: float = 0.0,
+              catch_up_distance: float = 0.0) -> np.ndarray:
     """Slot positions (n, 3) offset by the follower's present error, which shrinks at ``speed`` (m/s) along the
     horizon, in the leader's level frame (so it turns with the leader).
 
     The error shrinks along the straight line to the slot, or, when that line passes within ``clearance`` (m,
     horizontally) of the leader, through a waypoint ``clearance`` from the leader, astern of it (the side a slow
     vehicle can always reach: it slows down). With ``taper`` > 0 (s) the last ``speed * taper`` metres close
-    exponentially with that time constant, so the approach velocity asked for eases off before the slot."""
+    exponentially with that time constant, so the approach velocity asked for eases off before the slot.
+
+    With ``catch_up_speed`` > 0 the error shrinks at that speed instead while the slot is more than
+    ``catch_up_distance`` (m) ahead of the follower: catching up means speeding up, where a finned vehicle's fins
+    work better, not slowing down, where they fail; the speed falls back to ``speed`` inside that distance."""
     here = ned_to_level(leader[0, 5], position_now - leader[0, 0:3])  # the follower, relative to the leader
     goal = ned_to_level(leader[0, 5], slot[0] - leader[0, 0:3])  # its slot
+    if catch_up_speed > 0 and goal[0] - here[0] > catch_up_distance:
+        speed = catch_up_speed
     points = [here]
     if clearance > 0:
         seg = goal[0:2] - here[0:2]
@@ -169,7 +176,8 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
                        schedule_preview: float | None = None, position_now: np.ndarray | None = None,
                        approach_speed: float = 0.0, approach_clearance: float = 0.0,
                        approach_taper: float = 0.0,
-                       position_path: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Reference:
+                       position_path: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                       approach_catch_up_speed: float = 0.0, approach_catch_up_distance: float = 0.0) -> Reference:
     """The reference over the horizon: the slot's position and, from the slot's velocity less the current, the
     course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``).
 
@@ -180,7 +188,9 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     flight-path references then include that approach velocity. A far slot is then asked for at a pace the
     vehicle can fly rather than at once. Near the slot (|error| < approach_speed * ts) it is the slot itself.
     ``approach_clearance`` (m): a path that would pass closer than this to the leader goes round astern of it;
-    ``approach_taper`` (s): the approach eases off exponentially with this time constant near the slot.
+    ``approach_taper`` (s): the approach eases off exponentially with this time constant near the slot;
+    ``approach_catch_up_speed`` and ``approach_catch_up_distance``: a faster approach while the slot is far ahead
+    (``_approach``).
     ``position_path(times, slot)``: NED positions that replace the position reference (a drop-back loop,
     dropback.py)."""
     times = t0 + ts * np.arange(n_p + 1)
@@ -192,7 +202,8 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     position = schedule.desired_positions(follower, times, leader, offset_times)
     if approach_speed > 0 and position_now is not None and preview:
         position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
-                             approach_clearance, approach_taper)
+                             approach_clearance, approach_taper, approach_catch_up_speed,
+                             approach_catch_up_distance)
     if position_path is not None and preview:
         position = position_path(times, position)
     water = _water(position, ts, np.asarray(current, dtype=float), preview)
