@@ -26,11 +26,16 @@ ID_PATTERN = "[A-Za-z0-9_-]{1,64}"
 _ID = re.compile(ID_PATTERN)
 
 
+def valid_id(value: object) -> bool:
+    """Whether ``value`` is a valid fleet or vehicle id (``check_id`` says what is wrong with one that is not)."""
+    return isinstance(value, str) and _ID.fullmatch(value) is not None
+
+
 def check_id(value: object, what: str = "vehicle id") -> str:
     """Return a valid fleet or vehicle id, or raise ValueError saying what is wrong with it."""
     if not isinstance(value, str):
         raise ValueError(f"{what} must be a string, got {type(value).__name__} {value!r}")
-    if _ID.fullmatch(value):
+    if valid_id(value):
         return value
     if not value:
         raise ValueError(f"{what} must not be empty")
@@ -38,10 +43,6 @@ def check_id(value: object, what: str = "vehicle id") -> str:
         raise ValueError(f"{what} {value[:20]!r}...: at most 64 characters, got {len(value)}")
     bad = sorted({c for c in value if not re.fullmatch("[A-Za-z0-9_-]", c)})
     raise ValueError(f"{what} {value!r}: only letters, digits, '_' and '-' are allowed, not {''.join(bad)!r}")
-
-
-def valid_id(value: object) -> bool:
-    return isinstance(value, str) and _ID.fullmatch(value) is not None
 
 
 def _fleet(fleet: str) -> str:

@@ -73,9 +73,9 @@ class Loop:
         dz = self.z1 - self.z0
         out[:, 2] = self.z0 + np.sign(dz) * np.minimum(abs(dz), self.descent * tau)
         after = times > end
-        if np.any(after):  # hold the end point relative to the slot from the first sample past the end
-            first = int(np.argmax(after))
-            out[after] = out[first - 1] + (slot[after] - slot[first - 1]) if first > 0 else out[after]
+        first = int(np.argmax(after))  # the first sample past the end (0 also when there is none)
+        if first > 0:  # from there, hold the end point relative to the slot
+            out[after] = out[first - 1] + (slot[after] - slot[first - 1])
         return out
 
 
