@@ -131,6 +131,15 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
     }
 
 
+def machine_speed(duration: float = 100.0) -> float:
+    """This machine's speed now: one follower's whole MPC step, p50 in ms, in a single process (case 1 at 1.5 m/s,
+    ``vehicles.bench``). A virtual machine's speed drifts by tens of percent within an hour; the fleet figures
+    scale with this one, so a bench prints it before and after its fleets and they can be compared."""
+    from vehicles.bench import run
+
+    return round(run(1.5, duration)["mpc_step_ms"]["p50"], 3)
+
+
 def measure_centralised(n: int, duration: float) -> dict[str, Any]:
     """The same scenario with one centralised QP for all n followers (the paper's approach), in one process:
     the whole step (every follower's prediction and build, the joint solve) and the joint PIQP solve alone."""
@@ -189,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--floor needs --duration of at least 1 (one tick a second)")
         return _floor(sizes, int(round(args.duration)), args.json)
     runs = []
+    speed_before = machine_speed()
+    print(f"machine speed before: one follower's MPC step p50 {speed_before:.3f} ms in a single process", flush=True)
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
         for n in sizes:
             result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every)
@@ -205,8 +216,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"centralised N={n}: step p50 {base['step_ms_p50']:.1f} ms, p99 {base['step_ms_p99']:.1f} ms"
                   + (f", {base['ratio_to_decentralised_p50']}x a decentralised follower's step"
                      if "ratio_to_decentralised_p50" in base else ""), flush=True)
+    speed_after = machine_speed()
+    print(f"machine speed after: one follower's MPC step p50 {speed_after:.3f} ms in a single process", flush=True)
     result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                          "processor": platform.processor() or platform.machine()},
+                          "processor": platform.processor() or platform.machine(),
+                          "mpc_step_ms_p50_before": speed_before, "mpc_step_ms_p50_after": speed_after},
               "runs": runs, "centralised": baseline}
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")

@@ -6,7 +6,7 @@ import tomllib
 
 import numpy as np
 
-from fleet.bench import follower_offsets, measure_centralised, run_one, scenario_text
+from fleet.bench import follower_offsets, machine_speed, measure_centralised, run_one, scenario_text
 from vehicles.scenario import load_scenario
 
 
@@ -31,3 +31,7 @@ def test_a_small_real_fleet_reports_every_figure(tmp_path):
 def test_the_centralised_baseline_solves_one_qp_for_all():
     base = measure_centralised(2, 5.0)
     assert base["followers"] == 2 and 0 < base["qp_ms_p50"] <= base["step_ms_p50"]
+
+
+def test_the_machine_speed_is_one_measured_mpc_step():
+    assert 0.01 < machine_speed(10.0) < 50.0  # ms: measured, not a constant (a step is 0.5 to 1 ms here)
