@@ -3,7 +3,8 @@
 Modules: ``mavlink`` (``MavlinkBackend``, the Backend for the vehicle process), ``link`` (the only module that opens
 pymavlink connections), ``telemetry`` (fields, sources, ages, the state vector), ``convert`` (pure unit, frame and
 force-to-stick conversions), ``ardusub`` (what ArduSub does with MANUAL_CONTROL), ``testvehicle`` (a MAVLink test
-vehicle under the BlueROV2 model: ``python -m bridge.testvehicle --help``).
+vehicle under the BlueROV2 model: ``python -m bridge.testvehicle --help``), ``options`` (every option's type and
+range, checked by the backend and by the scenario reader).
 """
 
 from __future__ import annotations

@@ -11,7 +11,14 @@ sends to that address only, and follows the vehicle if the vehicle's address cha
 
 Receiving never raises on bad bytes: pymavlink's robust parser turns them into BAD_DATA messages, which the caller
 counts; on UDP the parser is reset after every datagram, so that a truncated packet cannot swallow the next
-datagram's (its bytes come back as BAD_DATA too). Socket errors are counted in ``errors`` and the link carries on.
+datagram's (its bytes come back as BAD_DATA too). Socket errors are counted in ``errors`` and the link carries on;
+sending never raises either.
+
+TCP: pymavlink's own reconnection blocks in ``connect()`` with no time limit (about two minutes an attempt when
+the far end is unplugged), from whichever thread noticed the loss, receiving or sending. Here a lost ``tcp:``
+link is reconnected by the receiving thread only (the bridge's MAVLink thread), one attempt of at most
+CONNECT_TIMEOUT_S every RECONNECT_S, while sends in the meantime are dropped and counted; a ``tcpin:`` link whose
+peer hung up goes back to accepting the next one. The bridge's watchdog sees the silence and sends neutral.
 """
 
 from __future__ import annotations
@@ -34,6 +41,87 @@ if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":  # mavutil
 
 Address = tuple[str, int]
 MAX_DATAGRAM = 65535
+CONNECT_TIMEOUT_S = 2.0  # one TCP connection attempt, at most
+RECONNECT_S = 1.0  # between attempts on a lost TCP link
+
+
+class _Tcp(mavutil.mavtcp):
+    """pymavlink's TCP client, connected with a time limit and never reconnecting by itself: a loss only marks
+    it ``lost`` (``Link`` reconnects it, from one thread)."""
+
+    lost = False
+
+    def do_connect(self) -> None:
+        self.port = socket.create_connection(self.destination_addr, timeout=CONNECT_TIMEOUT_S)
+        self.port.setblocking(False)
+        self.port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        mavutil.set_close_on_exec(self.port.fileno())
+
+    def reconnect(self) -> None:
+        self.lost = True
+
+    def recv(self, n: int | None = None) -> bytes:
+        return b"" if self.lost else super().recv(n)
+
+    def write(self, buf: bytes) -> None:
+        if self.lost:
+            raise ConnectionError("the TCP link is lost; reconnecting")
+        super().write(buf)
+
+
+class _TcpIn(mavutil.mavtcpin):
+    """pymavlink's TCP server, which after its peer hangs up accepts the next one (pymavlink's own kept reading
+    the closed socket, in a busy loop)."""
+
+    def recv(self, n: int | None = None) -> bytes:
+        if self.port is None:
+            return super().recv(n) or b""  # accepts the next peer, if one is waiting
+        try:
+            data = self.port.recv(self.mav.bytes_needed() if n is None else n)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # end of stream, or a broken connection: the peer is gone
+            self.port.close()
+            self.port = None
+            self.fd = self.listen.fileno()
+        return data
+
+
+def _refuse_port_in_use(connection: str) -> None:
+    """LinkError if a ``udpin:`` link's port is taken: pymavlink binds with SO_REUSEADDR, so a second bridge on
+    the same port (another vehicle process, another run) would open silently and take every datagram. A probe
+    socket without that option cannot bind a port that any socket holds."""
+    if not connection.startswith("udpin:"):
+        return
+    host, _, port = connection[len("udpin:"):].rpartition(":")
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, int(port)))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(f"cannot open MAVLink link {connection!r}: port {port} is in use (another bridge, or "
+                            f"another program, listens there)") from None
+    except ValueError:  # not HOST:PORT: pymavlink says what is wrong with it
+        pass
+
+
+def _connect(connection: str, source_system: int, source_component: int, timeout: float) -> Any:
+    """A pymavlink connection; TCP through the classes above (bounded connects, one reconnecting thread), tried
+    until ``timeout`` seconds have passed (the far end, a simulator say, may still be starting)."""
+    if connection.startswith("tcp:"):
+        end = time.monotonic() + timeout
+        while True:
+            try:
+                return _Tcp(connection[4:], source_system=source_system, source_component=source_component)
+            except OSError:
+                if time.monotonic() + 0.2 > end:
+                    raise
+                time.sleep(0.2)
+    if connection.startswith("tcpin:"):
+        return _TcpIn(connection[6:], source_system=source_system, source_component=source_component)
+    return mavutil.mavlink_connection(connection, source_system=source_system, source_component=source_component)
 
 
 class LinkError(ConnectionError):
@@ -51,17 +139,21 @@ class Link:
         self._listening = isinstance(conn, mavutil.mavudp) and conn.udp_server
         self._pinned: Address | None = None
         self.errors = 0
+        self.reconnects = 0  # a lost TCP link connected again
+        self._next_reconnect = 0.0
         if self._listening:
             conn.clients.clear()
 
     @classmethod
-    def open(cls, connection: str, source_system: int, source_component: int) -> "Link":
+    def open(cls, connection: str, source_system: int, source_component: int,
+             timeout: float = CONNECT_TIMEOUT_S) -> "Link":
+        """Open the link (``timeout``: how long to keep trying to connect a ``tcp:`` link)."""
         if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
             raise LinkError(f"MAVLink system id must be 1..255 and component id 0..255, "
                             f"not {source_system}, {source_component}")
+        _refuse_port_in_use(connection)
         try:
-            conn = mavutil.mavlink_connection(connection, source_system=source_system,
-                                              source_component=source_component, autoreconnect=True)
+            conn = _connect(connection, source_system, source_component, timeout)
         except ModuleNotFoundError as exc:
             if exc.name != "serial":
                 raise
@@ -85,6 +177,11 @@ class Link:
     def listening(self) -> bool:
         return self._listening
 
+    @property
+    def pinned(self) -> Address | None:
+        """The one address a listening UDP link answers (None: not pinned yet, or not a listening link)."""
+        return self._pinned
+
     def pin(self, address: Address | None) -> None:
         """Send only to ``address`` from now on (listening UDP links; a no-op for the others)."""
         if self._listening and address is not None and address != self._pinned:
@@ -98,6 +195,9 @@ class Link:
         try:
             if self._listening:
                 return self._receive_datagrams(timeout, limit)
+            if getattr(self._conn, "lost", False):
+                self._reconnect(timeout)
+                return []
             out = self._drain(limit)
             if not out and self._conn.select(timeout):
                 out = self._drain(limit)
@@ -106,6 +206,28 @@ class Link:
             self.errors += 1
             time.sleep(min(timeout, 0.05))
             return []
+
+    def _reconnect(self, timeout: float) -> None:
+        """One bounded attempt to connect a lost TCP link again, at most every RECONNECT_S (receiving thread)."""
+        now = time.monotonic()
+        if now < self._next_reconnect:
+            time.sleep(min(timeout, self._next_reconnect - now))
+            return
+        self._next_reconnect = now + RECONNECT_S
+        conn = self._conn
+        try:
+            old, conn.port = conn.port, None
+            if old is not None:
+                old.close()
+            conn.do_connect()
+        except OSError:
+            self.errors += 1
+            return
+        with self._write_lock:
+            conn.fd = conn.port.fileno()
+            self._reset_parser()
+            conn.lost = False
+        self.reconnects += 1
 
     def _drain(self, limit: int) -> list[tuple[Any, Address | None]]:
         out: list[tuple[Any, Address | None]] = []
@@ -154,14 +276,14 @@ class Link:
         with self._write_lock:
             try:
                 self._conn.mav.send(message)
-            except OSError:
+            except Exception:  # a socket error, a lost link, pymavlink's own state: counted, never raised
                 self.errors += 1
 
     def close(self) -> None:
         with self._write_lock:
             try:
                 self._conn.close()
-            except OSError:
+            except Exception:  # closing what is already closed or was never connected
                 pass
 
 

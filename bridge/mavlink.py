@@ -34,12 +34,14 @@ last command until the next ``apply``.
 
 Watchdog (background thread): telemetry older than ``telemetry_timeout`` (the fields the controller needs), no
 vehicle heartbeat for ``heartbeat_timeout``, no ``apply`` for ``command_timeout``, the vehicle disarmed or in
-another mode: the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm, change mode or
+another mode, the vehicle's ids heard from a second address (another vehicle with the same system id, whose
+messages are dropped): the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm, change mode or
 disarm: the vehicle's own failsafes decide. Each fault clears by itself when its cause does: telemetry only once
 every needed field is fresh again, the command fault at the next ``apply``.
 
 Traffic that is not the vehicle's or not understood (bad bytes, other systems, unknown or invalid messages) is
-ignored and counted in ``counters``; nothing on the link can raise in the background thread.
+ignored and counted in ``counters``; nothing on the link can raise in the background thread. Options are checked
+by ``bridge/options.py`` (types and ranges: a watchdog timeout of inf would switch the watchdog off).
 """
 
 from __future__ import annotations
@@ -55,19 +57,20 @@ import numpy as np
 from bridge import ardusub
 from bridge.ardusub import NEUTRAL, Sticks
 from bridge.convert import StickMap, sticks_from_force
-from bridge.link import Address, Link, LinkError, mavlink
+from bridge.link import CONNECT_TIMEOUT_S, Address, Link, LinkError, mavlink
+from bridge.options import check_options, check_origin
 from bridge.telemetry import InvalidMessage, Telemetry
 from vehicles.models import VehicleModel
 from vehicles.models.bluerov2 import BlueROV2Params, allocate
 
 log = logging.getLogger("bridge.mavlink")
 
-COMMAND_MODES = ("MANUAL", "STABILIZE", "ALT_HOLD")
 TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE",
                       "SCALED_PRESSURE2")
 PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_THR_GAIN")
 DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
+TELEMETRY_RENEW_S = 2.0  # s between renewed requests for telemetry while the vehicle is heard but streams nothing
 
 
 class BridgeError(RuntimeError):
@@ -88,16 +91,24 @@ class MavlinkBackend:
         if model.name != "bluerov2" or not isinstance(model.description, BlueROV2Params):
             raise ValueError(f"MAVLink bridge: drives the BlueROV2 model (force demand [X, Y, Z, N]), "
                              f"not {model.name!r}")
-        if mode not in COMMAND_MODES:
-            raise ValueError(f"MAVLink bridge: mode must be one of {COMMAND_MODES}, not {mode!r}")
+        if not isinstance(connection, str) or not connection:
+            raise ValueError(f"MAVLink bridge: the connection must be a non-empty string, not {connection!r}")
+        try:  # the same rules as a scenario's bridge table (bridge/options.py)
+            check_options(dict(
+                source_system=source_system, source_component=source_component, target_system=target_system,
+                mode=mode, arm=arm, disarm_on_close=disarm_on_close, require_position=require_position, pace=pace,
+                connect_timeout=connect_timeout, position_timeout=position_timeout,
+                telemetry_timeout=telemetry_timeout, heartbeat_timeout=heartbeat_timeout,
+                command_timeout=command_timeout, pilot_gain=pilot_gain, throttle_gain=throttle_gain,
+                telemetry_rate=telemetry_rate, command_rate=command_rate, heartbeat_rate=heartbeat_rate,
+                surface_pressure=surface_pressure, water_density=water_density))
+            check_origin(origin)
+        except ValueError as exc:
+            raise ValueError(f"MAVLink bridge on {connection!r}: {exc}") from None
         rates = {"telemetry_rate": telemetry_rate, "command_rate": command_rate, "heartbeat_rate": heartbeat_rate}
-        if any(not r > 0 for r in rates.values()) or heartbeat_rate < 1.0:
-            raise ValueError(f"MAVLink bridge: rates must be > 0 and the heartbeat >= 1 Hz, not {rates}")
         timeouts = {"connect_timeout": connect_timeout, "position_timeout": position_timeout,
                     "telemetry_timeout": telemetry_timeout, "heartbeat_timeout": heartbeat_timeout,
                     "command_timeout": command_timeout}
-        if any(not t > 0 for t in timeouts.values()):
-            raise ValueError(f"MAVLink bridge: timeouts must be > 0, not {timeouts}")
         self.model = model
         self.connection = connection
         self.source_system = source_system
@@ -138,9 +149,11 @@ class MavlinkBackend:
         self._faults: dict[str, str] = {}
         self._deadline: float | None = None
         self._closed = False
+        self._next_renew = 0.0
+        self._twin: tuple[Address, float] | None = None  # where and when the vehicle's ids last came from elsewhere
 
         try:
-            self.link = Link.open(connection, source_system, source_component)
+            self.link = Link.open(connection, source_system, source_component, connect_timeout)
         except LinkError as exc:
             raise BridgeError(str(exc)) from exc
         self._thread = threading.Thread(target=self._io_loop, name=f"mavlink {connection}", daemon=True)
@@ -330,6 +343,8 @@ class MavlinkBackend:
         if missing:
             log.warning("bridge: the vehicle did not report %s; assuming ArduSub's defaults", ", ".join(missing))
         gcs = params.get("SYSID_MYGCS")
+        if gcs is not None and not (1 <= gcs <= 255 and gcs == int(gcs)):
+            raise BridgeError(f"the vehicle reports SYSID_MYGCS {gcs!r}, not a system id (1 to 255)")
         if gcs is not None and int(gcs) != self.source_system:
             raise BridgeError(f"the vehicle accepts MANUAL_CONTROL only from system id {int(gcs)} (SYSID_MYGCS); "
                               f"this bridge is system {self.source_system}: set source_system={int(gcs)} or change "
@@ -338,7 +353,11 @@ class MavlinkBackend:
         if frame is not None and int(frame) != ardusub.FRAME_VECTORED_6DOF:
             raise BridgeError(f"the vehicle's FRAME_CONFIG is {int(frame)}; the force-to-stick mapping is for the "
                               f"BlueROV2 Heavy (Vectored_6DOF, FRAME_CONFIG {ardusub.FRAME_VECTORED_6DOF})")
-        self._set_gains(params.get("JS_GAIN_DEFAULT"), params.get("JS_THR_GAIN"), "parameters")
+        throttle = params.get("JS_THR_GAIN")
+        if throttle is not None and not throttle > 0:
+            log.warning("bridge: the vehicle reports JS_THR_GAIN %r; ignoring it", throttle)
+            throttle = None
+        self._set_gains(params.get("JS_GAIN_DEFAULT"), throttle, "parameters")
 
     def _set_gains(self, gain: float | None, throttle_gain: float | None, source: str) -> None:
         asked_gain, asked_throttle = self._requested_gains
@@ -361,6 +380,28 @@ class MavlinkBackend:
             log.warning("bridge: at pilot gain %.2f full stick gives %.0f %% of the force the model allows; demands "
                         "beyond are cut (JS_GAIN_DEFAULT 1.0 and a reboot give all of it)",
                         self._stick_map.gain, 100 * share)
+
+    def _renew_telemetry(self, now: float) -> None:
+        """Ask again for the telemetry streams, without waiting for answers, while the vehicle's heartbeat is
+        fresh but its telemetry is not: a vehicle that rebooted, or came back on a new TCP connection, streams
+        nothing until asked (background thread; at most every TELEMETRY_RENEW_S)."""
+        with self._lock:
+            if not self._active or now < self._next_renew:
+                return
+            heartbeat_fresh = now - self._vehicle_heartbeat <= self.timeouts["heartbeat_timeout"]
+            if not heartbeat_fresh or not self.telemetry.not_fresh(self.required, now):
+                return
+            self._next_renew = now + TELEMETRY_RENEW_S
+            self._counters["telemetry_renewed"] += 1
+            target = self._vehicle
+        interval_us = 1e6 / self.rates["telemetry_rate"]
+        for name in TELEMETRY_MESSAGES:
+            msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+            self.link.send(self.link.mav.command_long_encode(target[0], target[1],
+                                                             mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+                                                             interval_us, 0, 0, 0, 0, 0))
+        self.link.send(self.link.mav.request_data_stream_encode(target[0], target[1], mavlink.MAV_DATA_STREAM_ALL,
+                                                                round(self.rates["telemetry_rate"]), 1))
 
     def _request_telemetry(self) -> None:
         interval_us = 1e6 / self.rates["telemetry_rate"]
@@ -435,6 +476,7 @@ class MavlinkBackend:
                     self._handle(msg, address, time.monotonic())
                 now = time.monotonic()
                 self._watchdog(now)
+                self._renew_telemetry(now)
                 if self._vehicle is not None and now >= next_command:
                     self._send_command()
                     next_command = now + 1.0 / self.rates["command_rate"]
@@ -465,6 +507,17 @@ class MavlinkBackend:
         if source != self._vehicle:
             self._count("foreign")
             return
+        pinned = self.link.pinned
+        if address is not None and pinned is not None and address != pinned:
+            # the vehicle's ids from another address: the vehicle moved (its old address has been silent for the
+            # heartbeat timeout: follow it), or a second vehicle with the same system id: its messages are not
+            # taken for the vehicle's, and the watchdog sends neutral until it has been silent as long
+            moved = kind == "HEARTBEAT" and now - self._vehicle_heartbeat > self.timeouts["heartbeat_timeout"]
+            if not moved:
+                with self._lock:
+                    self._counters["twin"] += 1
+                    self._twin = (address, now)
+                return
         if kind == "HEARTBEAT":
             self.link.pin(address)  # answer the address the vehicle's heartbeats come from (listening UDP links)
         handler = self._HANDLERS.get(kind)
@@ -494,8 +547,12 @@ class MavlinkBackend:
     def _on_param_value(self, msg: Any, now: float) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         name = name.rstrip("\x00")
+        value = float(msg.param_value)
+        if not np.isfinite(value):  # a parameter read that went wrong: as if it had not come, and counted
+            self._count("invalid")
+            return
         with self._lock:
-            self._params[name] = float(msg.param_value)
+            self._params[name] = value
 
     def _on_named_value_float(self, msg: Any, now: float) -> None:
         name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
@@ -529,6 +586,9 @@ class MavlinkBackend:
             idle = now - (self._last_apply or now)
             if idle > self.timeouts["command_timeout"]:
                 faults["command"] = f"no command from the controller for {idle:.1f} s"
+            if self._twin is not None and now - self._twin[1] <= self.timeouts["heartbeat_timeout"]:
+                faults["twin"] = (f"another system with the vehicle's ids {self._vehicle} at {self._twin[0]}: give "
+                                  f"every vehicle its own SYSID_THISMAV")
             if self.arm and self._armed is False:
                 faults["disarmed"] = "the vehicle is disarmed"
             if self._mode_now != ardusub.MODES[self.mode]:
@@ -564,25 +624,29 @@ class MavlinkBackend:
 
     # --- shutdown ----------------------------------------------------------------------------------------------
     def _shutdown(self) -> None:
+        """Neutral, then disarm (if we armed it); whatever goes wrong on the way, the MAVLink thread stops and the
+        link closes."""
         with self._lock:
             self._active = False
             self._sticks = NEUTRAL
-        if self._vehicle is not None:
-            for _ in range(3):
-                self._send_command()
-                time.sleep(0.05)
-            if self.disarm_on_close and self._we_armed and self._armed:
-                result = self._command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, attempts=2)
-                if self._wait_heartbeat_change(lambda: self._armed is False, 2.0):
-                    log.info("bridge: disarmed")
-                else:
-                    log.warning("bridge: disarm not confirmed (%s)", _result_name(result))
-        with self._lock:
-            self._closed = True
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
-        self.link.close()
+        try:
+            if self._vehicle is not None:
+                for _ in range(3):
+                    self._send_command()
+                    time.sleep(0.05)
+                if self.disarm_on_close and self._we_armed and self._armed:
+                    result = self._command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, attempts=2)
+                    if self._wait_heartbeat_change(lambda: self._armed is False, 2.0):
+                        log.info("bridge: disarmed")
+                    else:
+                        log.warning("bridge: disarm not confirmed (%s)", _result_name(result))
+        finally:
+            with self._lock:
+                self._closed = True
+            self._stop.set()
+            if self._thread.is_alive() and threading.current_thread() is not self._thread:
+                self._thread.join(timeout=2.0 + CONNECT_TIMEOUT_S)  # it may be in one reconnection attempt
+            self.link.close()
 
 
 def _result_name(result: int | None) -> str:

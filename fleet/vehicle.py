@@ -223,8 +223,10 @@ class VehicleProcess:
         command = self._checked(np.asarray(result.command, dtype=float))
         try:
             x_next = self.backend.apply(command, self._env(clock), self.scenario.ts)
-        except ValueError as exc:  # a simulated plant that diverged keeps its state: the fleet goes on, logged
-            log.error("%s: tick %d: %s", self.id, k, exc)
+        except Exception as exc:  # a simulated plant that diverged keeps its state; a bridge whose link failed
+            # has its own watchdog, which sends neutral: either way the vehicle goes on, logged
+            log.error("%s: tick %d: the backend failed (%s: %s); keeping the last state", self.id, k,
+                      type(exc).__name__, exc)
             x_next = self.backend.state()
         self._publish_tick(k, t, command, result.output)
         self._publish_plan(k + 1, t + self.scenario.ts, x_next)
@@ -317,7 +319,8 @@ def serve(scenario: Scenario, vid: str, config: zenoh.Config, options: VehicleOp
     try:
         try:
             process = VehicleProcess(scenario, vid, session, options)
-        except RuntimeError as exc:  # e.g. bridge.BridgeError: the real vehicle is not ready, and says why
+        except (RuntimeError, ValueError) as exc:  # bridge.BridgeError (the real vehicle is not ready, and says
+            # why) or a bridge option the bridge refuses
             log.error("%s: cannot start: %s", vid, exc)
             print(f"fleet vehicle {vid}: cannot start: {exc}", file=sys.stderr, flush=True)
             return 4

@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from bridge.options import BRIDGE_OPTIONS, check_options
 from vehicles.control.leader import LeaderProgram
 from vehicles.control.mpc import MpcConfig
 from vehicles.control.pid import PidConfig
@@ -191,10 +192,8 @@ class _Reader:
 
 
 BACKENDS = ("sim", "mavlink")
-BRIDGE_OPTIONS = {"source_system", "source_component", "target_system", "mode", "arm", "disarm_on_close",
-                  "require_position", "connect_timeout", "position_timeout", "telemetry_timeout",
-                  "heartbeat_timeout", "command_timeout", "pilot_gain", "throttle_gain", "telemetry_rate",
-                  "command_rate", "heartbeat_rate", "surface_pressure", "water_density"}
+# a bridge table's options, each checked by bridge/options.py; pacing is the vehicle process's own business
+SCENARIO_BRIDGE_OPTIONS = set(BRIDGE_OPTIONS) - {"pace"}
 
 TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
               "clock", "supervisor", "paper", "pool"}
@@ -259,6 +258,10 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
         raise ScenarioError(f"{source}: vehicles: ids must be unique, got {ids}")
+    links = [v.connection for v in vehicles if v.connection is not None]
+    shared = sorted({c for c in links if links.count(c) > 1})
+    if shared:  # two bridges on one link would each take the other's vehicle for theirs
+        raise ScenarioError(f"{source}: vehicles: each real vehicle needs its own connection; shared: {shared}")
     leaders = [v.id for v in vehicles if v.role == "leader"]
     if len(leaders) != 1:
         raise ScenarioError(f"{source}: vehicles: exactly one vehicle must have role 'leader', got {leaders}")
@@ -321,7 +324,10 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
     bridge: Mapping[str, Any] = {}
     if backend == "mavlink":
         connection = r.text(v, "connection", path)
-        bridge = dict(r.table(v.get("bridge", {}), f"{path}.bridge", BRIDGE_OPTIONS))
+        try:
+            bridge = check_options(r.table(v.get("bridge", {}), f"{path}.bridge", SCENARIO_BRIDGE_OPTIONS))
+        except ValueError as exc:  # names the option: "bridge.command_timeout: expected ..."
+            raise ScenarioError(f"{r.source}: {path}.{exc}") from None
         if model.name != "bluerov2":
             raise r.fail(f"{path}.model", "'bluerov2' with backend 'mavlink' (the bridge drives ArduSub)", model.name)
     elif "connection" in v or "bridge" in v:

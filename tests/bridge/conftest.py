@@ -1,4 +1,4 @@
-"""Test vehicles in their own OS processes, over loopback UDP."""
+"""Test vehicles in their own OS processes, over loopback UDP (or TCP, the vehicle listening)."""
 
 from __future__ import annotations
 
@@ -24,6 +24,12 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def wait_for(condition: Callable[[], Any], timeout: float, step: float = 0.02) -> Any:
     """The first truthy value of condition() within timeout seconds, else None."""
     end = time.monotonic() + timeout
@@ -37,12 +43,16 @@ def wait_for(condition: Callable[[], Any], timeout: float, step: float = 0.02) -
 class VehicleProcess:
     """``python -m bridge.testvehicle`` sending to (default) or listening on a fresh loopback port."""
 
-    def __init__(self, directory: Path, args: tuple[str, ...], listen: bool) -> None:
-        port = free_udp_port()
-        self.events_path = directory / f"events-{port}.jsonl"
-        self.log_path = directory / f"vehicle-{port}.log"
-        own = f"udpin:127.0.0.1:{port}" if listen else f"udpout:127.0.0.1:{port}"
-        self.bridge_link = f"udpout:127.0.0.1:{port}" if listen else f"udpin:127.0.0.1:{port}"
+    def __init__(self, directory: Path, args: tuple[str, ...], listen: bool, tcp: bool = False,
+                 port: int | None = None) -> None:
+        port = port or (free_tcp_port() if tcp else free_udp_port())
+        self.events_path = directory / f"events-{port}-{time.monotonic_ns()}.jsonl"
+        self.log_path = directory / f"vehicle-{port}-{time.monotonic_ns()}.log"
+        if tcp:  # the vehicle listens, as SITL's tcp:5760 or a BlueOS TCP server endpoint does
+            own, self.bridge_link = f"tcpin:127.0.0.1:{port}", f"tcp:127.0.0.1:{port}"
+        else:
+            own = f"udpin:127.0.0.1:{port}" if listen else f"udpout:127.0.0.1:{port}"
+            self.bridge_link = f"udpout:127.0.0.1:{port}" if listen else f"udpin:127.0.0.1:{port}"
         self.port = port
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
         with open(self.log_path, "w") as log:
@@ -50,6 +60,7 @@ class VehicleProcess:
                 [sys.executable, "-m", "bridge.testvehicle", "--link", own, "--events", str(self.events_path),
                  *args], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
         self.stopped = False
+        self.ended = False  # stopped on purpose by the test
 
     def events(self, kind: str | None = None) -> list[dict[str, Any]]:
         try:
@@ -107,16 +118,17 @@ def model():
 
 @pytest.fixture
 def vehicles(tmp_path, model):
-    """start(*args, listen=False) -> VehicleProcess; all are stopped after the test."""
+    """start(*args, listen=False, tcp=False, port=None) -> VehicleProcess; all are stopped after the test (a test
+    that stops one itself marks it ``ended``)."""
     started: list[VehicleProcess] = []
 
-    def start(*args: str, listen: bool = False) -> VehicleProcess:
-        v = VehicleProcess(tmp_path, args, listen)
+    def start(*args: str, listen: bool = False, tcp: bool = False, port: int | None = None) -> VehicleProcess:
+        v = VehicleProcess(tmp_path, args, listen, tcp, port)
         started.append(v)
         return v
 
     yield start
-    crashed = [v for v in started if v.proc.poll() is not None]
+    crashed = [v for v in started if v.proc.poll() is not None and not v.ended]
     for v in started:
         v.close()
     assert not crashed, "test vehicle exited during the test:\n" + "\n".join(v.log()[-3000:] for v in crashed)

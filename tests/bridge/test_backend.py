@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from bridge.ardusub import NEUTRAL, Sticks
-from bridge.link import Link, mavlink
+from bridge.link import Link, LinkError, mavlink
 from bridge.mavlink import BridgeError, MavlinkBackend
 from tests.bridge.conftest import wait_for
 from vehicles.models import make_env
@@ -36,8 +36,13 @@ class Driver:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self):
-        while not self._stop.is_set():
-            self.bridge.apply(self.demand, ENV, self.period)
+        try:
+            while not self._stop.is_set():
+                self.bridge.apply(self.demand, ENV, self.period)
+        except Exception as exc:  # a vehicle process's tick would have died here
+            self.error = exc
+
+    error = None
 
     def __enter__(self):
         self._thread.start()
@@ -46,6 +51,7 @@ class Driver:
     def __exit__(self, *_):
         self._stop.set()
         self._thread.join(timeout=2)
+        assert self.error is None, f"apply raised {self.error!r}"
 
 
 def sticks_of(event):
@@ -137,16 +143,16 @@ def test_no_command_from_the_controller_gives_neutral(vehicles, model):
 
 def test_malformed_and_foreign_traffic_is_counted_and_ignored(vehicles, model):
     v = vehicles("--position-delay", "0")
-    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "command_timeout": 30.0})
+    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "command_timeout": 10.0})
     try:
         rng = np.random.default_rng(0)
         stranger = mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
-        spoof = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # the vehicle's ids, bad values
+        spoof = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # the vehicle's ids
         unknown = bytearray(stranger.heartbeat_encode(6, 8, 0, 0, 4).pack(stranger))
         unknown[7:10] = (60000).to_bytes(3, "little")  # a message id nobody knows (CRC then fails: bad data)
         datagrams = [rng.bytes(int(n)) for n in rng.integers(1, 300, 200)]
         datagrams += [bytes(unknown), stranger.heartbeat_encode(6, 8, 0, 0, 4).pack(stranger),
-                      spoof.attitude_encode(0, math.nan, 0, 0, 0, 0, 0).pack(spoof),
+                      stranger.attitude_encode(0, math.nan, 0, 0, 0, 0, 0).pack(stranger),
                       spoof.heartbeat_encode(12, 3, 0, 19, 3).pack(spoof)[:-3]]  # truncated
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
@@ -157,7 +163,7 @@ def test_malformed_and_foreign_traffic_is_counted_and_ignored(vehicles, model):
             with pytest.raises(BlockingIOError):
                 s.recv(4096)  # the bridge answers its vehicle only
         counters = bridge.counters
-        assert counters["bad_data"] >= 150 and counters["foreign"] >= 1 and counters["invalid"] >= 1
+        assert counters["bad_data"] >= 150 and counters["foreign"] >= 2
         assert bridge.status()["state"] == "active" and bridge.faults == ()
         assert np.all(np.isfinite(x)) and x[6] > 0.1
         assert v.events("manual_control")[-1]["x"] > 0
@@ -238,3 +244,79 @@ def test_alt_hold_over_legacy_data_streams(vehicles, model, caplog):
     finally:
         bridge.close()
     assert [e["mode"] for e in v.events("mode")] == ["ALT_HOLD"]
+
+
+def test_a_lost_tcp_link_sends_neutral_reconnects_and_closes(vehicles, model):
+    v = vehicles("--position-delay", "0", tcp=True)
+    bridge = MavlinkBackend(model, v.bridge_link, **{**FAST, "require_position": False})
+    try:
+        drive(bridge, [30.0, 0, 0, 0], 1.0)
+        assert bridge.faults == () and bridge.last_sent.x > 0
+        with Driver(bridge, [30.0, 0, 0, 0]):  # the controller goes on calling apply, which never raises
+            v.ended = True
+            v.close()  # the vehicle's end of the link is gone
+            assert wait_for(lambda: "no vehicle heartbeat" in bridge.status_text, 5.0), bridge.status_text
+            assert bridge.last_sent == NEUTRAL
+            vehicles("--position-delay", "0", tcp=True, port=v.port)  # back, on the same port
+            assert wait_for(lambda: bridge.link.reconnects >= 1, 10.0)
+            assert wait_for(lambda: not any(f.startswith(("no vehicle heartbeat", "telemetry"))
+                                            for f in bridge.faults), 10.0), bridge.status_text
+            # the vehicle came back disarmed: the bridge does not re-arm it, it stays on neutral
+            assert "the vehicle is disarmed" in bridge.status_text and bridge.last_sent == NEUTRAL
+    finally:
+        started = time.monotonic()
+        bridge.close()
+    assert time.monotonic() - started < 10.0 and not bridge._thread.is_alive()
+
+
+def test_a_second_vehicle_with_the_same_ids_is_a_fault_not_a_takeover(vehicles, model):
+    v = vehicles("--position-delay", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST)
+    twin = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # the test vehicle's ids, from another socket
+    try:
+        drive(bridge, [30.0, 0, 0, 0], 0.5)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s, Driver(bridge, [30.0, 0, 0, 0]):
+            s.bind(("127.0.0.1", 0))
+            s.setblocking(False)
+            for _ in range(10):  # its heartbeats and a position far away, for 1 s
+                s.sendto(twin.heartbeat_encode(12, 3, 0, 19, 3).pack(twin), ("127.0.0.1", v.port))
+                s.sendto(twin.local_position_ned_encode(0, 50.0, 60.0, 1.0, 0, 0, 0).pack(twin),
+                         ("127.0.0.1", v.port))
+                time.sleep(0.1)
+            assert "another system with the vehicle's ids" in bridge.status_text
+            assert bridge.last_sent == NEUTRAL
+            assert np.linalg.norm(bridge.state()[0:2] - (50.0, 60.0)) > 10.0  # its position is not taken
+            with pytest.raises(BlockingIOError):
+                s.recv(4096)  # and it is sent nothing
+            assert wait_for(lambda: bridge.faults == (), 3.0), bridge.status_text  # silent 1.5 s: cleared
+            assert wait_for(lambda: bridge.last_sent.x > 0, 1.0)
+        assert bridge.counters["twin"] >= 20
+    finally:
+        bridge.close()
+
+
+def test_a_second_bridge_on_the_same_udp_port_is_refused():
+    first = Link.open("udpin:127.0.0.1:0", 255, 190)
+    try:
+        port = first.local_address[1]
+        with pytest.raises(LinkError, match=f"port {port} is in use"):
+            Link.open(f"udpin:127.0.0.1:{port}", 255, 190)
+    finally:
+        first.close()
+
+
+def test_a_non_finite_parameter_is_dropped_and_counted():
+    """As if the vehicle had not reported it (the bridge then assumes ArduSub's default), never a crash on
+    int(nan) at start-up."""
+    class Stub:
+        def __init__(self):
+            self._lock, self._params, self.counted = threading.RLock(), {}, []
+
+        def _count(self, what):
+            self.counted.append(what)
+
+    stub = Stub()
+    for name, value in (("SYSID_MYGCS", math.nan), ("JS_GAIN_DEFAULT", math.inf), ("FRAME_CONFIG", 2.0)):
+        MavlinkBackend._on_param_value(stub, mavlink.MAVLink_param_value_message(name.encode(), value, 9, 4, 0),
+                                       0.0)
+    assert stub._params == {"FRAME_CONFIG": 2.0} and stub.counted == ["invalid", "invalid"]

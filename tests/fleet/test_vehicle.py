@@ -1,5 +1,7 @@
 """The vehicle process's own handling of what the supervisor sends, on a real session through a loopback router."""
 
+import time
+
 import numpy as np
 
 from fleet.messages import decode, encode, encode_clock
@@ -24,4 +26,46 @@ def test_a_vehicle_takes_its_own_row_of_the_clock_and_still_water_when_the_clock
             assert np.array_equal(process._env(bare), np.zeros(12))
             assert process.rejects.as_dict() == {"clock": {"value": 2}}  # both counted
         finally:
+            process.close()
+
+
+class _FailingLink:
+    """A backend whose apply fails as a broken hardware link can (pymavlink raised AttributeError on a lost TCP
+    socket): the vehicle must go on, with its last state, not die."""
+
+    def __init__(self, x0):
+        self.x0 = np.array(x0, dtype=float)
+        self.calls = 0
+
+    def state(self):
+        return self.x0.copy()
+
+    def apply(self, command, env, period):
+        self.calls += 1
+        raise AttributeError("'NoneType' object has no attribute 'connect'")
+
+    def close(self):
+        pass
+
+
+def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
+    scenario, _ = load_scenario_file(CASE1)
+    endpoint = free_loopback_endpoint()
+    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv0") as session:
+        backend = _FailingLink(scenario.vehicle("auv0").x0)
+        process = VehicleProcess(scenario, "auv0", session, backend=backend)
+        states = []
+        sub = session.declare_subscriber("fleet/case1/auv/auv0/state", lambda s: states.append(s.payload.to_bytes()))
+        try:
+            for k in range(3):
+                process.tick(decode(encode_clock(k, float(k), {"auv0": np.zeros(12)}), "clock"))
+            assert backend.calls == 3
+            assert "the backend failed (AttributeError" in caplog.text
+            end = time.monotonic() + 5.0
+            while len(states) < 3 and time.monotonic() < end:
+                time.sleep(0.01)
+            last = decode(states[-1], "state")  # it went on publishing, with the state it had
+            assert last["k"] == 3 and np.array_equal(last["eta"], backend.x0[0:6])
+        finally:
+            sub.undeclare()
             process.close()

@@ -55,3 +55,24 @@ def test_a_vehicle_chooses_its_backend_and_a_bridge_needs_a_bluerov2():
                                   program=[{"t": 0.0}], actuators=[0.0] * 8)
     with pytest.raises(ScenarioError, match=r"bridge"):
         load_scenario(unknown, "bad.toml")
+    arming = case1()
+    arming["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="x", bridge={"arm": "false"},
+                                 program=[{"t": 0.0}], actuators=[0.0] * 8)
+    with pytest.raises(ScenarioError, match=r"bad.toml: vehicles\[0\]\.bridge\.arm: expected true or false"):
+        load_scenario(arming, "bad.toml")
+    no_watchdog = case1()
+    no_watchdog["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="x",
+                                      bridge={"command_timeout": float("inf")}, program=[{"t": 0.0}],
+                                      actuators=[0.0] * 8)
+    with pytest.raises(ScenarioError, match=r"vehicles\[0\]\.bridge\.command_timeout: expected a finite"):
+        load_scenario(no_watchdog, "bad.toml")
+
+
+def test_two_real_vehicles_cannot_share_a_connection():
+    data = case1()
+    for i in (1, 2):
+        data["vehicles"][i].update(model="bluerov2", backend="mavlink", connection="udpin:0.0.0.0:14550",
+                                   actuators=[0.0] * 8)
+        data["vehicles"][i].pop("mpc", None)
+    with pytest.raises(ScenarioError, match=r"its own connection; shared: \['udpin:0.0.0.0:14550'\]"):
+        load_scenario(data, "bad.toml")
