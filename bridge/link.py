@@ -71,11 +71,21 @@ class _Tcp(mavutil.mavtcp):
 
 class _TcpIn(mavutil.mavtcpin):
     """pymavlink's TCP server, which after its peer hangs up accepts the next one (pymavlink's own kept reading
-    the closed socket, in a busy loop)."""
+    the closed socket, in a busy loop), and knows its peer's address. Only the receiving thread opens and closes
+    the peer's socket; sending to a closed one is left to fail."""
+
+    peer: Address | None = None
 
     def recv(self, n: int | None = None) -> bytes:
         if self.port is None:
-            return super().recv(n) or b""  # accepts the next peer, if one is waiting
+            try:
+                self.port, self.peer = self.listen.accept()
+            except OSError:  # nobody waiting (the listening socket does not block)
+                return b""
+            self.port.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.port.setblocking(False)
+            mavutil.set_close_on_exec(self.port.fileno())
+            self.fd = self.port.fileno()
         try:
             data = self.port.recv(self.mav.bytes_needed() if n is None else n)
         except BlockingIOError:
@@ -88,14 +98,20 @@ class _TcpIn(mavutil.mavtcpin):
             self.fd = self.listen.fileno()
         return data
 
+    def write(self, buf: bytes) -> None:
+        port = self.port
+        if port is not None:
+            port.send(buf)  # an error goes to Link.send, which counts it
+
 
 def _refuse_port_in_use(connection: str) -> None:
-    """LinkError if a ``udpin:`` link's port is taken: pymavlink binds with SO_REUSEADDR, so a second bridge on
+    """LinkError if a listening UDP link's port (``udpin:``, or pymavlink's older ``udp:``) is taken: pymavlink binds with SO_REUSEADDR, so a second bridge on
     the same port (another vehicle process, another run) would open silently and take every datagram. A probe
     socket without that option cannot bind a port that any socket holds."""
-    if not connection.startswith("udpin:"):
+    prefix = next((p for p in ("udpin:", "udp:") if connection.startswith(p)), None)  # udp: listens too
+    if prefix is None:
         return
-    host, _, port = connection[len("udpin:"):].rpartition(":")
+    host, _, port = connection[len(prefix):].rpartition(":")
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
             probe.bind((host, int(port)))
@@ -140,6 +156,7 @@ class Link:
         self._pinned: Address | None = None
         self.errors = 0
         self.reconnects = 0  # a lost TCP link connected again
+        self._closed = False
         self._next_reconnect = 0.0
         if self._listening:
             conn.clients.clear()
@@ -177,11 +194,6 @@ class Link:
     def listening(self) -> bool:
         return self._listening
 
-    @property
-    def pinned(self) -> Address | None:
-        """The one address a listening UDP link answers (None: not pinned yet, or not a listening link)."""
-        return self._pinned
-
     def pin(self, address: Address | None) -> None:
         """Send only to ``address`` from now on (listening UDP links; a no-op for the others)."""
         if self._listening and address is not None and address != self._pinned:
@@ -210,6 +222,8 @@ class Link:
     def _reconnect(self, timeout: float) -> None:
         """One bounded attempt to connect a lost TCP link again, at most every RECONNECT_S (receiving thread)."""
         now = time.monotonic()
+        if self._closed:
+            return
         if now < self._next_reconnect:
             time.sleep(min(timeout, self._next_reconnect - now))
             return
@@ -224,6 +238,9 @@ class Link:
             self.errors += 1
             return
         with self._write_lock:
+            if self._closed:  # closed while connecting: nobody would close this one
+                conn.port.close()
+                return
             conn.fd = conn.port.fileno()
             self._reset_parser()
             conn.lost = False
@@ -235,7 +252,7 @@ class Link:
             msg = self._conn.recv_msg()
             if msg is None:
                 break
-            out.append((msg, None))
+            out.append((msg, getattr(self._conn, "peer", None)))  # a TCP server's peer; None point to point
         return out
 
     def _receive_datagrams(self, timeout: float, limit: int) -> list[tuple[Any, Address | None]]:
@@ -281,6 +298,7 @@ class Link:
 
     def close(self) -> None:
         with self._write_lock:
+            self._closed = True
             try:
                 self._conn.close()
             except Exception:  # closing what is already closed or was never connected

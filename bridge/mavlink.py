@@ -59,6 +59,7 @@ from bridge.ardusub import NEUTRAL, Sticks
 from bridge.convert import StickMap, sticks_from_force
 from bridge.link import CONNECT_TIMEOUT_S, Address, Link, LinkError, mavlink
 from bridge.options import check_options, check_origin
+from bridge.sources import OWN, VehicleSources
 from bridge.telemetry import InvalidMessage, Telemetry
 from vehicles.models import VehicleModel
 from vehicles.models.bluerov2 import BlueROV2Params, allocate
@@ -150,7 +151,8 @@ class MavlinkBackend:
         self._deadline: float | None = None
         self._closed = False
         self._next_renew = 0.0
-        self._twin: tuple[Address, float] | None = None  # where and when the vehicle's ids last came from elsewhere
+        self._streams_requested = False  # telemetry asked for with REQUEST_DATA_STREAM (no message interval)
+        self._sources = VehicleSources()  # which address is the vehicle's
 
         try:
             self.link = Link.open(connection, source_system, source_component, connect_timeout)
@@ -223,7 +225,9 @@ class MavlinkBackend:
     @property
     def counters(self) -> dict[str, int]:
         with self._lock:
-            return dict(self._counters)
+            out = dict(self._counters)
+            sources = {"copy": self._sources.copies, "twin": self._sources.twin_messages}
+        return {**out, **{k: v for k, v in sources.items() if v}}
 
     @property
     def last_sent(self) -> Sticks:
@@ -255,7 +259,7 @@ class MavlinkBackend:
                 "state": state, "faults": list(self._faults.values()), "vehicle": self._vehicle,
                 "armed": self._armed, "mode": ardusub.MODE_NAMES.get(self._mode_now, self._mode_now),
                 "pilot_gain": self._stick_map.gain, "sticks": tuple(self._sent),
-                "fields": self.telemetry.describe(now), "counters": dict(self._counters),
+                "fields": self.telemetry.describe(now), "counters": self.counters,
                 "link_errors": self.link.errors, "messages": list(self._texts),
             }
 
@@ -400,8 +404,10 @@ class MavlinkBackend:
             self.link.send(self.link.mav.command_long_encode(target[0], target[1],
                                                              mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
                                                              interval_us, 0, 0, 0, 0, 0))
-        self.link.send(self.link.mav.request_data_stream_encode(target[0], target[1], mavlink.MAV_DATA_STREAM_ALL,
-                                                                round(self.rates["telemetry_rate"]), 1))
+        if self._streams_requested:  # start-up fell back to it: SET_MESSAGE_INTERVAL was not accepted
+            self.link.send(self.link.mav.request_data_stream_encode(target[0], target[1],
+                                                                    mavlink.MAV_DATA_STREAM_ALL,
+                                                                    round(self.rates["telemetry_rate"]), 1))
 
     def _request_telemetry(self) -> None:
         interval_us = 1e6 / self.rates["telemetry_rate"]
@@ -414,6 +420,7 @@ class MavlinkBackend:
             else:
                 log.info("bridge: SET_MESSAGE_INTERVAL %s: %s", name, _result_name(result))
         if not accepted:
+            self._streams_requested = True
             log.warning("bridge: no SET_MESSAGE_INTERVAL accepted; asking with REQUEST_DATA_STREAM")
             target = self._vehicle
             self.link.send(self.link.mav.request_data_stream_encode(target[0], target[1],
@@ -507,19 +514,13 @@ class MavlinkBackend:
         if source != self._vehicle:
             self._count("foreign")
             return
-        pinned = self.link.pinned
-        if address is not None and pinned is not None and address != pinned:
-            # the vehicle's ids from another address: the vehicle moved (its old address has been silent for the
-            # heartbeat timeout: follow it), or a second vehicle with the same system id: its messages are not
-            # taken for the vehicle's, and the watchdog sends neutral until it has been silent as long
-            moved = kind == "HEARTBEAT" and now - self._vehicle_heartbeat > self.timeouts["heartbeat_timeout"]
-            if not moved:
-                with self._lock:
-                    self._counters["twin"] += 1
-                    self._twin = (address, now)
-                return
-        if kind == "HEARTBEAT":
-            self.link.pin(address)  # answer the address the vehicle's heartbeats come from (listening UDP links)
+        with self._lock:  # the vehicle's own, a copy on a second route, or a second vehicle's (bridge/sources.py)
+            origin = self._sources.classify(address, (msg.get_seq(), msg.get_msgId()), now, kind == "HEARTBEAT",
+                                            now - self._vehicle_heartbeat, self.timeouts["heartbeat_timeout"])
+            vehicle_address = self._sources.address
+        if origin != OWN:
+            return
+        self.link.pin(vehicle_address)  # answer the vehicle's address only (listening UDP links)
         handler = self._HANDLERS.get(kind)
         if handler is not None:
             handler(self, msg, now)
@@ -586,9 +587,10 @@ class MavlinkBackend:
             idle = now - (self._last_apply or now)
             if idle > self.timeouts["command_timeout"]:
                 faults["command"] = f"no command from the controller for {idle:.1f} s"
-            if self._twin is not None and now - self._twin[1] <= self.timeouts["heartbeat_timeout"]:
-                faults["twin"] = (f"another system with the vehicle's ids {self._vehicle} at {self._twin[0]}: give "
-                                  f"every vehicle its own SYSID_THISMAV")
+            twin = self._sources.twin_now(now, self.timeouts["heartbeat_timeout"])
+            if twin is not None:
+                faults["twin"] = (f"another system with the vehicle's ids {self._vehicle} at {twin[0]}: give every "
+                                  f"vehicle its own SYSID_THISMAV")
             if self.arm and self._armed is False:
                 faults["disarmed"] = "the vehicle is disarmed"
             if self._mode_now != ardusub.MODES[self.mode]:

@@ -13,6 +13,7 @@ So booleans must be booleans, numbers finite and within what the hardware and Ar
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -38,9 +39,10 @@ class _Rule:
             if value not in COMMAND_MODES:
                 raise ValueError(f"bridge.{name}: expected one of {list(COMMAND_MODES)}, got {value!r}")
             return value
-        if self.kind == "int" and type(value) is not int:
-            raise ValueError(f"bridge.{name}: expected an integer, got {value!r}")
-        if type(value) not in (int, float) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral if self.kind == "int" else numbers.Real):
+            raise ValueError(f"bridge.{name}: expected {'an integer' if self.kind == 'int' else 'a finite number'}, "
+                             f"got {value!r}")
+        if not math.isfinite(value):
             raise ValueError(f"bridge.{name}: expected a finite number, got {value!r}")
         below = value <= self.low if self.low_open else value < self.low
         if below or value > self.high:
@@ -64,7 +66,7 @@ RULES: dict[str, _Rule] = {
     "position_timeout": _Rule(**_SECONDS, high=600.0),
     # the watchdog's: beyond 10 s a vehicle whose controller or link is gone keeps its last thrust too long
     "telemetry_timeout": _Rule(**_SECONDS, high=10.0),
-    "heartbeat_timeout": _Rule(**_SECONDS, high=10.0),
+    "heartbeat_timeout": _Rule("number", 1.5, 10.0),  # ArduSub's heartbeat comes once a second
     "command_timeout": _Rule(**_SECONDS, high=10.0),
     "pilot_gain": _Rule("number", 0.0, 1.0, optional=True, low_open=True),  # ArduSub's JS_GAIN_DEFAULT
     "throttle_gain": _Rule("number", 0.0, 4.0, optional=True, low_open=True),  # JS_THR_GAIN

@@ -278,7 +278,8 @@ def test_a_second_vehicle_with_the_same_ids_is_a_fault_not_a_takeover(vehicles, 
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s, Driver(bridge, [30.0, 0, 0, 0]):
             s.bind(("127.0.0.1", 0))
             s.setblocking(False)
-            for _ in range(10):  # its heartbeats and a position far away, for 1 s
+            for _ in range(15):  # its heartbeats and a position far away, for 1.5 s (a twin is told from a copy
+                # of the vehicle's own stream after 1 s)
                 s.sendto(twin.heartbeat_encode(12, 3, 0, 19, 3).pack(twin), ("127.0.0.1", v.port))
                 s.sendto(twin.local_position_ned_encode(0, 50.0, 60.0, 1.0, 0, 0, 0).pack(twin),
                          ("127.0.0.1", v.port))
