@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 import tomllib
@@ -15,6 +16,27 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
     os.environ.setdefault(_var, "1")
 
 DEMO_SCENARIO = Path(__file__).resolve().parents[1] / "deploy" / "scenarios" / "case1.toml"
+
+
+def _duration(text: str) -> float:
+    """--duration: a finite number of simulated seconds > 0 (argparse says what is wrong otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
+
+
+def _fleet_name(text: str) -> str:
+    """--fleet: a name that can stand in a Zenoh key (as a scenario's fleet)."""
+    from fleet import keys
+
+    try:
+        return keys.check_id(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _session_args(p: argparse.ArgumentParser, listen: bool = False) -> None:
@@ -35,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     for p in (run, demo):
         p.add_argument("--out", type=Path, help="output directory (default runs/<scenario>-<time>)")
         p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-        p.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+        p.add_argument("--duration", type=_duration, help="simulated seconds (default: the scenario's)")
         p.add_argument("--no-plans", action="store_true", help="do not log plans (smaller logs)")
         p.add_argument("--plan-every", type=int, default=1, metavar="N", help="log every N-th tick's plans")
         p.add_argument("--spawn", choices=("fork", "exec"), default="fork",
@@ -53,7 +75,7 @@ def _parser() -> argparse.ArgumentParser:
     sup.add_argument("scenario", type=Path)
     sup.add_argument("--out", type=Path, default=Path("."))
     sup.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    sup.add_argument("--duration", type=float)
+    sup.add_argument("--duration", type=_duration)
     _session_args(sup, listen=True)
 
     sub.add_parser("report", help="measure a run from its log: errors, constraints, separation, solve times, figures",
@@ -63,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
 
     form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
     form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
-    form.add_argument("--fleet", required=True)
+    form.add_argument("--fleet", required=True, type=_fleet_name)
     _session_args(form)
     return parser
 
@@ -118,19 +140,20 @@ def _supervisor(args: argparse.Namespace) -> int:
 
 def _formation(args: argparse.Namespace) -> int:
     from fleet import keys
-    from fleet.messages import encode_formation_request
+    from fleet.messages import MessageError, encode_formation_request
     from fleet.session import open_session
     from vehicles.formation import FormationSchedule, ScheduleError
 
     try:
         data = tomllib.loads(args.file.read_text())
         schedule = FormationSchedule.from_dict(data["formation"])
-    except (OSError, tomllib.TOMLDecodeError, KeyError, ScheduleError) as exc:
+        request = encode_formation_request(schedule, "cli")  # the message's own checks (ids that fit in a key)
+    except (OSError, tomllib.TOMLDecodeError, KeyError, ScheduleError, MessageError) as exc:
         print(f"fleet formation: {args.file}: expected a [formation] table with phases: {exc}", file=sys.stderr)
         return 2
     session = open_session(_config(args, "formation"), "the formation request")
     try:
-        session.put(keys.formation_request(args.fleet), encode_formation_request(schedule, "cli"))
+        session.put(keys.formation_request(args.fleet), request)
     finally:
         session.close()
     print(f"fleet formation: sent to fleet {args.fleet}; the leader checks it and republishes the schedule",

@@ -282,10 +282,12 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
     finally:
         finish_progress()
         children.stop()
-        supervisor.close()
-        session.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        try:
+            supervisor.close()
+        finally:  # the session's threads would keep the process from exiting
+            session.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)
     return _report(summary, children, received, Path(out_dir))
 
 

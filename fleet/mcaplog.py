@@ -59,10 +59,14 @@ def software_version() -> str:
         return "unknown"
 
 
+MAX_LOG_TIME_S = 1e9  # s (32 years): MCAP times are unsigned 64-bit nanoseconds, which end at 1.8e10 s
+
+
 def sim_ns(sim_time_s: float) -> int:
-    """Simulation seconds to the log's integer nanoseconds (MCAP times are unsigned)."""
-    if not (math.isfinite(sim_time_s) and sim_time_s >= 0):
-        raise ValueError(f"log time must be a finite number of seconds >= 0, got {sim_time_s!r}")
+    """Simulation seconds to the log's integer nanoseconds (MCAP times are unsigned 64-bit)."""
+    if not (math.isfinite(sim_time_s) and 0 <= sim_time_s <= MAX_LOG_TIME_S):
+        raise ValueError(f"log time must be a finite number of seconds from 0 to {MAX_LOG_TIME_S:g}, "
+                         f"got {sim_time_s!r}")
     return round(sim_time_s * 1e9)
 
 
@@ -163,9 +167,9 @@ class McapLogger:
         if ns < last:
             self.reordered += 1
             ns = last
-        self._last_ns[channel] = ns
         sequence = self.counts.get(topic, 0)
         self._writer.add_message(channel, log_time=ns, publish_time=ns, data=_dumps(data), sequence=sequence)
+        self._last_ns[channel] = ns  # only once written: a message that failed leaves the channel as it was
         self.counts[topic] = sequence + 1
 
     def _kind_of(self, key: str) -> str:

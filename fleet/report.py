@@ -173,6 +173,8 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
             msg = json.loads(data)
         except ValueError:
             raise ReportError(f"{mcap}: a message on {topic!r} is not JSON") from None
+        if not isinstance(msg, dict):
+            raise ReportError(f"{mcap}: a message on {topic!r} is not a JSON object (a log of another program?)")
         fleets.add(fleet)
         if kind == "formation":
             formations.append((log_ns / 1e9, msg))
@@ -191,7 +193,10 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
     if not states:
         raise ReportError(f"{mcap}: no vehicle states in the log" + (" (truncated before the first complete chunk)"
                                                                       if truncated else ""))
-    statuses = {vid: sorted(msgs, key=lambda m: m["t"]) for vid, msgs in raw["status"].items()}
+    try:
+        statuses = {vid: sorted(msgs, key=lambda m: float(m["t"])) for vid, msgs in raw["status"].items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ReportError(f"{mcap}: malformed status message ({exc!r})") from None
     return RunLog(mcap, fleet, states, cmds, statuses, formations, scenario_text, metadata, truncated)
 
 
@@ -350,7 +355,10 @@ def _schedules(formations: list[tuple[float, dict[str, Any]]]) -> list[tuple[flo
     out: list[tuple[float, FormationSchedule, int]] = []
     last_seq = None
     for t, msg in sorted(formations, key=lambda item: item[0]):
-        seq = int(msg.get("seq", 0))
+        try:
+            seq = int(msg.get("seq", 0))
+        except (TypeError, ValueError):
+            raise ReportError(f"logged formation with a seq that is not a number: {msg.get('seq')!r}") from None
         if seq == last_seq:
             continue
         try:
@@ -927,6 +935,11 @@ def main(argv: list[str] | None = None) -> int:
                                tolerance=args.tolerance, partial=args.partial)
     except ReportError as exc:
         print(f"fleet report: {exc}", file=sys.stderr)
+        return 2
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:  # a log whose messages are not
+        # this runtime's (another program's, a hand-edited one): say so rather than show a traceback
+        print(f"fleet report: {args.run}: a logged message is not what this build writes "
+              f"({type(exc).__name__}: {exc})", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))

@@ -40,13 +40,20 @@ def _base(mode: str) -> dict:
 def router_config(listen: str) -> zenoh.Config:
     conf = _base("router")
     conf["listen"] = {"endpoints": [listen]}
-    return zenoh.Config.from_json5(json.dumps(conf))
+    return _from_json(conf, f"listen endpoint {listen!r}")
 
 
 def client_config(connect: str) -> zenoh.Config:
     conf = _base("client")
     conf["connect"] = {"endpoints": [connect]}
-    return zenoh.Config.from_json5(json.dumps(conf))
+    return _from_json(conf, f"connect endpoint {connect!r}")
+
+
+def _from_json(conf: dict, what: str) -> zenoh.Config:
+    try:
+        return zenoh.Config.from_json5(json.dumps(conf))
+    except Exception as exc:  # zenoh raises its own ZError for an endpoint it cannot parse
+        raise SessionError(f"{what}: not a Zenoh endpoint such as tcp/127.0.0.1:7447 ({exc})") from None
 
 
 def file_config(path: str | Path) -> zenoh.Config:

@@ -27,7 +27,7 @@ import zenoh
 
 from fleet import keys
 from fleet.mcaplog import McapLogger
-from fleet.messages import MessageError, RejectCounter, encode, encode_clock
+from fleet.messages import MAX_PAYLOAD, MessageError, RejectCounter, encode, encode_clock
 from fleet.vehicle import CLOCKS, SUPERVISOR_ID
 from vehicles.metrics import percentiles
 from vehicles.scenario import Scenario
@@ -56,7 +56,9 @@ SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thre
 POLL_S = 0.0002  # s before the second look at an empty queue
 MAX_POLL_S = 0.001  # s between looks at most: the last state of a tick is seen at most this late
 MAX_BACKLOG = 4096  # samples waiting to be decoded and logged (about 20 ticks of a 48-follower fleet)
+MAX_BACKLOG_BYTES = 64 << 20  # and their payloads' bytes (a 48-follower fleet's 20 ticks are about 5 MB)
 CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still running
+LOG_LEAD_S = 3600.0  # s: a message dated further ahead of the tick it arrived in is logged at that tick
 
 ChildPoll = Callable[[], "tuple[str, int] | None"]
 Progress = Callable[[int, int, float, float], None]  # (tick, ticks, sim time, wall time)
@@ -92,6 +94,7 @@ class Supervisor:
         self._last_poll = 0.0
         # (key, payload, decoded message or None, simulation time at arrival): see _drain
         self._backlog: collections.deque[tuple[str, bytes, dict[str, Any] | None, float]] = collections.deque()
+        self._backlog_bytes = 0
         self.logger = McapLogger(self.out_dir / "run.mcap", self.fleet, scenario_text, scenario.name)
         f = self.fleet
         # A Rust-side FIFO, read by the main thread: no Python callback thread competes for the GIL with the
@@ -145,8 +148,18 @@ class Supervisor:
                 self.states[msg["id"]] = msg
                 self._backlog.append((key, b"", msg, self.t))
             return
+        if len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory
+            try:
+                kind = keys.parse(key)[1]
+            except ValueError:
+                kind = None
+            self.rejects.add(MessageError("too_large", f"payload of {len(payload)} bytes on {key!r} exceeds "
+                                                       f"{MAX_PAYLOAD}", kind))
+            return
         self._backlog.append((key, payload, None, self.t))
-        if len(self._backlog) > MAX_BACKLOG:  # falling behind: keep up now rather than hold ever more in memory
+        self._backlog_bytes += len(payload)
+        # falling behind: keep up now rather than hold ever more in memory
+        while len(self._backlog) > MAX_BACKLOG or self._backlog_bytes > MAX_BACKLOG_BYTES:
             self._work_off(*self._backlog.popleft())
 
     def _work_off_backlog(self) -> None:
@@ -154,6 +167,7 @@ class Supervisor:
             self._work_off(*self._backlog.popleft())
 
     def _work_off(self, key: str, payload: bytes, msg: dict[str, Any] | None, arrived_t: float) -> None:
+        self._backlog_bytes -= len(payload)
         if msg is None:
             msg = self._accept(key, payload)
             if msg is None:
@@ -184,7 +198,12 @@ class Supervisor:
             self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
             self.vehicle_rejects[vid] = msg["rejected"]
         t = msg.get("t", arrived_t)
-        self.logger.log(key, msg, t if math.isfinite(t) and t >= 0 else arrived_t)
+        if not (math.isfinite(t) and 0 <= t <= arrived_t + LOG_LEAD_S):  # a time of its own that makes no sense
+            t = arrived_t
+        try:
+            self.logger.log(key, msg, t)
+        except ValueError as exc:  # a message the log cannot hold is refused and counted; the log goes on
+            self.rejects.add(MessageError("value", f"not logged: {exc}", kind))
 
     def _check(self, poll: ChildPoll | None) -> None:
         if self.stop_requested.is_set():

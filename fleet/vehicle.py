@@ -76,6 +76,8 @@ class VehicleProcess:
         self.deadline_misses = 0
         self.late_inputs = 0
         self.formation_seq = 0
+        self._last_k = -1  # the last tick served
+        self._refused_formation: int | None = None  # the last formation seq refused as out of sequence
         self._started = False
         self._declare()
 
@@ -185,12 +187,21 @@ class VehicleProcess:
                 log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
             return
         msg = self.inbox.latest(keys.formation(self.fleet))
-        if msg is not None and msg["seq"] > self.formation_seq:
-            self.formation_seq = msg["seq"]
-            try:
-                self.agent.set_schedule(decode_schedule(msg))
-            except (MessageError, ValueError) as exc:
-                self.rejects.add(exc if isinstance(exc, MessageError) else MessageError("value", str(exc)))
+        if msg is None or msg["seq"] <= self.formation_seq:
+            return
+        if msg["seq"] != self.formation_seq + 1:  # the leader counts its schedules one by one, and none is lost
+            # on a reliable link: a jump is a stray or hostile message, which must not lock the leader out by
+            # taking a sequence number it will never reach (counted once)
+            if msg["seq"] != self._refused_formation:
+                self._refused_formation = msg["seq"]
+                self.rejects.add(MessageError("value", f"formation seq {msg['seq']} after {self.formation_seq}: "
+                                                       f"not the next", "formation"))
+            return
+        self.formation_seq = msg["seq"]
+        try:
+            self.agent.set_schedule(decode_schedule(msg))
+        except (MessageError, ValueError) as exc:
+            self.rejects.add(exc if isinstance(exc, MessageError) else MessageError("value", str(exc)))
 
     def _checked(self, command: np.ndarray) -> np.ndarray:
         """Only a finite command within the actuator bounds goes to the backend."""
@@ -263,10 +274,29 @@ class VehicleProcess:
                 last_tick = time.monotonic()
                 if clock.get("stop"):
                     return 0
-                self.tick(clock)
+                if self._in_sequence(clock):
+                    self.tick(clock)
         except _Stop:
             pass
         return 0
+
+    def _in_sequence(self, clock: dict[str, Any]) -> bool:
+        """A clock is this vehicle's next tick: in lockstep tick k + 1 after tick k (0 first), in real time any later
+        tick; and its time is k * ts. Anything else (a stray or hostile clock: a tick from far ahead would have
+        stepped the plant and left the vehicle waiting for plans that never come) is refused and counted."""
+        k, t = clock["k"], clock["t"]
+        ts = self.scenario.ts
+        expected = self._last_k + 1
+        ok = k == expected if self.options.clock == "lockstep" else k >= expected
+        ok = ok and abs(t - k * ts) <= 1e-6 * max(1.0, abs(k * ts))
+        if ok:
+            self._last_k = k
+        else:
+            self.rejects.add(MessageError("value", f"clock of tick {k} at {t!r} s is out of sequence (expected tick "
+                                                   f"{expected}{' or later' if self.options.clock != 'lockstep' else ''}"
+                                                   f" at {expected * ts:g} s)", "clock"))
+            log.warning("%s: %s", self.id, self.rejects.last)
+        return ok
 
     def _control_stop(self) -> bool:
         item = self.inbox.next_queued_of(keys.control(self.fleet))

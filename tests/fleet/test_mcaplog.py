@@ -152,8 +152,10 @@ def test_close_twice_late_messages_and_wrong_keys(tmp_path):
         log.log(keys.state("f2", "auv1"), state("auv1", 3, 0.3), 0.3)
     with pytest.raises(ValueError, match="carries no messages"):
         log.log(keys.alive(FLEET, "auv1"), state("auv1", 3, 0.3), 0.3)
-    with pytest.raises(ValueError, match=">= 0"):
+    with pytest.raises(ValueError, match="from 0 to"):
         log.log(key, state("auv1", 3, 0.3), -1.0)
+    with pytest.raises(ValueError, match="from 0 to"):  # beyond MCAP's 64-bit nanoseconds: refused, harmless
+        log.log(key, state("auv1", 3, 0.3), 1e11)
     log.close()
     log.close()
     with pytest.raises(ValueError, match="closed"):

@@ -317,3 +317,39 @@ def test_report_directory_can_be_elsewhere_and_is_made(synthetic, tmp_path):
     s = build_report(synthetic, out, figures=False)
     assert Path(s["output_dir"]) == out and (out / "summary.json").exists()
     shutil.rmtree(out)
+
+
+def _foreign_log(path, extra):
+    """An MCAP written by another program (the plain mcap writer): two vehicles' states, then ``extra``."""
+    from mcap.writer import Writer
+
+    msgs = [(f"fleet/x/auv/{vid}/state", json.dumps({"t": float(k), "eta": [k, e, 0, 0, 0, 0], "nu": [1, 0, 0, 0, 0, 0]}))
+            for k in range(5) for vid, e in (("lead", 0.0), ("f1", 10.0))] + extra
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start("", "other-program")
+        schema, channels = w.register_schema("x", "jsonschema", b"{}"), {}
+        for i, (topic, data) in enumerate(msgs):
+            channels.setdefault(topic, w.register_channel(topic, "json", schema))
+            w.add_message(channels[topic], log_time=i, publish_time=i, data=data.encode())
+        w.finish()
+    return path
+
+
+FORMATION = ("fleet/x/formation", json.dumps({"seq": 0, "transition": "instant", "blend_time": 60.0,
+                                               "phases": [{"t": 0.0, "offsets": {"f1": [0.0, 10.0, 0.0]}}]}))
+
+
+@pytest.mark.parametrize("extra, says", [
+    ([FORMATION, ("fleet/x/auv/f1/status", json.dumps({"solve_ms": 1.0}))], "malformed status message"),
+    ([(FORMATION[0], FORMATION[1].replace('"seq": 0', '"seq": "first"'))], "seq that is not a number"),
+    ([("fleet/x/formation", "[1, 2]")], "not a JSON object"),
+    ([FORMATION, ("fleet/x/auv/f1/status", "[]")], "not a JSON object"),
+])
+def test_a_log_of_another_program_gets_a_clear_error_not_a_traceback(tmp_path, capsys, extra, says):
+    from fleet.report import main
+
+    log = _foreign_log(tmp_path / "other.mcap", extra)
+    assert main([str(log), "--no-figures", "--out", str(tmp_path / "rep")]) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err

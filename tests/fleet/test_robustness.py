@@ -103,7 +103,7 @@ def test_sigint_mid_run_leaves_no_process_and_a_readable_log(tmp_path):
     proc, _ = start_fleet(tmp_path)
     wait_for(lambda: len(_children(proc.pid)) >= 3 and (tmp_path / "run.mcap").exists(), 60, "the fleet")
     children = _children(proc.pid)
-    time.sleep(3.0)
+    time.sleep(1.5)  # mid-run: the 800 s of case 1 take 3 to 6 s at this machine's real-time factors
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr

@@ -23,3 +23,37 @@ def test_an_environment_beyond_what_a_clock_may_carry_fails_the_run_naming_the_t
                 supervisor._step_out(3)
         finally:
             supervisor.close()
+
+
+def test_a_message_dated_absurdly_far_ahead_is_logged_when_it_came_and_the_log_stays_readable(tmp_path):
+    from fleet import keys
+    from fleet.messages import decode, encode
+    from fleet.mcaplog import read_topic
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        supervisor = Supervisor(scenario, None, tmp_path, session)
+        try:
+            for k, t in ((5, 1e11), (6, 6.0)):  # 1e11 s is past what MCAP's nanoseconds can hold
+                msg = decode(encode("cmd", id="auv1", k=k, t=t, u=[500.0, 0.0, 0.0]), "cmd")
+                supervisor._account_and_log(keys.cmd(scenario.fleet, "auv1"), msg, 5.0)
+        finally:
+            supervisor.close()
+    logged = read_topic(tmp_path / "run.mcap", keys.cmd(scenario.fleet, "auv1"))
+    assert [m["k"] for m in logged] == [5, 6] and supervisor.rejects.total == 0
+
+
+def test_oversized_payloads_are_refused_before_they_are_held(tmp_path):
+    from fleet import keys
+    from fleet.messages import MAX_PAYLOAD
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        supervisor = Supervisor(scenario, None, tmp_path, session)
+        try:
+            for _ in range(5):
+                supervisor._take(keys.status(scenario.fleet, "auv1"), b"x" * (MAX_PAYLOAD + 1))
+            assert not supervisor._backlog and supervisor._backlog_bytes == 0
+            assert supervisor.rejects.as_dict() == {"status": {"too_large": 5}}
+        finally:
+            supervisor.close()

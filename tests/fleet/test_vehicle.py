@@ -69,3 +69,52 @@ def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
         finally:
             sub.undeclare()
             process.close()
+
+
+def test_a_clock_out_of_sequence_is_refused_and_counted():
+    scenario, _ = load_scenario_file(CASE1)
+    endpoint = free_loopback_endpoint()
+    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv0") as session:
+        process = VehicleProcess(scenario, "auv0", session)
+        try:
+            def clock(k, t):
+                return decode(encode_clock(k, t, {"auv0": np.zeros(12)}), "clock")
+
+            assert process._in_sequence(clock(0, 0.0))
+            assert not process._in_sequence(clock(1_000_000, 1e6))  # from far ahead
+            assert not process._in_sequence(clock(1, 7.0))  # the right tick at the wrong time
+            assert not process._in_sequence(clock(0, 0.0))  # again
+            assert process._in_sequence(clock(1, 1.0))
+            assert process.rejects.as_dict() == {"clock": {"value": 3}}
+        finally:
+            process.close()
+
+
+def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one_taken():
+    from fleet import keys
+    from fleet.messages import encode_formation
+    from vehicles.formation import FormationSchedule
+
+    scenario, _ = load_scenario_file(CASE1)
+    endpoint = free_loopback_endpoint()
+    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv1") as session:
+        process = VehicleProcess(scenario, "auv1", session)
+        try:
+            def offered(schedule, seq):
+                process.inbox.put(keys.formation(scenario.fleet), decode(encode_formation(schedule, seq), "formation"))
+                process._apply_formation_updates()
+
+            raw = scenario.schedule.to_dict()
+            hostile = FormationSchedule.from_dict({**raw, "phases": [
+                {"t": 0.0, "offsets": {vid: [0.0, 40.0, 0.0] for vid in scenario.schedule.followers}}]})
+            for _ in range(3):  # seen on every tick while it is the newest: counted once
+                offered(hostile, 2**62)
+            assert process.agent.schedule is scenario.schedule and process.formation_seq == 0
+            wider = FormationSchedule.from_dict({**raw, "phases": [
+                {"t": 0.0, "offsets": {vid: [-5.0, 12.0 * (1 if vid == "auv1" else -1), 0.0]
+                                       for vid in scenario.schedule.followers}}]})
+            offered(wider, 1)  # the leader's next
+            assert process.formation_seq == 1 and process.agent.schedule.to_dict() == wider.to_dict()
+            assert process.rejects.as_dict() == {"formation": {"value": 1}}
+        finally:
+            process.close()
