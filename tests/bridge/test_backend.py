@@ -256,13 +256,14 @@ def test_a_lost_tcp_link_sends_neutral_reconnects_and_closes(vehicles, model):
             v.ended = True
             v.close()  # the vehicle's end of the link is gone
             assert wait_for(lambda: "no vehicle heartbeat" in bridge.status_text, 5.0), bridge.status_text
-            assert bridge.last_sent == NEUTRAL
+            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (10 Hz)
             vehicles("--position-delay", "0", tcp=True, port=v.port)  # back, on the same port
             assert wait_for(lambda: bridge.link.reconnects >= 1, 10.0)
             assert wait_for(lambda: not any(f.startswith(("no vehicle heartbeat", "telemetry"))
                                             for f in bridge.faults), 10.0), bridge.status_text
             # the vehicle came back disarmed: the bridge does not re-arm it, it stays on neutral
-            assert "the vehicle is disarmed" in bridge.status_text and bridge.last_sent == NEUTRAL
+            assert "the vehicle is disarmed" in bridge.status_text
+            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)
     finally:
         started = time.monotonic()
         bridge.close()
@@ -285,7 +286,7 @@ def test_a_second_vehicle_with_the_same_ids_is_a_fault_not_a_takeover(vehicles, 
                          ("127.0.0.1", v.port))
                 time.sleep(0.1)
             assert "another system with the vehicle's ids" in bridge.status_text
-            assert bridge.last_sent == NEUTRAL
+            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (10 Hz)
             assert np.linalg.norm(bridge.state()[0:2] - (50.0, 60.0)) > 10.0  # its position is not taken
             with pytest.raises(BlockingIOError):
                 s.recv(4096)  # and it is sent nothing
