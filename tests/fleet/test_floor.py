@@ -19,8 +19,8 @@ def test_the_floor_sends_real_messages_of_every_kind():
 
 
 def test_a_small_floor_runs_and_reports_its_figures():
-    result = run_floor(2, 20)
-    assert result["processes"] == 3 and result["ticks"] == 20
+    result = run_floor(2, 200)  # enough ticks for the CPU clock (10 ms ticks) to see them
+    assert result["processes"] == 3 and result["ticks"] == 200
     assert result["ticks_per_s"] > 0 and result["cpu_ms_per_tick"] > 0 and result["cpu_ms_per_process_tick"] > 0
 
 
