@@ -67,7 +67,8 @@ def test_connects_waits_for_the_position_arms_and_moves_the_right_way(vehicles, 
         assert v.first("arm")["t"] >= v.first("position")["t"] >= 2.0  # armed only once the estimate came
         status = bridge.status()
         assert (status["state"], status["armed"], status["mode"]) == ("active", True, "MANUAL")
-        assert status["fields"]["position"]["source"] == "LOCAL_POSITION_NED"
+        # the preferred source once both have come (the first fix may come by GLOBAL_POSITION_INT, 0.1 s before)
+        assert wait_for(lambda: bridge.status()["fields"]["position"]["source"] == "LOCAL_POSITION_NED", 1.0)
         x0 = bridge.state()
         assert x0.shape == (model.n_state,)
 
