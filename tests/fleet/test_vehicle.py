@@ -1,5 +1,6 @@
 """The vehicle process's own handling of what the supervisor sends, on a real session through a loopback router."""
 
+import contextlib
 import time
 
 import numpy as np
@@ -11,22 +12,29 @@ from tests.fleet.runs import CASE1
 from vehicles.scenario import load_scenario_file
 
 
-def test_a_vehicle_takes_its_own_row_of_the_clock_and_still_water_when_the_clock_names_it_not():
+@contextlib.contextmanager
+def case1_vehicle(vid, backend=None):
+    """Case 1's vehicle ``vid`` on a real session through a loopback router: (process, session, scenario)."""
     scenario, _ = load_scenario_file(CASE1)
     endpoint = free_loopback_endpoint()
-    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv1") as session:
-        process = VehicleProcess(scenario, "auv1", session)
+    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), vid) as session:
+        process = VehicleProcess(scenario, vid, session, backend=backend)
         try:
-            rows = {"auv0": np.full(12, 0.5), "auv1": np.arange(12.0), "auv2": np.zeros(12)}
-            assert np.array_equal(process._env(decode(encode_clock(3, 3.0, rows), "clock")), np.arange(12.0))
-            assert process.rejects.total == 0
-            others = decode(encode_clock(4, 4.0, {"auv0": np.ones(12), "auv2": np.ones(12)}), "clock")
-            assert np.array_equal(process._env(others), np.zeros(12))  # still water, never another's row
-            bare = decode(encode("clock", k=5, t=5.0), "clock")
-            assert np.array_equal(process._env(bare), np.zeros(12))
-            assert process.rejects.as_dict() == {"clock": {"value": 2}}  # both counted
+            yield process, session, scenario
         finally:
             process.close()
+
+
+def test_a_vehicle_takes_its_own_row_of_the_clock_and_still_water_when_the_clock_names_it_not():
+    with case1_vehicle("auv1") as (process, _, _):
+        rows = {"auv0": np.full(12, 0.5), "auv1": np.arange(12.0), "auv2": np.zeros(12)}
+        assert np.array_equal(process._env(decode(encode_clock(3, 3.0, rows), "clock")), np.arange(12.0))
+        assert process.rejects.total == 0
+        others = decode(encode_clock(4, 4.0, {"auv0": np.ones(12), "auv2": np.ones(12)}), "clock")
+        assert np.array_equal(process._env(others), np.zeros(12))  # still water, never another's row
+        bare = decode(encode("clock", k=5, t=5.0), "clock")
+        assert np.array_equal(process._env(bare), np.zeros(12))
+        assert process.rejects.as_dict() == {"clock": {"value": 2}}  # both counted
 
 
 class _FailingLink:
@@ -49,13 +57,11 @@ class _FailingLink:
 
 
 def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
-    scenario, _ = load_scenario_file(CASE1)
-    endpoint = free_loopback_endpoint()
-    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv0") as session:
-        backend = _FailingLink(scenario.vehicle("auv0").x0)
-        process = VehicleProcess(scenario, "auv0", session, backend=backend)
+    backend = _FailingLink(load_scenario_file(CASE1)[0].vehicle("auv0").x0)
+    with case1_vehicle("auv0", backend) as (process, session, scenario):
         states = []
-        sub = session.declare_subscriber("fleet/case1/auv/auv0/state", lambda s: states.append(s.payload.to_bytes()))
+        sub = session.declare_subscriber(f"fleet/{scenario.fleet}/auv/auv0/state",
+                                         lambda s: states.append(s.payload.to_bytes()))
         try:
             for k in range(3):
                 process.tick(decode(encode_clock(k, float(k), {"auv0": np.zeros(12)}), "clock"))
@@ -68,26 +74,19 @@ def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
             assert last["k"] == 3 and np.array_equal(last["eta"], backend.x0[0:6])
         finally:
             sub.undeclare()
-            process.close()
 
 
 def test_a_clock_out_of_sequence_is_refused_and_counted():
-    scenario, _ = load_scenario_file(CASE1)
-    endpoint = free_loopback_endpoint()
-    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv0") as session:
-        process = VehicleProcess(scenario, "auv0", session)
-        try:
-            def clock(k, t):
-                return decode(encode_clock(k, t, {"auv0": np.zeros(12)}), "clock")
+    def clock(k, t):
+        return decode(encode_clock(k, t, {"auv0": np.zeros(12)}), "clock")
 
-            assert process._in_sequence(clock(0, 0.0))
-            assert not process._in_sequence(clock(1_000_000, 1e6))  # from far ahead
-            assert not process._in_sequence(clock(1, 7.0))  # the right tick at the wrong time
-            assert not process._in_sequence(clock(0, 0.0))  # again
-            assert process._in_sequence(clock(1, 1.0))
-            assert process.rejects.as_dict() == {"clock": {"value": 3}}
-        finally:
-            process.close()
+    with case1_vehicle("auv0") as (process, _, _):
+        assert process._in_sequence(clock(0, 0.0))
+        assert not process._in_sequence(clock(1_000_000, 1e6))  # from far ahead
+        assert not process._in_sequence(clock(1, 7.0))  # the right tick at the wrong time
+        assert not process._in_sequence(clock(0, 0.0))  # again
+        assert process._in_sequence(clock(1, 1.0))
+        assert process.rejects.as_dict() == {"clock": {"value": 3}}
 
 
 def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one_taken():
@@ -95,26 +94,19 @@ def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one
     from fleet.messages import encode_formation
     from vehicles.formation import FormationSchedule
 
-    scenario, _ = load_scenario_file(CASE1)
-    endpoint = free_loopback_endpoint()
-    with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), "auv1") as session:
-        process = VehicleProcess(scenario, "auv1", session)
-        try:
-            def offered(schedule, seq):
-                process.inbox.put(keys.formation(scenario.fleet), decode(encode_formation(schedule, seq), "formation"))
-                process._apply_formation_updates()
+    with case1_vehicle("auv1") as (process, _, scenario):
+        def offered(schedule, seq):
+            process.inbox.put(keys.formation(scenario.fleet), decode(encode_formation(schedule, seq), "formation"))
+            process._apply_formation_updates()
 
-            raw = scenario.schedule.to_dict()
-            hostile = FormationSchedule.from_dict({**raw, "phases": [
-                {"t": 0.0, "offsets": {vid: [0.0, 40.0, 0.0] for vid in scenario.schedule.followers}}]})
-            for _ in range(3):  # seen on every tick while it is the newest: counted once
-                offered(hostile, 2**62)
-            assert process.agent.schedule is scenario.schedule and process.formation_seq == 0
-            wider = FormationSchedule.from_dict({**raw, "phases": [
-                {"t": 0.0, "offsets": {vid: [-5.0, 12.0 * (1 if vid == "auv1" else -1), 0.0]
-                                       for vid in scenario.schedule.followers}}]})
-            offered(wider, 1)  # the leader's next
-            assert process.formation_seq == 1 and process.agent.schedule.to_dict() == wider.to_dict()
-            assert process.rejects.as_dict() == {"formation": {"value": 1}}
-        finally:
-            process.close()
+        def all_at(offset):
+            return FormationSchedule.from_dict({**scenario.schedule.to_dict(), "phases": [
+                {"t": 0.0, "offsets": {vid: offset(vid) for vid in scenario.schedule.followers}}]})
+
+        for _ in range(3):  # seen on every tick while it is the newest: counted once
+            offered(all_at(lambda vid: [0.0, 40.0, 0.0]), 2**62)
+        assert process.agent.schedule is scenario.schedule and process.formation_seq == 0
+        wider = all_at(lambda vid: [-5.0, 12.0 if vid == "auv1" else -12.0, 0.0])
+        offered(wider, 1)  # the leader's next
+        assert process.formation_seq == 1 and process.agent.schedule.to_dict() == wider.to_dict()
+        assert process.rejects.as_dict() == {"formation": {"value": 1}}
