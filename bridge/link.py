@@ -105,9 +105,10 @@ class _TcpIn(mavutil.mavtcpin):
 
 
 def _refuse_port_in_use(connection: str) -> None:
-    """LinkError if a listening UDP link's port (``udpin:``, or pymavlink's older ``udp:``) is taken: pymavlink binds with SO_REUSEADDR, so a second bridge on
-    the same port (another vehicle process, another run) would open silently and take every datagram. A probe
-    socket without that option cannot bind a port that any socket holds."""
+    """LinkError if a listening UDP link's port (``udpin:``, or pymavlink's older ``udp:``) is taken: pymavlink
+    binds with SO_REUSEADDR, so a second bridge on the same port (another vehicle process, another run) would open
+    silently and take every datagram. A probe socket without that option cannot bind a port that any socket
+    holds."""
     prefix = next((p for p in ("udpin:", "udp:") if connection.startswith(p)), None)  # udp: listens too
     if prefix is None:
         return

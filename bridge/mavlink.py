@@ -35,9 +35,9 @@ last command until the next ``apply``.
 Watchdog (background thread): telemetry older than ``telemetry_timeout`` (the fields the controller needs), no
 vehicle heartbeat for ``heartbeat_timeout``, no ``apply`` for ``command_timeout``, the vehicle disarmed or in
 another mode, the vehicle's ids heard from a second address (another vehicle with the same system id, whose
-messages are dropped): the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm, change mode or
-disarm: the vehicle's own failsafes decide. Each fault clears by itself when its cause does: telemetry only once
-every needed field is fresh again, the command fault at the next ``apply``.
+messages are dropped): the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm,
+change mode or disarm: the vehicle's own failsafes decide. Each fault clears by itself when its cause does:
+telemetry only once every needed field is fresh again, the command fault at the next ``apply``.
 
 Traffic that is not the vehicle's or not understood (bad bytes, other systems, unknown or invalid messages) is
 ignored and counted in ``counters``; nothing on the link can raise in the background thread. Options are checked

@@ -77,6 +77,7 @@ class VehicleProcess:
         self.late_inputs = 0
         self.formation_seq = 0
         self._last_k = -1  # the last tick served
+        self._clocks_refused = 0
         self._refused_formation: int | None = None  # the last formation seq refused as out of sequence
         self._started = False
         self._declare()
@@ -292,10 +293,12 @@ class VehicleProcess:
         if ok:
             self._last_k = k
         else:
+            later = " or later" if self.options.clock != "lockstep" else ""
             self.rejects.add(MessageError("value", f"clock of tick {k} at {t!r} s is out of sequence (expected tick "
-                                                   f"{expected}{' or later' if self.options.clock != 'lockstep' else ''}"
-                                                   f" at {expected * ts:g} s)", "clock"))
-            log.warning("%s: %s", self.id, self.rejects.last)
+                                                   f"{expected}{later} at {expected * ts:g} s)", "clock"))
+            self._clocks_refused += 1
+            if self._clocks_refused <= 3:  # the first few in the log; a flood only in the count
+                log.warning("%s: %s", self.id, self.rejects.last)
         return ok
 
     def _control_stop(self) -> bool:

@@ -323,7 +323,8 @@ def _foreign_log(path, extra):
     """An MCAP written by another program (the plain mcap writer): two vehicles' states, then ``extra``."""
     from mcap.writer import Writer
 
-    msgs = [(f"fleet/x/auv/{vid}/state", json.dumps({"t": float(k), "eta": [k, e, 0, 0, 0, 0], "nu": [1, 0, 0, 0, 0, 0]}))
+    msgs = [(f"fleet/x/auv/{vid}/state",
+             json.dumps({"t": float(k), "eta": [k, e, 0, 0, 0, 0], "nu": [1, 0, 0, 0, 0, 0]}))
             for k in range(5) for vid, e in (("lead", 0.0), ("f1", 10.0))] + extra
     with open(path, "wb") as f:
         w = Writer(f)
