@@ -148,13 +148,9 @@ class Supervisor:
                 self.states[msg["id"]] = msg
                 self._backlog.append((key, b"", msg, self.t))
             return
-        if len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory
-            try:
-                kind = keys.parse(key)[1]
-            except ValueError:
-                kind = None
-            self.rejects.add(MessageError("too_large", f"payload of {len(payload)} bytes on {key!r} exceeds "
-                                                       f"{MAX_PAYLOAD}", kind))
+        if len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory (the
+            # decoder refuses it by its size, before unpacking, and counts it under its key's kind)
+            self._accept(key, payload)
             return
         self._backlog.append((key, payload, None, self.t))
         self._backlog_bytes += len(payload)
