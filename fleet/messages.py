@@ -27,6 +27,7 @@ import msgpack
 import numpy as np
 
 from fleet import keys
+from vehicles.arrays import first_beyond, first_non_finite, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_SIZE, ETA, NU
 
@@ -219,9 +220,8 @@ def _finite_array(values: list, where: str) -> np.ndarray:
 
 def _refuse_non_finite(array: np.ndarray, where: str) -> None:
     """MessageError naming the first infinite or NaN element of ``array`` by its index, if there is one."""
-    finite = np.isfinite(array)
-    if not finite.all():
-        index = tuple(int(i) for i in np.argwhere(~finite)[0])
+    index = first_non_finite(array)
+    if index is not None:
         raise MessageError("non_finite", f"{where}{list(index)}: expected a finite number, "
                                          f"got {float(array[index])}")
 
@@ -370,7 +370,7 @@ def _check_plan(msg: dict[str, Any]) -> None:
     if msg["eta"].shape[0] != n or msg["nu"].shape[0] != n:
         raise MessageError("size", f"plan: times has {n} entries but eta has {msg['eta'].shape[0]} rows and nu "
                                    f"{msg['nu'].shape[0]}; they must match")
-    if not (times[1:] > times[:-1]).all():
+    if not strictly_increasing(times):
         raise MessageError("value", "plan.times: must be strictly increasing")
 
 
@@ -382,9 +382,9 @@ def _check_clock(msg: dict[str, Any]) -> None:
     env = msg["env"]
     if len(msg["ids"]) != env.shape[0]:
         raise MessageError("size", f"clock: {len(msg['ids'])} ids but {env.shape[0]} environment rows")
-    beyond = np.abs(env) > ENV_LIMITS
-    if beyond.any():
-        row, col = (int(i) for i in np.argwhere(beyond)[0])
+    beyond = first_beyond(env, ENV_LIMITS)
+    if beyond is not None:
+        row, col = beyond
         raise MessageError("value", f"clock.env[{row}, {col}]: {float(env[row, col])!r} is beyond the physical "
                                     f"limit {ENV_LIMITS[col]:g} of that column")
 

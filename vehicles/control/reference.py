@@ -13,6 +13,7 @@ from typing import Callable
 import numba as nb
 import numpy as np
 
+from vehicles.arrays import all_finite, strictly_increasing
 from vehicles.formation import FormationSchedule
 from vehicles.frames import ned_to_level, offsets_to_ned
 
@@ -72,9 +73,9 @@ class Plan:
         if n < 2 or self.eta.shape != (n, 6) or self.nu.shape != (n, 6):
             raise ValueError(f"plan: need n >= 2 times with (n, 6) eta and nu, got {len(self.times)}, "
                              f"{self.eta.shape}, {self.nu.shape}")
-        if not (np.isfinite(self.times).all() and np.isfinite(self.eta).all() and np.isfinite(self.nu).all()):
+        if not (all_finite(self.times) and all_finite(self.eta) and all_finite(self.nu)):
             raise ValueError("plan: non-finite values")
-        if (np.diff(self.times) <= 0).any():
+        if not strictly_increasing(self.times):
             raise ValueError("plan: times must increase")
 
     def sample(self, times: np.ndarray) -> np.ndarray:

@@ -1,0 +1,69 @@
+"""Checks of whole float arrays in one compiled pass.
+
+Every message a vehicle or the supervisor takes in, and every plan a follower builds, is checked for infinite and
+NaN numbers and for increasing times. In numpy each such check is two or three calls of about a microsecond each
+(a ufunc, a temporary array, a reduction); a fleet makes tens of thousands of them a second, in processes whose
+caches the others keep cold. One compiled loop does each in a fraction of that.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, nogil=True)
+def _first_non_finite(flat: np.ndarray) -> int:
+    for i in range(flat.shape[0]):
+        if not math.isfinite(flat[i]):
+            return i
+    return -1
+
+
+@nb.njit(cache=True, nogil=True)
+def _strictly_increasing(values: np.ndarray) -> bool:
+    for i in range(1, values.shape[0]):
+        if not values[i] > values[i - 1]:
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _first_beyond(rows: np.ndarray, limits: np.ndarray) -> int:
+    for i in range(rows.shape[0]):
+        for j in range(rows.shape[1]):
+            if abs(rows[i, j]) > limits[j]:
+                return i * rows.shape[1] + j
+    return -1
+
+
+def _flat_float64(array: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=np.float64).reshape(-1)
+
+
+def first_non_finite(array: np.ndarray) -> tuple[int, ...] | None:
+    """The index of the first infinite or NaN element of ``array`` (row-major order), or None if all are finite."""
+    i = _first_non_finite(_flat_float64(array))
+    return None if i < 0 else tuple(int(j) for j in np.unravel_index(i, np.shape(array)))
+
+
+def all_finite(array: np.ndarray) -> bool:
+    return _first_non_finite(_flat_float64(array)) < 0
+
+
+def strictly_increasing(values: np.ndarray) -> bool:
+    """Whether each element of the 1-D ``values`` is greater than the one before (NaN compares as not greater)."""
+    return bool(_strictly_increasing(_flat_float64(values)))
+
+
+def first_beyond(rows: np.ndarray, limits: np.ndarray) -> tuple[int, int] | None:
+    """(row, column) of the first element of the 2-D ``rows`` whose magnitude exceeds its column's limit, or
+    None. Values must be finite (a NaN is never beyond)."""
+    rows = np.ascontiguousarray(rows, dtype=np.float64)
+    limits = np.ascontiguousarray(limits, dtype=np.float64)
+    if rows.ndim != 2 or limits.shape != (rows.shape[1],):
+        raise ValueError(f"rows {rows.shape} and limits {limits.shape} do not match")
+    i = _first_beyond(rows, limits)
+    return None if i < 0 else divmod(i, rows.shape[1])
