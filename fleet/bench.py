@@ -25,6 +25,7 @@ import psutil
 from fleet.session import free_loopback_endpoint
 
 COLUMNS = 6  # followers per row behind the leader
+LEADER_ID = "auv0"
 
 
 def follower_offsets(n: int, spacing: float) -> dict[str, list[float]]:
@@ -46,7 +47,7 @@ def scenario_text(n: int, duration: float, controller: str = "mpc") -> str:
     for t, offsets in ((0.0, first), (duration / 2, second)):
         lines += ["[[formation.phases]]", f"t = {t}",
                   "offsets = { " + ", ".join(f"{k} = {v}" for k, v in offsets.items()) + " }"]
-    lines += ["", "[[vehicles]]", 'id = "auv0"', 'role = "leader"', "eta = [0.0, 0.0, 20.0, 0.0, 0.0, 0.0]",
+    lines += ["", "[[vehicles]]", f'id = "{LEADER_ID}"', 'role = "leader"', "eta = [0.0, 0.0, 20.0, 0.0, 0.0, 0.0]",
               "nu = [1.5, 0.0, 0.0, 0.0, 0.0, 0.0]", "actuators = [896.0, 0.0, 0.0]",
               "program = [{ t = 0.0, rpm = 896.0, rudder_deg = 0.0 }]"]
     for vid, (surge, sway, _) in first.items():
@@ -67,6 +68,7 @@ class TreeSampler:
         self.peak_memory = 0
         self.memory_kind = "pss"
         self.cpu_seconds: dict[int, float] = {}
+        self.names: dict[int, str] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -77,6 +79,17 @@ class TreeSampler:
     def __exit__(self, *_: object) -> None:
         self._stop.set()
         self._thread.join()
+
+    def cpu_by_role(self, leader: str) -> dict[str, float]:
+        """CPU seconds of the launcher (the supervisor and the embedded router), the leader, the followers
+        (forked vehicles are named ``fleet-<id>``) and anything else in the tree."""
+        roles = {"supervisor_router": 0.0, "leader": 0.0, "followers": 0.0, "other": 0.0}
+        for pid, seconds in self.cpu_seconds.items():
+            name = self.names.get(pid, "")
+            role = ("supervisor_router" if pid == self.root.pid else "leader" if name == f"fleet-{leader}"
+                    else "followers" if name.startswith("fleet-") else "other")
+            roles[role] += seconds
+        return roles
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -89,6 +102,8 @@ class TreeSampler:
                 try:
                     times = proc.cpu_times()
                     self.cpu_seconds[proc.pid] = times.user + times.system
+                    if proc.pid not in self.names:
+                        self.names[proc.pid] = proc.name()
                     try:
                         total += proc.memory_full_info().pss
                     except (psutil.AccessDenied, AttributeError):
@@ -115,6 +130,9 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
         raise RuntimeError(f"fleet run of {n} followers failed ({proc.returncode}):\n{stderr[-2000:]}")
     summary = json.loads((out / "summary.json").read_text())
     cpu = sum(sampler.cpu_seconds.values())
+    ticks = summary["ticks"]
+    by_role = {role: round(1e3 * seconds / ticks, 2) if ticks else None
+               for role, seconds in sampler.cpu_by_role(LEADER_ID).items()}
     return {
         "followers": n, "clock": clock, "ticks": summary["ticks"], "rtf": summary["rtf"],
         "step_ms_p50": summary["step_ms"]["p50"], "step_ms_p99": summary["step_ms"]["p99"],
@@ -124,6 +142,8 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
         "startup_s": summary["startup_s"], "memory_mb": round(sampler.peak_memory / 2**20, 1),
         "memory_kind": sampler.memory_kind, "cpu_percent": round(100 * cpu / wall, 1),
         "cpu_ms_per_tick": round(1e3 * cpu / summary["ticks"], 1) if summary["ticks"] else None,
+        "cpu_ms_per_tick_by_role": by_role,
+        "cpu_ms_per_follower_tick": round(by_role["followers"] / n, 3) if ticks and n else None,
         "msgs_per_tick": summary["msgs_per_tick"],
         "dropped": summary["rejected_total"], "deadline_misses": summary["deadline_misses_total"],
         "deadline_misses_first": summary.get("deadline_misses_first", []),
@@ -247,7 +267,9 @@ def _row(r: dict[str, Any]) -> str:
     return (f"N={r['followers']:3d} {r['clock']}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
             f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, startup {r['startup_s']} s, {r['memory_kind']} "
             f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "
-            f"{r['msgs_per_tick']} msgs/tick, "
+            f"of which supervisor and router {r['cpu_ms_per_tick_by_role']['supervisor_router']}, leader "
+            f"{r['cpu_ms_per_tick_by_role']['leader']}, followers {r['cpu_ms_per_tick_by_role']['followers']} "
+            f"({r['cpu_ms_per_follower_tick']} each), {r['msgs_per_tick']} msgs/tick, "
             f"dropped {r['dropped']}, misses {r['deadline_misses']}")
 
 

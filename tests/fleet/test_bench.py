@@ -26,6 +26,10 @@ def test_a_small_real_fleet_reports_every_figure(tmp_path):
                 "cpu_ms_per_tick"):
         assert result[key] is not None and result[key] > 0, key
     assert 10 <= result["msgs_per_tick"] <= 40  # 2 followers and a leader: bounded, not all-to-all
+    roles = result["cpu_ms_per_tick_by_role"]
+    assert all(roles[r] > 0 for r in ("supervisor_router", "leader", "followers")), roles
+    assert abs(sum(roles.values()) - result["cpu_ms_per_tick"]) < 0.5  # the parts add up to the whole
+    assert abs(2 * result["cpu_ms_per_follower_tick"] - roles["followers"]) < 0.01
 
 
 def test_the_centralised_baseline_solves_one_qp_for_all():
