@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -60,15 +61,24 @@ def scenario_text(n: int, duration: float, controller: str = "mpc") -> str:
 
 
 class TreeSampler:
-    """Peak memory (PSS, or RSS where PSS is unavailable) and CPU time of a process and all its children."""
+    """Peak memory (PSS, or RSS where PSS is unavailable) and CPU time of a process and all its children.
 
-    def __init__(self, pid: int, period: float = 0.5) -> None:
+    CPU times are read every ``period`` s (cheap: a few ms for 50 processes). PSS is costly: the kernel walks
+    every page table, about 130 ms of CPU for a 48-follower fleet, and read every 0.5 s that took a quarter of a
+    core from the fleet being measured. It is read whenever the tree has changed (start-up) and otherwise every
+    ``memory_period`` s: a fleet's memory is flat once it has started."""
+
+    def __init__(self, pid: int, period: float = 0.5, memory_period: float = 5.0) -> None:
         self.root = psutil.Process(pid)
         self.period = period
+        self.memory_period = memory_period
         self.peak_memory = 0
         self.memory_kind = "pss"
+        self.memory_samples = 0
         self.cpu_seconds: dict[int, float] = {}
         self.names: dict[int, str] = {}
+        self._last_pids: frozenset[int] = frozenset()
+        self._last_memory = -math.inf
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -91,27 +101,44 @@ class TreeSampler:
             roles[role] += seconds
         return roles
 
+    def _memory(self, proc: psutil.Process) -> int:
+        try:
+            return proc.memory_full_info().pss
+        except (psutil.AccessDenied, AttributeError):
+            self.memory_kind = "rss"
+            return proc.memory_info().rss
+
+    def _sweep(self, memory_due: bool) -> bool:
+        """One look at the tree, with its memory when due or when processes came or went; False once the root
+        is gone."""
+        try:
+            procs = [self.root, *self.root.children(recursive=True)]
+        except psutil.NoSuchProcess:
+            return False
+        pids = frozenset(p.pid for p in procs)
+        with_memory = memory_due or pids != self._last_pids
+        self._last_pids = pids
+        total = 0
+        for proc in procs:
+            try:
+                times = proc.cpu_times()
+                self.cpu_seconds[proc.pid] = times.user + times.system
+                if proc.pid not in self.names:
+                    self.names[proc.pid] = proc.name()
+                if with_memory:
+                    total += self._memory(proc)
+            except psutil.NoSuchProcess:
+                continue
+        if with_memory:
+            self.memory_samples += 1
+            self._last_memory = time.monotonic()
+            self.peak_memory = max(self.peak_memory, total)
+        return True
+
     def _run(self) -> None:
         while not self._stop.is_set():
-            try:
-                procs = [self.root, *self.root.children(recursive=True)]
-            except psutil.NoSuchProcess:
+            if not self._sweep(time.monotonic() - self._last_memory >= self.memory_period):
                 return
-            total = 0
-            for proc in procs:
-                try:
-                    times = proc.cpu_times()
-                    self.cpu_seconds[proc.pid] = times.user + times.system
-                    if proc.pid not in self.names:
-                        self.names[proc.pid] = proc.name()
-                    try:
-                        total += proc.memory_full_info().pss
-                    except (psutil.AccessDenied, AttributeError):
-                        self.memory_kind = "rss"
-                        total += proc.memory_info().rss
-                except psutil.NoSuchProcess:
-                    continue
-            self.peak_memory = max(self.peak_memory, total)
             self._stop.wait(self.period)
 
 
