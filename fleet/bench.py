@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import subprocess
@@ -65,10 +64,11 @@ class TreeSampler:
 
     CPU times are read every ``period`` s (cheap: a few ms for 50 processes). PSS is costly: the kernel walks
     every page table, about 130 ms of CPU for a 48-follower fleet, and read every 0.5 s that took a quarter of a
-    core from the fleet being measured. It is read whenever the tree has changed (start-up) and otherwise every
-    ``memory_period`` s: a fleet's memory is flat once it has started."""
+    core from the fleet being measured. It is read whenever the tree changes (start-up), then 1, 2, 4, ... s
+    later, up to every ``memory_period`` s: the forked vehicles' memory grows as they touch their pages after
+    start-up (copy on write), then stays flat."""
 
-    def __init__(self, pid: int, period: float = 0.5, memory_period: float = 5.0) -> None:
+    def __init__(self, pid: int, period: float = 0.5, memory_period: float = 8.0) -> None:
         self.root = psutil.Process(pid)
         self.period = period
         self.memory_period = memory_period
@@ -78,7 +78,8 @@ class TreeSampler:
         self.cpu_seconds: dict[int, float] = {}
         self.names: dict[int, str] = {}
         self._last_pids: frozenset[int] = frozenset()
-        self._last_memory = -math.inf
+        self._memory_gap = 1.0  # s until the next look at the memory, doubling once the tree is stable
+        self._memory_due = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -108,16 +109,22 @@ class TreeSampler:
             self.memory_kind = "rss"
             return proc.memory_info().rss
 
-    def _sweep(self, memory_due: bool) -> bool:
-        """One look at the tree, with its memory when due or when processes came or went; False once the root
-        is gone."""
+    def _sweep(self) -> bool:
+        """One look at the tree, with its memory when due (see the class); False once the root is gone."""
         try:
             procs = [self.root, *self.root.children(recursive=True)]
         except psutil.NoSuchProcess:
             return False
+        now = time.monotonic()
         pids = frozenset(p.pid for p in procs)
-        with_memory = memory_due or pids != self._last_pids
-        self._last_pids = pids
+        if pids != self._last_pids:
+            self._last_pids, self._memory_gap, with_memory = pids, 1.0, True
+        else:
+            with_memory = now >= self._memory_due
+            if with_memory:
+                self._memory_gap = min(2 * self._memory_gap, self.memory_period)
+        if with_memory:
+            self._memory_due = now + self._memory_gap
         total = 0
         for proc in procs:
             try:
@@ -131,14 +138,11 @@ class TreeSampler:
                 continue
         if with_memory:
             self.memory_samples += 1
-            self._last_memory = time.monotonic()
             self.peak_memory = max(self.peak_memory, total)
         return True
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            if not self._sweep(time.monotonic() - self._last_memory >= self.memory_period):
-                return
+        while not self._stop.is_set() and self._sweep():
             self._stop.wait(self.period)
 
 
