@@ -20,8 +20,9 @@ def test_generated_fleets_have_distinct_slots_and_a_formation_change():
 
 
 def test_a_small_real_fleet_reports_every_figure(tmp_path):
-    result = run_one(2, 10.0, "lockstep", tmp_path, plan_every=1)
-    assert result["followers"] == 2 and result["ticks"] == 10 and result["dropped"] == 0
+    # long enough (about 2 s with start-up) for the sampler, which looks every 0.5 s, to see every process
+    result = run_one(2, 300.0, "lockstep", tmp_path, plan_every=1)
+    assert result["followers"] == 2 and result["ticks"] == 300 and result["dropped"] == 0
     for key in ("rtf", "step_ms_p99", "step_cpu_ms_p99", "tick_ms_p99", "startup_s", "memory_mb", "msgs_per_tick",
                 "cpu_ms_per_tick"):
         assert result[key] is not None and result[key] > 0, key
