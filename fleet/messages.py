@@ -29,17 +29,12 @@ import numpy as np
 from fleet import keys
 from vehicles.arrays import first_beyond, first_non_finite, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
-from vehicles.models.base import ENV_SIZE, ETA, NU
+from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
 
 VERSION = 3  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
 MAX_VEHICLES = 1025  # ids (and environment rows) one clock may carry: a formation's 1024 followers and the leader
-# The largest magnitudes a clock's environment row may hold, column by column (layout in vehicles.models.base):
-# current (m/s; the strongest tidal streams run at about 5), its change with depth (1/s), external force (N) and
-# moment (N m) on a vehicle of tens of kilograms. Beyond them a finite value is still garbage, which would drive the
-# simulated plant to a non-finite state.
-ENV_LIMITS = np.array([10.0] * 3 + [10.0] * 3 + [1e4] * 6)
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
            "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
 

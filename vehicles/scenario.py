@@ -18,14 +18,15 @@ import numpy as np
 
 from bridge.options import BRIDGE_OPTIONS, check_options
 from vehicles.control.leader import LeaderProgram
-from vehicles.control.mpc import MpcConfig
-from vehicles.control.pid import PidConfig
+from vehicles.control.mpc import MpcConfig, MpcFollower
+from vehicles.control.pid import PidConfig, PidFollower
 from vehicles.control.pursuit import PursuitConfig
 from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import FormationSchedule, Phase, ScheduleError
 from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
+from vehicles.models.base import ENV_LIMITS
 from vehicles.sensors import CameraConfig
 
 ROLES = ("leader", "follower")
@@ -94,7 +95,7 @@ class Scenario:
     @property
     def fleet(self) -> str:
         """The fleet's name in the Zenoh key space: the ``fleet`` field, or one made from the scenario's name."""
-        name = self.raw.get("fleet") or re.sub(r"[^A-Za-z0-9_-]", "-", self.name)
+        name = self.raw.get("fleet") or re.sub(r"[^A-Za-z0-9_-]", "-", self.name)[:64]
         return str(name)
 
     def vehicle(self, vid: str) -> VehicleSpec:
@@ -120,6 +121,12 @@ class _Reader:
         if unknown:
             raise ScenarioError(f"{self.source}: {path}: unknown field(s) {sorted(unknown)}; "
                                 f"known: {sorted(known)}")
+        return data
+
+    def any_table(self, data: Any, path: str) -> Mapping[str, Any]:
+        """A table whose keys are the caller's to check (offsets by follower id, model parameters by name)."""
+        if not isinstance(data, Mapping):
+            raise self.fail(path, "a table", data)
         return data
 
     def number(self, data: Mapping[str, Any], key: str, path: str, default: Any = None, *, minimum: float | None = None,
@@ -156,34 +163,48 @@ class _Reader:
             raise self.fail(f"{path}.{key}", f"one of {list(choices)}", value)
         return value
 
+    def boolean(self, data: Mapping[str, Any], key: str, path: str, default: bool) -> bool:
+        value = data.get(key, default)
+        if not isinstance(value, bool):  # "false" (a string) would read as true
+            raise self.fail(f"{path}.{key}", "true or false", value)
+        return value
+
     def _numbers(self, values: list, path: str) -> tuple[float, ...]:
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
             raise self.fail(path, "a list of finite numbers", values)
         return tuple(float(v) for v in values)
 
     def dataclass_overrides(self, cls: type, data: Any, path: str) -> Any:
+        """``cls`` with the table's values, each checked against its field's type: a list only where the field
+        takes a tuple (per-input values, e.g. trust_region), a number only where it takes a float."""
         known = {f.name: f for f in fields(cls)}
         table = self.table(data, path, set(known))
         values = {}
         for key, value in table.items():
             default = getattr(cls(), key)
+            annotation = str(known[key].type)
+            takes_list = "tuple" in annotation
+            takes_number = "float" in re.sub(r"tuple\[[^\]]*\]", "", annotation)  # a float outside any tuple[...]
+            where = f"{path}.{key}"
             if isinstance(default, bool):
                 if not isinstance(value, bool):
-                    raise self.fail(f"{path}.{key}", "true or false", value)
-            elif isinstance(default, int) and not isinstance(default, bool):
+                    raise self.fail(where, "true or false", value)
+            elif isinstance(default, int):
                 if isinstance(value, bool) or not isinstance(value, int):
-                    raise self.fail(f"{path}.{key}", "an integer", value)
-            elif isinstance(default, float) and isinstance(value, list):  # per-input values, e.g. trust_region
-                value = self._numbers(value, f"{path}.{key}")
-            elif isinstance(default, float):
+                    raise self.fail(where, "an integer", value)
+            elif isinstance(default, str):
+                if not isinstance(value, str):
+                    raise self.fail(where, "a string", value)
+            elif isinstance(value, list) and takes_list:
+                value = self._numbers(value, where)
+            elif takes_number and not isinstance(value, list):
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                    raise self.fail(f"{path}.{key}", "a finite number", value)
+                    raise self.fail(where, "a finite number", value)
                 value = float(value)
-            elif isinstance(default, tuple) or default is None:
-                if isinstance(value, list):
-                    value = self._numbers(value, f"{path}.{key}")
-            elif isinstance(default, str) and not isinstance(value, str):
-                raise self.fail(f"{path}.{key}", "a string", value)
+            else:
+                expected = ("a finite number or a list of them" if takes_number and takes_list else
+                            "a list of finite numbers" if takes_list else "a finite number")
+                raise self.fail(where, expected, value)
             values[key] = value
         try:
             return cls(**values)
@@ -192,6 +213,10 @@ class _Reader:
 
 
 BACKENDS = ("sim", "mavlink")
+ID_PATTERN = r"[A-Za-z0-9_-]{1,64}"  # fleet and vehicle ids (fleet.keys: they are parts of Zenoh keys)
+MAX_START_SPEED = 10.0  # m/s, any axis: far beyond any AUV
+MAX_START_RATE = 5.0  # rad/s, any axis
+MAX_STEPS_PER_PERIOD = 10_000  # ts / dt: more would make one tick of one vehicle take minutes
 # a bridge table's options, each checked by bridge/options.py; pacing is the vehicle process's own business
 SCENARIO_BRIDGE_OPTIONS = set(BRIDGE_OPTIONS) - {"pace"}
 
@@ -207,13 +232,18 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     r = _Reader(source)
     top = r.table(data, "scenario", TOP_FIELDS)
     name = r.text(top, "name", "scenario", default="scenario")
-    if "fleet" in top and not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", str(top["fleet"])):
+    if "fleet" in top and not re.fullmatch(ID_PATTERN, str(top["fleet"])):
         raise r.fail("scenario.fleet", "a fleet name of 1-64 letters, digits, '_' or '-'", top["fleet"])
     duration = r.number(top, "duration", "scenario", positive=True)
     ts = r.number(top, "ts", "scenario", default=1.0, positive=True)
     dt = r.number(top, "dt", "scenario", default=0.05, positive=True)
     if dt > ts:
         raise r.fail("scenario.dt", f"an integration step <= ts ({ts})", dt)
+    if ts / dt > MAX_STEPS_PER_PERIOD:
+        raise r.fail("scenario.dt", f"an integration step >= ts / {MAX_STEPS_PER_PERIOD} ({ts / MAX_STEPS_PER_PERIOD:g})",
+                     dt)
+    if duration < ts:
+        raise r.fail("scenario.duration", f"at least one control period (ts = {ts})", duration)
 
     env_data = r.table(top.get("environment", {}), "environment", {"current", "proximity"})
     try:
@@ -228,7 +258,7 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         proximity = ProximityForce(r.number(prox, "max_force", "environment.proximity", 1.0, minimum=0.0),
                                    r.number(prox, "cutoff", "environment.proximity", 6.0, positive=True),
                                    r.number(prox, "saturation", "environment.proximity", 1.5, positive=True),
-                                   bool(prox.get("enabled", True)))
+                                   r.boolean(prox, "enabled", "environment.proximity", True))
     except (TypeError, ValueError) as exc:
         if isinstance(exc, ScenarioError):
             raise
@@ -242,7 +272,7 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     for i, ph in enumerate(phases_raw):
         path = f"formation.phases[{i}]"
         ph = r.table(ph, path, {"t", "offsets"})
-        offsets_raw = r.table(ph.get("offsets"), f"{path}.offsets", set(ph.get("offsets") or {}))
+        offsets_raw = r.any_table(ph.get("offsets"), f"{path}.offsets")
         offsets = {str(k): tuple(r.vector(offsets_raw, k, f"{path}.offsets", 3)) for k in offsets_raw}
         phases.append(Phase(r.number(ph, "t", path), offsets))
     try:
@@ -269,9 +299,48 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     if followers != schedule.followers:
         raise ScenarioError(f"{source}: formation: the schedule names followers {schedule.followers}, the vehicles "
                             f"list has followers {followers}; they must match")
+    for i, v in enumerate(vehicles):
+        if v.backend == "sim" and dt > v.model.max_dt:
+            raise r.fail("scenario.dt", f"an integration step <= {v.model.max_dt:g} s, the most the {v.model.name} "
+                                        f"model of {v.id} integrates stably", dt)
+    _check_environment_limits(r, current, proximity, len(vehicles))
+    _check_controllers(r, vehicles, schedule)
     pool = _pool(r, top.get("pool"), vehicles) if "pool" in top else None
     return Scenario(name, duration, ts, dt, Environment(current, proximity), schedule, tuple(vehicles), source,
                     dict(data), pool)
+
+
+def _check_environment_limits(r: _Reader, current: Current, proximity: ProximityForce, n_vehicles: int) -> None:
+    """The environment a vehicle can be sent (ENV_LIMITS): a current, a shear or a force beyond them is refused
+    here, not at the tick where it first occurs, hours into a run."""
+    factors = [abs(f) for _, f in current.profile] or [1.0]
+    horizontal = current.speed * max(factors)
+    pairs = list(current.profile)
+    shear = max((current.speed * abs(f2 - f1) / (d2 - d1) for (d1, f1), (d2, f2) in zip(pairs, pairs[1:])),
+                default=0.0)
+    force = proximity.max_force * max(n_vehicles - 1, 0) if proximity.enabled else 0.0
+    checks = (("environment.current", "a current of at most", max(horizontal, abs(current.vertical)), ENV_LIMITS[0],
+               "m/s (speed times the largest profile factor, and vertical)"),
+              ("environment.current.profile", "a change of current with depth of at most", shear, ENV_LIMITS[3],
+               "1/s"),
+              ("environment.proximity.max_force", "a total proximity force of at most", force, ENV_LIMITS[6],
+               f"N (max_force times the {max(n_vehicles - 1, 0)} other vehicles)"))
+    for path, what, value, limit, unit in checks:
+        if value > limit:
+            raise r.fail(path, f"{what} {limit:g} {unit}", round(value, 6))
+
+
+def _check_controllers(r: _Reader, vehicles: list[VehicleSpec], schedule: FormationSchedule) -> None:
+    """Build each follower's controller once: its checks against the model (input counts, min_input within the
+    bounds) fail here, with the vehicle named, rather than in the vehicle's own process once the fleet runs."""
+    for i, v in enumerate(vehicles):
+        try:
+            if v.mpc is not None:
+                MpcFollower(v.model, v.id, schedule, v.mpc)
+            elif v.pid is not None:
+                PidFollower(v.model, v.id, schedule, v.pid)
+        except (TypeError, ValueError) as exc:
+            raise ScenarioError(f"{r.source}: vehicles[{i}] ({v.id}): {exc}") from None
 
 
 def _pool(r: _Reader, data: Any, vehicles: list[VehicleSpec]) -> PoolSpec:
@@ -291,12 +360,31 @@ def _pool(r: _Reader, data: Any, vehicles: list[VehicleSpec]) -> PoolSpec:
     return pool
 
 
+def _check_start(r: _Reader, path: str, model: VehicleModel, nu: np.ndarray, actuators: np.ndarray) -> None:
+    """A start the model can integrate: speeds within MAX_START_SPEED and MAX_START_RATE (a vehicle started at
+    1e6 m/s diverges on its first tick) and, where the actuator states are the commands (rpm and fins), within the
+    inputs' bounds."""
+    if np.any(np.abs(nu[0:3]) > MAX_START_SPEED) or np.any(np.abs(nu[3:6]) > MAX_START_RATE):
+        raise r.fail(f"{path}.nu", f"velocities within {MAX_START_SPEED:g} m/s and {MAX_START_RATE:g} rad/s",
+                     nu.tolist())
+    if model.command_of_actuators is not None:  # thrusters: their limits are the model's own business
+        return
+    held = actuators
+    slack = 1e-9 * np.maximum(1.0, np.abs(model.input_upper - model.input_lower))
+    if np.any(held < model.input_lower - slack) or np.any(held > model.input_upper + slack):
+        raise r.fail(f"{path}.actuators", f"actuator states within the inputs' bounds "
+                                          f"{model.input_lower.tolist()} to {model.input_upper.tolist()}",
+                     actuators.tolist())
+
+
 def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
     v = r.table(data, path, VEHICLE_FIELDS)
     vid = r.text(v, "id", path)
+    if not re.fullmatch(ID_PATTERN, vid):  # the id is part of Zenoh keys and of the log's file names
+        raise r.fail(f"{path}.id", "an id of 1-64 letters, digits, '_' or '-'", vid)
     role = r.text(v, "role", path, choices=ROLES)
     controller = r.text(v, "controller", path, CONTROLLERS[role][0], choices=CONTROLLERS[role])
-    params = r.table(v.get("model_params", {}), f"{path}.model_params", set(v.get("model_params", {})))
+    params = r.any_table(v.get("model_params", {}), f"{path}.model_params")
     try:
         model = get_model(r.text(v, "model", path, "remus100"), **params)
     except (TypeError, ValueError) as exc:
@@ -305,6 +393,7 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
     nu = r.vector(v, "nu", path, 6, [0.0] * 6)
     n_act = model.actuator_slice.stop - model.actuator_slice.start
     actuators = r.vector(v, "actuators", path, n_act, [0.0] * n_act)
+    _check_start(r, path, model, nu, actuators)
     x0 = model.initial_state(eta, nu, actuators)
     program = mpc = pid = None
     announce = 0.0
@@ -315,9 +404,9 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
         raise r.fail(f"{path}.announce_s", "no announce_s on a follower (only the leader announces its program)",
                      v["announce_s"])
     elif controller == "mpc":
-        mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **dict(v.get("mpc", {}))}, f"{path}.mpc")
+        mpc = r.dataclass_overrides(MpcConfig, {"ts": ts, **_tuning(r, v, "mpc", path)}, f"{path}.mpc")
     else:
-        pid = r.dataclass_overrides(PidConfig, {"ts": ts, **dict(v.get("pid", {}))}, f"{path}.pid")
+        pid = r.dataclass_overrides(PidConfig, {"ts": ts, **_tuning(r, v, "pid", path)}, f"{path}.pid")
     camera, estimator, pursuit = _camera_guidance(r, v, path, role, controller)
     backend = r.text(v, "backend", path, "sim", choices=BACKENDS)
     connection = None
@@ -334,6 +423,15 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
         raise r.fail(f"{path}.backend", "'mavlink' when a connection or bridge options are given", backend)
     return VehicleSpec(vid, role, controller, model, x0, program, mpc, pid, announce, backend, connection, bridge,
                        camera, estimator, pursuit)
+
+
+def _tuning(r: _Reader, v: Mapping[str, Any], key: str, path: str) -> dict[str, Any]:
+    """A follower's ``mpc`` or ``pid`` table. Its period is the scenario's ``ts``: a controller planning on another
+    period than the one it is called at predicts the wrong motion (the MPC fell back every tick)."""
+    table = r.any_table(v.get(key, {}), f"{path}.{key}")
+    if "ts" in table:
+        raise r.fail(f"{path}.{key}.ts", "no ts here (the scenario's ts is every controller's period)", table["ts"])
+    return dict(table)
 
 
 def _camera_guidance(r: _Reader, v: Mapping[str, Any], path: str, role: str, controller: str

@@ -32,6 +32,73 @@ def test_errors_name_the_file_and_the_field(mutate, match):
     assert str(info.value).startswith("bad.toml")
 
 
+def _mpc(**values):
+    return lambda d: d["vehicles"][1]["mpc"].update(values)
+
+
+@pytest.mark.parametrize("mutate,match", [
+    # steps the integrator cannot take, or would take for ever
+    (lambda d: d.update(dt=0.5), r"scenario\.dt: expected an integration step <= 0\.25 s, the most the remus100"),
+    (lambda d: d.update(dt=1e-300), r"scenario\.dt: expected an integration step >= ts / 10000"),
+    (lambda d: d.update(duration=0.4), r"scenario\.duration: expected at least one control period"),
+    # controller tables: their values typed by field, checked against the model, no period of their own
+    (_mpc(slack_linear=[1.0, 2.0]), r"mpc\.slack_linear: expected a finite number, got \[1\.0, 2\.0\]"),
+    (_mpc(horizon_decay=[1, 2, 3]), r"mpc\.horizon_decay: expected a finite number"),
+    (_mpc(increment_factors="abc"), r"mpc\.increment_factors: expected a list of finite numbers"),
+    (_mpc(min_input=5), r"mpc\.min_input: expected a list of finite numbers"),
+    (_mpc(position_weight=[1.0, 1.0]), r"position_weight needs 3 values"),
+    (_mpc(min_input=[1e9, 0.0, 0.0]), r"vehicles\[1\] \(auv1\): mpc: min_input .* is above the inputs' upper"),
+    (_mpc(slack_linear=-1e3), r"must be finite and >= 0"),
+    (_mpc(increment_factors=[1.0, -1.0, 1.0]), r"must be finite and >= 0"),
+    (_mpc(n_p=10**12), r"1 <= n_p <= 400"),
+    (_mpc(n_sub=10**9), r"1 <= n_sub <= 100"),
+    (_mpc(ts=2.0), r"vehicles\[1\]\.mpc\.ts: expected no ts here"),
+    (lambda d: d["vehicles"][1].update(mpc=5), r"vehicles\[1\]\.mpc: expected a table, got 5"),
+    (lambda d: d["vehicles"][1].update(mpc="abc"), r"vehicles\[1\]\.mpc: expected a table"),
+    (lambda d: d["vehicles"][1].update(mpc=[]), r"vehicles\[1\]\.mpc: expected a table"),
+    (lambda d: d["vehicles"][1].update(controller="pid", pid={"lookahead": [1, 2]}),
+     r"pid\.lookahead: expected a finite number"),
+    (lambda d: d["vehicles"][1].update(controller="pid", pid={"lookahead": 0.0}), r"pid: lookahead must be > 0"),
+    (lambda d: d["vehicles"][1].update(controller="pid", pid={"k_speed_p": -1.0}), r"pid: k_speed_p must be"),
+    (lambda d: d["vehicles"][1].update(controller="pid", pid={"ts": 0.0}), r"pid\.ts: expected no ts here"),
+    (lambda d: d["vehicles"][1].update(model_params=5), r"vehicles\[1\]\.model_params: expected a table"),
+    (lambda d: d["formation"]["phases"][0].update(offsets=5), r"phases\[0\]\.offsets: expected a table"),
+    (lambda d: d["formation"]["phases"][0].update(offsets=True), r"phases\[0\]\.offsets: expected a table"),
+    # ids go into Zenoh keys and file names
+    (lambda d: d["vehicles"][0].update(id="auv/0"), r"vehicles\[0\]\.id: expected an id of 1-64"),
+    (lambda d: d["vehicles"][0].update(id="../x"), r"vehicles\[0\]\.id: expected an id of 1-64"),
+    # a string that Python would take for true
+    (lambda d: d.setdefault("environment", {}).setdefault("proximity", {}).update(enabled="false"),
+     r"environment\.proximity\.enabled: expected true or false"),
+    # an environment the fleet's clock could not carry
+    (lambda d: d.setdefault("environment", {}).update(current={"speed": 12.0}),
+     r"environment\.current: expected a current of at most 10"),
+    (lambda d: d.setdefault("environment", {}).update(current={"speed": 1.0,
+                                                               "profile": [[0, 1], [25, 1], [30, 150]]}),
+     r"environment\.current: expected a current of at most 10"),
+    (lambda d: d.setdefault("environment", {}).update(current={"speed": 1.0, "profile": [[0, 0], [0.05, 1]]}),
+     r"environment\.current\.profile: expected a change of current with depth of at most 10"),
+    (lambda d: d.setdefault("environment", {}).update(proximity={"max_force": 2e4}),
+     r"environment\.proximity\.max_force: expected a total proximity force of at most 10000"),
+    # a start the plant cannot integrate
+    (lambda d: d["vehicles"][1].update(actuators=[1e9, 0.0, 0.0]), r"vehicles\[1\]\.actuators: expected actuator"),
+    (lambda d: d["vehicles"][1].update(nu=[1e6, 0, 0, 0, 0, 0]), r"vehicles\[1\]\.nu: expected velocities within"),
+])
+def test_scenarios_that_would_fail_only_once_running_are_refused_when_read(mutate, match):
+    data = case1()
+    mutate(data)
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(data, "bad.toml")
+    assert str(info.value).startswith("bad.toml")
+
+
+def test_a_long_name_makes_a_fleet_name_that_fits_a_key():
+    data = case1()
+    data.pop("fleet", None)
+    data["name"] = "x" * 70
+    assert load_scenario(data, "long.toml").fleet == "x" * 64
+
+
 def test_a_vehicle_chooses_its_backend_and_a_bridge_needs_a_bluerov2():
     data = case1()
     data["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="udpin:0.0.0.0:14550",

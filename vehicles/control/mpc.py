@@ -30,6 +30,8 @@ from vehicles.formation import FormationSchedule
 from vehicles.models import VehicleModel, make_env
 
 CONE_MODES = ("when_consistent", "always", "off")
+MAX_HORIZON = 400  # periods: far beyond any useful horizon; the prediction's arrays grow with n_p * n_c
+MAX_SUB_STEPS = 100  # RK4 sub-steps per period of the prediction
 INF = np.inf
 
 
@@ -83,14 +85,23 @@ class MpcConfig:
     def __post_init__(self) -> None:
         if self.cone_mode not in CONE_MODES:
             raise ValueError(f"mpc: cone_mode must be one of {CONE_MODES}, not {self.cone_mode!r}")
-        if not (self.ts > 0 and self.n_p >= 1 and 1 <= self.n_c <= self.n_p and self.n_sub >= 1):
-            raise ValueError("mpc: need ts > 0, n_p >= 1, 1 <= n_c <= n_p, n_sub >= 1")
+        if not (self.ts > 0 and 1 <= self.n_p <= MAX_HORIZON and 1 <= self.n_c <= self.n_p
+                and 1 <= self.n_sub <= MAX_SUB_STEPS):
+            raise ValueError(f"mpc: need ts > 0, 1 <= n_p <= {MAX_HORIZON}, 1 <= n_c <= n_p, "
+                             f"1 <= n_sub <= {MAX_SUB_STEPS}")
+        if len(self.position_weight) != 3:
+            raise ValueError(f"mpc: position_weight needs 3 values (north, east, down), got {self.position_weight!r}")
         numbers = [self.ts, self.increment_weight, self.heading_weight, self.pitch_weight, self.surge_weight,
                    self.min_turn_radius, self.max_pitch_deg, self.sensor_cone_deg, self.min_separation,
+                   self.separation_horizon, self.slack_linear, self.slack_quadratic, self.horizon_decay,
                    self.approach_speed, self.approach_clearance, self.approach_taper,
-                   self.approach_catch_up_speed, self.approach_catch_up_distance, *self.position_weight]
+                   self.approach_catch_up_speed, self.approach_catch_up_distance, *self.position_weight,
+                   *(self.increment_factors or ()), *([] if self.schedule_preview is None else [self.schedule_preview])]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
-            raise ValueError("mpc: weights and limits must be finite and >= 0")
+            raise ValueError("mpc: weights, slack penalties, increment factors, limits and times must be finite "
+                             "and >= 0")
+        if self.min_input is not None and not all(math.isfinite(v) for v in self.min_input):
+            raise ValueError(f"mpc: min_input must be finite numbers, got {self.min_input!r}")
         self.loop_settings()  # raises on bad values
         trust = np.atleast_1d(np.asarray(self.trust_region, dtype=float))
         if not (np.all(np.isfinite(trust)) and np.all(trust >= 0)):
@@ -165,6 +176,9 @@ class MpcFollower:
                 raise ValueError(f"mpc: min_input needs {model.n_input} values")
             self.lower = np.maximum(self.lower, np.asarray(cfg.min_input, dtype=float))
         self.upper = model.input_upper
+        if np.any(self.lower > self.upper):  # every QP would be infeasible: the follower would only ever fall back
+            raise ValueError(f"mpc: min_input {list(cfg.min_input)} is above the inputs' upper bounds "
+                             f"{self.upper.tolist()}")
         factors = np.ones(model.n_input) if cfg.increment_factors is None else np.asarray(cfg.increment_factors, float)
         if factors.shape != (model.n_input,):
             raise ValueError(f"mpc: increment_factors needs {model.n_input} values")

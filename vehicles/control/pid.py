@@ -11,7 +11,7 @@ stern plane (PD). The same actuator bounds and rates as the MPC are enforced on 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Sequence
 
 import numpy as np
@@ -47,6 +47,18 @@ class PidConfig:
     k_force_d: float = 40.0  # N per m/s of velocity error against the slot's
     k_yaw_p: float = 1.0  # N m per rad of heading off the slot's course (8 with 6 below oscillated at Ts = 1 s)
     k_yaw_d: float = 1.0  # N m per rad/s
+
+    def __post_init__(self) -> None:
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        bad = [name for name, v in values.items() if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                           and math.isfinite(v) and v >= 0)]
+        if bad:
+            raise ValueError(f"pid: {', '.join(bad)} must be finite numbers >= 0")
+        positive = [name for name in ("ts", "lookahead", "rpm_per_speed") if values[name] <= 0]
+        if positive:
+            raise ValueError(f"pid: {', '.join(positive)} must be > 0")
+        if not 0 < self.max_pitch_deg < 90:
+            raise ValueError(f"pid: max_pitch_deg must be between 0 and 90, got {self.max_pitch_deg}")
 
 
 class PidFollower:

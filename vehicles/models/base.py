@@ -17,6 +17,11 @@ from typing import Any, Callable
 import numpy as np
 
 ENV_SIZE = 12
+# The largest magnitudes an environment row may hold, column by column: current (m/s; the strongest tidal streams
+# run at about 5), its change with depth (1/s), external force (N) and moment (N m) on a vehicle of tens of
+# kilograms. Beyond them a finite value is still garbage, which would drive a simulated plant to a non-finite
+# state: the fleet's clock refuses such rows, and a scenario that would produce one is refused when it is read.
+ENV_LIMITS = np.array([10.0] * 3 + [10.0] * 3 + [1e4] * 6)
 ETA = slice(0, 6)
 NU = slice(6, 12)
 
@@ -47,6 +52,8 @@ class VehicleModel:
     held_inputs: tuple[int, ...] = ()  # inputs the safe command holds (a propeller); the others ease to neutral
     command_of_actuators: Callable[[np.ndarray], np.ndarray] | None = None  # the command that holds the actuator
     # states as they are (None: the actuator states are the commands, as with the REMUS 100's rpm and fins)
+    max_dt: float = 0.1  # s: the largest integration step a scenario may ask for, about half of the step at which
+    # RK4 diverges at full input (tests/vehicles/test_plant.py measures it)
 
     @property
     def n_input(self) -> int:

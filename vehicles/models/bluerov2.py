@@ -357,6 +357,7 @@ def bluerov2(**overrides: float) -> VehicleModel:
         params=p,
         description=params,
         neutral_input=np.zeros(4),
+        max_dt=0.1,  # RK4 diverges at 0.2 s
         command_of_actuators=lambda thrusts: wrench(thrusts, p)[[0, 1, 2, 5]],
     )
 

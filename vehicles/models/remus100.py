@@ -326,6 +326,7 @@ def remus100(**overrides: float) -> VehicleModel:
         description=params,
         neutral_input=np.array([0.0, 0.0, 0.0]),
         held_inputs=(0,),  # the safe command keeps the propeller turning: fins need flow
+        max_dt=0.25,  # RK4 diverges at 0.5 s
     )
 
 
