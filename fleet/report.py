@@ -22,16 +22,15 @@ import json
 import math
 import sys
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
 from fleet import keys
 from vehicles.formation import FormationSchedule, ScheduleError
-from vehicles.metrics import (POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG, formation_errors,
-                              steady_state_error)
+from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG, formation_errors
 
 REPORT_VERSION = 1
 TOLERANCE_M = 0.5  # settling band on every axis, m
@@ -265,17 +264,35 @@ class Context:
     warnings: list[str] = field(default_factory=list)
 
 
-def _default_limits(overrides: Mapping[str, Any] | None = None) -> Limits:
+def _default_limits(overrides: Mapping[str, Any] | None = None, warnings: list[str] | None = None,
+                    who: str = "") -> Limits:
+    """``overrides`` (a follower's mpc table) where they are finite numbers, MpcConfig's defaults elsewhere. A value
+    that is not one (text, NaN in a hand-edited scenario) is named in ``warnings``: a NaN limit would pass every
+    check and make summary.json invalid JSON."""
     from vehicles.control.mpc import MpcConfig
 
     base = MpcConfig()
-    o = dict(overrides or {})
+    o = overrides or {}
 
     def pick(name: str) -> float:
-        value = o.get(name, getattr(base, name))
-        return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else \
-            float(getattr(base, name))
+        default = float(getattr(base, name))
+        value = _number(o.get(name, default))
+        if value is None:
+            if warnings is not None:
+                warnings.append(f"{who}: mpc.{name} = {o[name]!r} is not a finite number; the default {default:g} "
+                                f"is used")
+            return default
+        return value
     return Limits(pick("min_turn_radius"), pick("max_pitch_deg"), pick("sensor_cone_deg"), pick("min_separation"))
+
+
+def _of_type(value: Any, kind: type | tuple[type, ...], what: str, expected: str, warnings: list[str]) -> Any:
+    """``value`` if it is absent or a ``kind``, else None with a warning: a wrong-typed table of a scenario this
+    build cannot load (``mpc = "abc"``) means the defaults, not a crash."""
+    if value is None or isinstance(value, kind):
+        return value
+    warnings.append(f"the scenario's {what} is a {type(value).__name__}, not {expected}: ignored (defaults used)")
+    return None
 
 
 def _model(name: Any, params: Any = None) -> Any:
@@ -311,14 +328,16 @@ def scenario_context(log: RunLog) -> Context:
         program = scenario.leader.program
         return Context(scenario.leader.id, sorted(v.id for v in scenario.followers),
                        {v.id: v.model for v in scenario.vehicles},
-                       {v.id: _default_limits(vars(v.mpc) if v.mpc is not None else None) for v in scenario.followers},
+                       {v.id: _default_limits(vars(v.mpc) if v.mpc is not None else None, warnings, v.id)
+                        for v in scenario.followers},
                        list(program.starts) if program else [], [list(u) for u in program.inputs] if program else [],
                        [s.name for s in scenario.leader.model.inputs], scenario.schedule, raw, warnings)
     return _raw_context(log, raw, warnings)
 
 
 def _raw_context(log: RunLog, raw: Mapping[str, Any], warnings: list[str]) -> Context:
-    vehicles = [v for v in raw.get("vehicles", []) if isinstance(v, Mapping) and isinstance(v.get("id"), str)]
+    vehicles = [v for v in _of_type(raw.get("vehicles"), list, "vehicles", "an array of tables", warnings) or []
+                if isinstance(v, Mapping) and isinstance(v.get("id"), str)]
     by_id = {v["id"]: v for v in vehicles}
     schedule = None
     if isinstance(raw.get("formation"), Mapping):
@@ -343,9 +362,11 @@ def _raw_context(log: RunLog, raw: Mapping[str, Any], warnings: list[str]) -> Co
             models[vid] = _model(spec.get("model"), spec.get("model_params"))
         except (TypeError, ValueError) as exc:
             warnings.append(f"{vid}: model unknown to this build ({exc}); no actuator checks")
-    limits = {vid: _default_limits(by_id.get(vid, {}).get("mpc")) for vid in followers}
-    program = by_id.get(leaders[0], {}).get("program") or []
-    starts = [float(seg["t"]) for seg in program if isinstance(seg, Mapping) and isinstance(seg.get("t"), (int, float))]
+    limits = {vid: _default_limits(_of_type(by_id.get(vid, {}).get("mpc"), Mapping, f"{vid}.mpc", "a table",
+                                            warnings), warnings, vid) for vid in followers}
+    program = _of_type(by_id.get(leaders[0], {}).get("program"), list, f"{leaders[0]}.program",
+                       "an array of tables", warnings) or []
+    starts = [t for t in (_number(seg.get("t")) for seg in program if isinstance(seg, Mapping)) if t is not None]
     return Context(leaders[0], list(followers), models, limits, starts, [], [], schedule, raw, warnings)
 
 
@@ -379,6 +400,13 @@ class Interval:
     phase: int  # index within its schedule
     phase_index: int = 0  # for parts: the interval index of their phase
     label: str = ""
+    closed: bool = False  # [start, end]: the run's last part, which holds the final sample
+
+
+def _window(times: np.ndarray, start: float, end: float, closed: bool = False) -> np.ndarray:
+    """The samples in [start, end), or [start, end] when ``closed``: every part is half-open, so that a sample at a
+    boundary belongs to the part it starts, except the run's last, which would otherwise drop the final sample."""
+    return (times >= start) & ((times <= end) if closed else (times < end))
 
 
 def formation_phases(schedules: list[tuple[float, FormationSchedule, int]], t0: float,
@@ -416,14 +444,16 @@ def split_parts(phases: list[Interval], cuts: Iterable[float]) -> list[Interval]
     return parts
 
 
-def _part_label(leader: Track, start: float, end: float) -> str:
-    """What the leader does in [start, end): straight / turning right / turning left, diving or climbing."""
-    mask = (leader.t >= start) & (leader.t < end)
-    if not np.any(mask):
+def _part_label(leader: Track, start: float, end: float, closed: bool = False) -> str:
+    """What the leader does in [start, end) (or [start, end], ``_window``): straight / turning right / turning left,
+    diving or climbing. Non-finite samples are left out."""
+    mask = _window(leader.t, start, end, closed)
+    yaw_rate, depth = leader.nu[mask, 5], leader.eta[mask, 2]
+    yaw_rate, depth = yaw_rate[np.isfinite(yaw_rate)], depth[np.isfinite(depth)]
+    if not len(yaw_rate) or not len(depth):
         return ""
-    rate = math.degrees(float(np.mean(leader.nu[mask, 5])))
+    rate = math.degrees(float(np.mean(yaw_rate)))
     label = "straight" if abs(rate) < STRAIGHT_YAW_RATE_DEG_S else "turning right" if rate > 0 else "turning left"
-    depth = leader.eta[mask, 2]
     if depth[-1] - depth[0] > DEPTH_CHANGE_M:
         label += ", diving"
     elif depth[0] - depth[-1] > DEPTH_CHANGE_M:
@@ -438,12 +468,32 @@ def _f(x: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _number(value: Any) -> float | None:
+    """A logged or configured value as a finite float; None for null, text, a bool, NaN or infinity (which this
+    runtime never writes: a hand-edited log or scenario, or another program's)."""
+    return _f(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+
+
+def _column_stats(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column over its finite entries only: (mean, mean of squares, row of the largest); NaN and -1 for a
+    column without any. Non-finite errors are skipped, not allowed to turn a whole part's figure into null."""
+    finite = np.isfinite(values)
+    n = finite.sum(axis=0)
+    clean = np.where(finite, values, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean, square = clean.sum(axis=0) / n, (clean**2).sum(axis=0) / n
+    worst = np.where(n > 0, np.argmax(np.where(finite, values, -np.inf), axis=0), -1) if len(values) else \
+        np.full(values.shape[1], -1)
+    return mean, square, worst
+
+
 def settling_time(times: np.ndarray, errors: np.ndarray, start: float, tolerance: float = TOLERANCE_M) -> float | None:
     """Seconds after ``start`` from which |error| <= tolerance on every axis at every later sample; 0 if always
-    within, None if the last sample is outside (never settled). ``times``/``errors`` cover one part only."""
+    within, None if the last sample is outside (never settled). ``times``/``errors`` cover one part only. A
+    non-finite error is outside the band: nothing is known of it, so it cannot count as settled."""
     if len(times) == 0:
         return None
-    outside = np.any(np.abs(errors) > tolerance, axis=1)
+    outside = np.any(~(np.abs(errors) <= tolerance), axis=1)
     if not np.any(outside):
         return 0.0
     last = int(np.flatnonzero(outside)[-1])
@@ -453,33 +503,42 @@ def settling_time(times: np.ndarray, errors: np.ndarray, start: float, tolerance
 
 
 def tracking_metrics(times: np.ndarray, errors: np.ndarray, start: float, end: float,
-                     tolerance: float = TOLERANCE_M, fraction: float = STEADY_FRACTION) -> dict[str, Any]:
-    """The metrics of one follower over one part [start, end) from its errors (n, 3) at ``times``."""
-    mask = (times >= start) & (times < end)
+                     tolerance: float = TOLERANCE_M, fraction: float = STEADY_FRACTION,
+                     closed: bool = False) -> dict[str, Any]:
+    """The metrics of one follower over one part [start, end) (or [start, end] when ``closed``: the run's last
+    part) from its errors (n, 3) at ``times``. Means and maxima skip non-finite errors; settling counts them as
+    outside the band."""
+    mask = _window(times, start, end, closed)
     t, e = times[mask], errors[mask]
     out: dict[str, Any] = {"samples": int(mask.sum()), "steady_state_m": None, "max_abs_m": None, "t_max_s": None,
                            "settling_time_s": None, "first_within_s": None, "rms_m": None}
     if not len(t):
         return out
-    try:
-        out["steady_state_m"] = [_f(v) for v in steady_state_error(times, errors, start, end, fraction)]
-    except ValueError:
-        pass  # no sample in the last quarter
+    # the steady-state window of vehicles.metrics.steady_state_error, the last ``fraction`` of the part
+    steady = _window(times, end - fraction * (end - start), end, closed)
+    if np.any(steady):
+        out["steady_state_m"] = [_f(v) for v in _column_stats(np.abs(errors[steady]))[0]]
     absolute = np.abs(e)
-    worst = np.argmax(absolute, axis=0)
-    out["max_abs_m"] = [_f(absolute[worst[i], i]) for i in range(3)]
-    out["t_max_s"] = [_f(t[worst[i]]) for i in range(3)]
+    _, square, worst = _column_stats(absolute)
+    out["max_abs_m"] = [_f(absolute[worst[i], i]) if worst[i] >= 0 else None for i in range(3)]
+    out["t_max_s"] = [_f(t[worst[i]]) if worst[i] >= 0 else None for i in range(3)]
     out["settling_time_s"] = settling_time(t, e, start, tolerance)
     within = np.flatnonzero(np.all(absolute <= tolerance, axis=1))
     out["first_within_s"] = _f(t[within[0]] - start) if len(within) else None
-    out["rms_m"] = [_f(v) for v in np.sqrt(np.mean(e**2, axis=0))]
+    out["rms_m"] = [_f(v) for v in np.sqrt(square)]
     return out
+
+
+def _finite_argmax(values: np.ndarray) -> int:
+    """The index of the largest finite value (np.argmax would pick a NaN); at least one must be finite."""
+    return int(np.argmax(np.where(np.isfinite(values), values, -np.inf)))
 
 
 def exceedances(times: np.ndarray, measure: np.ndarray, limit: float, valid: np.ndarray | None = None
                 ) -> dict[str, Any]:
-    """Samples where ``measure`` > ``limit`` (among ``valid`` ones): count, fraction, worst measure and when."""
-    valid = np.ones(len(times), dtype=bool) if valid is None else valid
+    """Samples where ``measure`` > ``limit`` (among ``valid`` ones): count, fraction, worst measure and when. A
+    non-finite measure is not a valid sample (``state_checks`` on a log with null states)."""
+    valid = np.isfinite(measure) & (True if valid is None else valid)
     samples = int(valid.sum())
     bad = valid & (measure > limit + 1e-9 * max(1.0, abs(limit)))
     out: dict[str, Any] = {"count": int(bad.sum()), "samples": samples,
@@ -505,7 +564,7 @@ def actuator_checks(t: np.ndarray, u: np.ndarray, model: Any) -> dict[str, Any]:
         outside = np.maximum(lower[i] - u[:, i], u[:, i] - upper[i])
         bounds = exceedances(t, outside, 0.0)
         bounds.update(limit=[_f(lower[i]), _f(upper[i])], unit=spec.unit, excess=bounds["worst"],
-                      worst=_f(u[int(np.argmax(outside)), i]) if len(t) else None)
+                      worst=_f(u[_finite_argmax(outside), i]) if np.any(np.isfinite(outside)) else None)
         step = np.abs(np.diff(u[:, i])) / np.where(dt > 0, dt, np.nan)
         rates = exceedances(t[1:], np.nan_to_num(step, nan=0.0), float(rate[i]), dt > 0)
         rates["unit"] = f"{spec.unit}/s"
@@ -532,9 +591,9 @@ def state_checks(t: np.ndarray, eta: np.ndarray, nu: np.ndarray, leader_eta: np.
     ratio = yaw_rate * limits.min_turn_radius_m / np.maximum(speed, 1e-9)  # > 1: tighter than R_min
     turn = exceedances(t, ratio, 1.0)
     if turn["worst"] is not None:
-        i = int(np.argmax(ratio))
+        i = _finite_argmax(ratio)
         turn["worst_radius_m"] = _f(speed[i] / yaw_rate[i]) if yaw_rate[i] > 0 else None
-    turn.update(limit=limits.min_turn_radius_m, measure="|r| R_min / U (> 1 violates)")
+    turn.update(limit=_f(limits.min_turn_radius_m), measure="|r| R_min / U (> 1 violates)")
     pitch = exceedances(t, np.degrees(np.abs(eta[:, 4])), limits.max_pitch_deg)
     pitch["unit"] = "deg"
     angle, distance = _bearing_off_heading(eta, leader_eta, eta[:, 5])
@@ -543,7 +602,7 @@ def state_checks(t: np.ndarray, eta: np.ndarray, nu: np.ndarray, leader_eta: np.
     consistent = seen & np.isfinite(slot_angle) & (slot_distance > MIN_BEARING_RANGE_M) & \
         (np.abs(slot_angle) <= math.radians(limits.sensor_cone_deg))
     off = np.degrees(np.abs(np.nan_to_num(angle)))
-    cone = {"limit_deg": limits.sensor_cone_deg, "all": exceedances(t, off, limits.sensor_cone_deg, seen),
+    cone = {"limit_deg": _f(limits.sensor_cone_deg), "all": exceedances(t, off, limits.sensor_cone_deg, seen),
             "slot_inside": exceedances(t, off, limits.sensor_cone_deg, consistent)}
     return {"turn_radius": turn, "pitch": pitch, "sensor_cone": cone}
 
@@ -563,7 +622,7 @@ def separation(tracks: Mapping[str, Track], threshold: float) -> dict[str, Any]:
         pairs[f"{a}-{b}"] = {"min_m": _f(d[i]), "t_s": _f(grid[i]), "below_threshold": int(np.sum(d[ok] < threshold))}
         if best["min_m"] is None or d[i] < best["min_m"]:
             best = {"min_m": _f(d[i]), "t_s": _f(grid[i]), "pair": [a, b]}
-    return {**best, "threshold_m": threshold, "pairs": pairs}
+    return {**best, "threshold_m": _f(threshold), "pairs": pairs}
 
 
 def _percentiles(values: np.ndarray) -> dict[str, Any]:
@@ -573,16 +632,34 @@ def _percentiles(values: np.ndarray) -> dict[str, Any]:
             "max": _f(np.max(values)), "mean": _f(np.mean(values))}
 
 
-def solve_times(statuses: Mapping[str, list[dict[str, Any]]], followers: list[str]) -> dict[str, Any]:
+def _numbers(values: Iterable[Any], name: str, skipped: dict[str, int]) -> list[float]:
+    """The values that are finite numbers; the others (null, text, NaN: not what this runtime writes) are left out
+    and counted in ``skipped[name]``."""
+    out = []
+    for value in values:
+        number = _number(value)
+        if number is None:
+            skipped[name] = skipped.get(name, 0) + 1
+        else:
+            out.append(number)
+    return out
+
+
+def solve_times(statuses: Mapping[str, list[dict[str, Any]]], followers: list[str],
+                warnings: list[str] | None = None, topic: Callable[[str], str] = str) -> dict[str, Any]:
     """solve_ms (whole controller step) and qp_ms percentiles per follower and pooled, with the first step apart
-    (it includes start-up work such as JIT compilation), status and mode counts, the largest slack per name."""
+    (it includes start-up work such as JIT compilation), status and mode counts, the largest slack per name.
+
+    A value that is not a finite number is skipped and counted: one warning per follower names its status topic
+    (``topic(vid)``) and the fields, rather than a TypeError that says neither."""
     out: dict[str, Any] = {}
     pooled: dict[str, list[float]] = {"solve_ms": [], "qp_ms": []}
     for vid in followers:
         msgs = statuses.get(vid, [])
         entry: dict[str, Any] = {}
+        skipped: dict[str, int] = {}
         for name in ("solve_ms", "qp_ms"):
-            values = np.array([float(m.get(name, 0.0)) for m in msgs])
+            values = np.array(_numbers((m.get(name, 0.0) for m in msgs), name, skipped))
             entry[name] = _percentiles(values)
             entry[name]["first"] = _f(values[0]) if len(values) else None
             entry[name]["max_after_first"] = _f(values[1:].max()) if len(values) > 1 else None
@@ -591,11 +668,19 @@ def solve_times(statuses: Mapping[str, list[dict[str, Any]]], followers: list[st
         entry["mode"] = _counts(m.get("mode") for m in msgs)
         slack: dict[str, float] = {}
         for m in msgs:
-            for name, value in (m.get("slack") or {}).items():
-                slack[name] = max(slack.get(name, -math.inf), float(value))
+            slacks = m.get("slack") or {}
+            if not isinstance(slacks, Mapping):
+                skipped["slack"] = skipped.get("slack", 0) + 1
+                continue
+            for name, value in slacks.items():
+                for number in _numbers([value], f"slack.{name}", skipped):
+                    slack[name] = max(slack.get(name, -math.inf), number)
         entry["slack_max"] = slack
-        misses = [m["deadline_misses"] for m in msgs if "deadline_misses" in m]
+        misses = _numbers((m["deadline_misses"] for m in msgs if "deadline_misses" in m), "deadline_misses", skipped)
         entry["deadline_misses"] = int(max(misses)) if misses else None
+        if skipped and warnings is not None:
+            warnings.append(f"{topic(vid)}: values that are not finite numbers skipped: "
+                            + ", ".join(f"{name} in {n} message(s)" for name, n in skipped.items()))
         out[vid] = entry
     out["overall"] = {name: _percentiles(np.array(values)) for name, values in pooled.items()}
     return out
@@ -613,7 +698,8 @@ def is_pool(ctx: Context) -> bool:
     """A ``[pool]`` table in the scenario, or a single follower whose leader is a target (role, model or id)."""
     if isinstance(ctx.raw.get("pool"), Mapping):
         return True
-    leader = next((v for v in ctx.raw.get("vehicles", []) if isinstance(v, Mapping) and v.get("id") == ctx.leader), {})
+    vehicles = ctx.raw.get("vehicles") if isinstance(ctx.raw.get("vehicles"), list) else []
+    leader = next((v for v in vehicles if isinstance(v, Mapping) and v.get("id") == ctx.leader), {})
     target = "target" in (str(leader.get("role", "")), str(leader.get("model", ""))) or "target" in ctx.leader.lower()
     return target and len(ctx.followers) == 1
 
@@ -628,8 +714,8 @@ def pool_metrics(times: np.ndarray, depth_error: np.ndarray, heading_error_deg: 
     """Max and RMS of depth and heading error after acquisition: ``pool.acquisition_s`` if the scenario gives it,
     else for each the first time its |error| comes within its tolerance (the paper's "after 20 s" / "after 8 s")."""
     def number(name: str, default: float | None) -> float | None:
-        value = pool.get(name, default)
-        return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else default
+        value = _number(pool.get(name))
+        return default if value is None else value
 
     fixed = number("acquisition_s", None)
     out: dict[str, Any] = {"acquisition_s": fixed}
@@ -639,6 +725,7 @@ def pool_metrics(times: np.ndarray, depth_error: np.ndarray, heading_error_deg: 
         tolerance = number(tol_name, tol)
         acquired = fixed if fixed is not None else _first_within(times, error, tolerance)
         after = times >= acquired if acquired is not None else np.zeros(len(times), dtype=bool)
+        after &= np.isfinite(error)  # a null state: skipped, as in the tracking metrics
         e = error[after]
         out[name] = {"unit": unit, "tolerance": tolerance, "acquired_s": _f(acquired) if acquired is not None else None,
                      "samples": int(after.sum()),
@@ -690,6 +777,34 @@ def follower_data(log: RunLog, ctx: Context, schedules: list[tuple[float, Format
     return FollowerData(t, eta, nu, leader_eta, slots, errors)
 
 
+def _sample_warnings(log: RunLog, ctx: Context, data: Mapping[str, FollowerData]) -> list[str]:
+    """What makes a follower's figures say less than they seem to: null/NaN states (this runtime refuses to send
+    them, so a hand-edited log or another program's; they are outside the settling band and skipped by maxima,
+    means and constraint checks) and fewer than two samples (no part, or a part of one sample)."""
+    out = []
+    for vid in [ctx.leader, *data]:
+        track = log.states[vid]
+        bad = int(np.sum(~(np.all(np.isfinite(track.eta), axis=1) & np.all(np.isfinite(track.nu), axis=1))))
+        if bad:
+            effect = ("the followers' samples where its position is unknown are left out" if vid == ctx.leader else
+                      "they count as outside the settling band and are skipped by means, maxima and constraint "
+                      "checks")
+            out.append(f"{vid}: {bad} of {len(track.t)} logged states hold non-finite values (null/NaN); {effect}")
+    for vid, d in data.items():
+        if len(d.t) < 2:
+            out.append(f"{vid}: {len(d.t)} state sample(s) at times the leader's state is known: too few for "
+                       f"tracking metrics (at least 2 needed)")
+    return out
+
+
+def _status_topic(fleet: str | None, vid: str) -> str:
+    """The status topic of ``vid``, for messages (a fleet id this build would refuse still gets a name)."""
+    try:
+        return keys.status(str(fleet), vid)
+    except ValueError:
+        return f"the status of {vid}"
+
+
 def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M) -> tuple[Analysis, dict[str, Any]]:
     """The summary dict and the arrays behind it. ``parts``: "program" splits each formation phase where the
     leader's program (from the scenario attachment) changes; "phases" keeps whole phases. ``tolerance``: the
@@ -715,10 +830,13 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
     leader = log.states[ctx.leader]
     t0 = min(float(tr.t[0]) for tr in log.states.values())
     t_end = max(float(tr.t[-1]) for tr in log.states.values())
+    ctx.warnings += _sample_warnings(log, ctx, data)
     phases = formation_phases(schedules, t0, t_end)
     cuts = ctx.program_starts if parts == "program" else []
-    part_list = [Interval(p.index, p.start, p.end, p.schedule, p.seq, p.phase, p.phase_index,
-                          _part_label(leader, p.start, p.end)) for p in split_parts(phases, cuts)]
+    part_list = []
+    for p in split_parts(phases, cuts):
+        closed = p.end >= t_end  # the run's last part: it holds the final sample
+        part_list.append(replace(p, label=_part_label(leader, p.start, p.end, closed), closed=closed))
 
     summary: dict[str, Any] = {
         "report_version": REPORT_VERSION,
@@ -726,14 +844,15 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
                    "truncated": log.truncated, "scenario_attached": log.scenario_text is not None,
                    "run": log.metadata.get("run", {}), "outcome": log.metadata.get("summary", {}).get("outcome")},
         "settings": {"tolerance_m": tolerance, "steady_fraction": STEADY_FRACTION, "parts": parts,
-                     "program_changes_s": list(ctx.program_starts)},
+                     "program_changes_s": [_f(t) for t in ctx.program_starts]},
         "vehicles": {"leader": ctx.leader, "followers": followers, "all": sorted(log.states)},
         "time_s": [t0, t_end],
         "phases": [{"index": p.index, "seq": p.seq, "phase": p.phase, "start_s": p.start, "end_s": p.end,
                     "offsets": {k: list(v) for k, v in p.schedule.phases[p.phase].offsets.items()}} for p in phases],
         "parts": [_part_entry(p, ctx) for p in part_list],
         "tracking": {vid: [{"part": p.index, "start_s": p.start, "end_s": p.end, "label": p.label,
-                            **tracking_metrics(d.t, d.errors, p.start, p.end, tolerance)} for p in part_list]
+                            **tracking_metrics(d.t, d.errors, p.start, p.end, tolerance, closed=p.closed)}
+                           for p in part_list]
                      for vid, d in data.items()},
     }
     constraints: dict[str, Any] = {}
@@ -746,11 +865,12 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
             entry.update(state_checks(d.t, d.eta, d.nu, d.leader_eta, d.slots, ctx.limits.get(vid, _default_limits())))
         constraints[vid] = entry
     summary["constraints"] = constraints
-    summary["limits"] = {vid: vars(ctx.limits.get(vid, _default_limits())) for vid in followers}
+    summary["limits"] = {vid: {k: _f(v) for k, v in vars(ctx.limits.get(vid, _default_limits())).items()}
+                         for vid in followers}
     threshold = min((ctx.limits.get(v, _default_limits()).min_separation_m for v in followers),
                     default=_default_limits().min_separation_m)
     summary["separation"] = separation(log.states, threshold)
-    summary["solve"] = solve_times(log.statuses, followers)
+    summary["solve"] = solve_times(log.statuses, followers, ctx.warnings, lambda vid: _status_topic(log.fleet, vid))
     analysis = Analysis(log, ctx, phases, part_list, data, tolerance)
     summary["pool"] = None
     if is_pool(ctx):

@@ -50,7 +50,7 @@ def test_case1_report_has_sane_tracking_and_no_hard_violations(demo, demo_report
     assert s["parts"][0]["leader_program"] == {"rpm": 896.0, "rudder": 0.0, "stern": 0.0}
     for vid in ("auv1", "auv2"):
         (part,) = s["tracking"][vid]
-        assert part["samples"] == 120
+        assert part["samples"] == 121  # the run's last part holds its final state, at 120 s
         assert part["max_abs_m"][1] >= 9.9  # starts 20 m abeam of its slot's 10 m: a 10 m sway error
         assert part["settling_time_s"] is not None and 10 < part["settling_time_s"] < 100
         assert max(part["steady_state_m"]) < 0.1  # the last quarter, well after settling
@@ -80,7 +80,7 @@ def test_figures_are_non_empty_pngs(demo, demo_report):
 def test_json_flag_prints_the_summary(demo, tmp_path, capsys):
     assert main([str(demo / "run.mcap"), "--json", "--no-figures", "--out", str(tmp_path)]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert printed["tracking"]["auv2"][0]["samples"] == 120 and printed["figures"] == []
+    assert printed["tracking"]["auv2"][0]["samples"] == 121 and printed["figures"] == []
     assert (tmp_path / "summary.json").exists() and (tmp_path / "report.md").exists()
     assert not list(tmp_path.glob("*.png"))
 
@@ -158,6 +158,8 @@ def _level_to_ned(yaw: float, v: np.ndarray) -> np.ndarray:
 
 
 def _state(vid: str, k: int, t: float, eta: np.ndarray, nu: np.ndarray) -> dict:
+    if not np.all(np.isfinite(eta)):  # refused by this runtime: logged as another program would (JSON null)
+        return {**_state(vid, k, t, np.zeros(6), nu), "eta": np.asarray(eta, dtype=float)}
     return m.decode(m.encode("state", id=vid, k=k, t=t, eta=eta, nu=nu, act=[896.0, 0.0, 0.0]))
 
 
@@ -206,7 +208,7 @@ def test_a_known_constant_offset_error_is_reported_exactly(synthetic, tmp_path):
     assert [(p["start_s"], p["end_s"], p["label"]) for p in s["parts"]] == \
         [(0.0, 10.0, "straight"), (10.0, 20.0, "turning right")]  # split where the leader's program changes
     first, second = s["tracking"]["auv1"]
-    assert first["samples"] == 10 and second["samples"] == 10  # [start, end): t = 20 ends the run
+    assert first["samples"] == 10 and second["samples"] == 11  # [0, 10) and, the run's last, [10, 20]
     np.testing.assert_allclose(first["steady_state_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
     np.testing.assert_allclose(second["steady_state_m"], [0.0, SWAY_ERROR, 0.0], atol=1e-12)
     np.testing.assert_allclose(first["max_abs_m"], [SURGE_ERROR, SWAY_ERROR, 0.0], atol=1e-12)
@@ -310,6 +312,83 @@ def test_a_formation_change_in_the_log_starts_a_new_phase(tmp_path):
     assert [(p["seq"], p["start_s"], p["end_s"]) for p in s["phases"]] == [(0, 0.0, 6.0), (1, 6.0, 12.0)]
     for part in s["tracking"]["auv1"]:
         np.testing.assert_allclose(part["max_abs_m"], [0.0, 0.0, 1.0], atol=1e-12)  # 1 m deep of each slot
+
+
+def _on_slot(n: int, error=lambda k: np.zeros(3)) -> list[tuple[float, dict[str, tuple]]]:
+    """The leader and auv1 at its slot (OFFSET) plus ``error(k)`` in the level frame, at 1 Hz for k = 0..n-1."""
+    samples = []
+    for k in range(n):
+        leader = _leader_eta(float(k))
+        position = leader[0:3] + _level_to_ned(leader[5], OFFSET + error(k))
+        samples.append((float(k), {"auv0": (leader, [1.5, 0, 0, 0, 0, 0]),
+                                   "auv1": (np.concatenate([position, [0.0, 0.0, leader[5]]]), [1.5, 0, 0, 0, 0, 0])}))
+    return samples
+
+
+def test_the_runs_final_sample_counts_in_its_last_part(tmp_path):
+    """100 m off only at the final tick (20 s): the last part, [10, 20], holds it; the first, [0, 10), keeps its
+    boundary rule. A single-tick log has no part: it says so."""
+    scenario = _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM)
+    _write(tmp_path / "run.mcap", scenario, "syn", _on_slot(21, lambda k: np.array([100.0 if k == 20 else 0, 0, 0])),
+           OFFSET.tolist())
+    s = build_report(tmp_path, figures=False)
+    first, last = s["tracking"]["auv1"]
+    assert (first["end_s"], first["samples"], first["settling_time_s"]) == (10.0, 10, 0.0)
+    np.testing.assert_allclose(first["max_abs_m"], [0.0, 0.0, 0.0], atol=1e-9)
+    assert last["samples"] == 11 and last["max_abs_m"][0] == pytest.approx(100.0) and last["t_max_s"][0] == 20.0
+    assert last["settling_time_s"] is None and not s["warnings"]
+    _write(tmp_path / "one.mcap", scenario, "syn", _on_slot(1), OFFSET.tolist())
+    one = build_report(tmp_path / "one.mcap", tmp_path / "one", figures=False)
+    assert one["tracking"]["auv1"] == [] and any("auv1: 1 state sample" in w for w in one["warnings"])
+
+
+def test_null_states_are_outside_the_band_and_skipped_by_the_figures(tmp_path):
+    """auv1 2 m off in surge at 1-2 s, pitched 35 degrees at 3 s, its states null at 0, 6 and 7 s (as another
+    program might log them): it settles at 8 s, not before, and the maxima, RMS and pitch come from the rest."""
+    samples = _on_slot(11, lambda k: np.array([2.0 if k in (1, 2) else 0, 0, 0]))
+    samples[3][1]["auv1"][0][4] = math.radians(35.0)
+    for k in (0, 6, 7):
+        samples[k][1]["auv1"][0][:] = np.nan
+    _write(tmp_path / "run.mcap", _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM), "syn", samples, OFFSET.tolist())
+    s = build_report(tmp_path, figures=False)
+    (part,) = s["tracking"]["auv1"]
+    assert part["settling_time_s"] == 8.0 and part["first_within_s"] == 3.0
+    np.testing.assert_allclose(part["max_abs_m"], [2.0, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(part["rms_m"], [1.0, 0.0, 0.0], atol=1e-9)  # sqrt(2 * 4 / 8 finite samples)
+    np.testing.assert_allclose(part["steady_state_m"], [0.0, 0.0, 0.0], atol=1e-9)
+    pitch = s["constraints"]["auv1"]["pitch"]
+    assert (pitch["count"], pitch["samples"], pitch["t_worst_s"]) == (1, 8, 3.0)
+    assert pitch["worst"] == pytest.approx(35.0)
+    assert "auv1: 3 of 11 logged states hold non-finite values" in " ".join(s["warnings"]) and part["samples"] == 11
+
+
+STATUS = keys.status("syn", "auv1")
+
+
+def _status(k: int, **values) -> tuple[str, dict, float]:
+    ok = m.decode(m.encode("status", id="auv1", k=k, t=float(k), solve_ms=2.0, qp_ms=0.5, status="solved",
+                           mode="mpc", iterations=3, slack={"cone": 0.25}, rejected=0))
+    return STATUS, {**ok, **values}, float(k)
+
+
+@pytest.mark.parametrize("mpc, extra, says", [
+    ("", [_status(0), _status(1, solve_ms=None), _status(2, slack={"cone": None})],
+     f"{STATUS}: values that are not finite numbers skipped: solve_ms in 1 message(s), slack.cone in 1 message(s)"),
+    ('mpc = "abc"', [], "the scenario's auv1.mpc is a str, not a table: ignored (defaults used)"),
+    ("mpc = { min_separation = nan }", [], "auv1: mpc.min_separation = nan is not a finite number; the default 3"),
+])
+def test_odd_logged_or_scenario_values_are_skipped_with_a_warning_naming_them(tmp_path, mpc, extra, says):
+    """A null solve_ms or slack, a wrong-typed mpc table, a NaN limit (a hand-edited log or scenario): the report
+    is written (valid JSON), with MpcConfig's defaults and a warning naming the topic or table."""
+    _write(tmp_path / "run.mcap", _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM) + mpc, "syn", _on_slot(5),
+           OFFSET.tolist(), extra)
+    s = build_report(tmp_path, figures=False)
+    assert any(says in w for w in s["warnings"]), s["warnings"]
+    assert s["limits"]["auv1"]["min_separation_m"] == 3.0 and s["separation"]["threshold_m"] == 3.0
+    assert json.loads((tmp_path / "report" / "summary.json").read_text())["warnings"] == s["warnings"]
+    if extra:
+        solve = s["solve"]["auv1"]
+        assert solve["solve_ms"]["n"] == 2 and solve["qp_ms"]["n"] == 3 and solve["slack_max"] == {"cone": 0.25}
 
 
 def test_report_directory_can_be_elsewhere_and_is_made(synthetic, tmp_path):
