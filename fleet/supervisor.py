@@ -54,7 +54,10 @@ class SupervisorOptions:
 
 SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thread (a full queue pushes back)
 POLL_S = 0.0002  # s before the second look at an empty queue
-MAX_POLL_S = 0.001  # s between looks at most: the last state of a tick is seen at most this late
+MAX_POLL_S = 0.001  # s between looks at most in lockstep: the last state of a tick is seen at most this late
+# In real time nothing waits on the supervisor between ticks: it looks less often while the fleet is quiet (most of
+# each period), and never sleeps past a tick that is due. Measured at 48 followers, Ts = 1 s: see README.
+MAX_POLL_REALTIME_S = 0.005
 MAX_BACKLOG = 4096  # samples waiting to be decoded and logged (about 20 ticks of a 48-follower fleet)
 MAX_BACKLOG_BYTES = 64 << 20  # and their payloads' bytes (a 48-follower fleet's 20 ticks are about 5 MB)
 CHILD_POLL_S = 0.05  # s between checks that every vehicle process is still running
@@ -128,14 +131,16 @@ class Supervisor:
         end = time.monotonic() + timeout
         handler = self._sub.handler
         pause = POLL_S
+        longest = MAX_POLL_REALTIME_S if self.options.clock == "realtime" else MAX_POLL_S
         while (sample := handler.try_recv()) is None:
-            if time.monotonic() >= end:
+            now = time.monotonic()
+            if now >= end:
                 return  # a deadline (real time: the next tick is due) comes before the backlog
             if self._backlog:
                 self._work_off(*self._backlog.popleft())
                 continue
-            time.sleep(pause)
-            pause = min(2 * pause, MAX_POLL_S)  # a quiet spell (the fleet computing) costs few looks
+            time.sleep(min(pause, end - now))
+            pause = min(2 * pause, longest)  # a quiet spell (the fleet computing) costs few looks
         while sample is not None:
             self._take(str(sample.key_expr), sample.payload.to_bytes())
             sample = handler.try_recv()
