@@ -12,9 +12,18 @@ from vehicles.scenario import load_scenario
 def test_an_environment_beyond_what_a_clock_may_carry_fails_the_run_naming_the_tick(tmp_path):
     import tomllib
 
+    from dataclasses import replace
+
+    from vehicles.environment import Current, Environment
+    from vehicles.scenario import ScenarioError
+
     raw = tomllib.loads(CASE1.read_text())
     raw["environment"]["current"]["speed"] = 25.0  # m/s: no sea runs this fast
-    scenario = load_scenario(raw, "fast current")
+    with pytest.raises(ScenarioError, match="environment.current: expected a current of at most 10"):
+        load_scenario(raw, "fast current")  # the reader refuses it before anything starts
+    # and should such a scenario reach a supervisor (built in code, or by another build), the clock refuses it
+    scenario = load_scenario(tomllib.loads(CASE1.read_text()), "case1")
+    scenario = replace(scenario, environment=Environment(Current(25.0, 90.0), scenario.environment.proximity))
     with open_session(router_config(free_loopback_endpoint()), "router") as session:
         supervisor = Supervisor(scenario, None, tmp_path, session)
         try:
