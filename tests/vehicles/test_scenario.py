@@ -9,7 +9,7 @@ def test_case1_loads():
     assert sc.leader.id == "auv0" and [f.id for f in sc.followers] == ["auv1", "auv2"]
 
 
-@pytest.mark.parametrize("mutate,match", [
+BAD_FIELDS = [
     (lambda d: d.update(duration="long"), r"scenario\.duration: expected a finite number"),
     (lambda d: d.update(colour="red"), r"unknown field\(s\) \['colour'\]"),
     (lambda d: d["vehicles"][1].update(role="boss"), r"vehicles\[1\]\.role: expected one of"),
@@ -23,20 +23,15 @@ def test_case1_loads():
     (lambda d: d["vehicles"][1].update(model_params={"rho": True}), r"parameter 'rho' must be a finite number"),
     (lambda d: d["vehicles"][1].update(model="bluerov2", model_params={"yaw_rate_kd": -1.0}, actuators=[0.0] * 8),
      r"yaw_rate_kd must be >= 0"),
-])
-def test_errors_name_the_file_and_the_field(mutate, match):
-    data = case1()
-    mutate(data)
-    with pytest.raises(ScenarioError, match=match) as info:
-        load_scenario(data, "bad.toml")
-    assert str(info.value).startswith("bad.toml")
+]
 
 
 def _mpc(**values):
     return lambda d: d["vehicles"][1]["mpc"].update(values)
 
 
-@pytest.mark.parametrize("mutate,match", [
+# what used to load and then fail only once a fleet ran (a frozen vehicle, a dead leader, a fallback every tick)
+FAILING_ONCE_RUNNING = [
     # steps the integrator cannot take, or would take for ever
     (lambda d: d.update(dt=0.5), r"scenario\.dt: expected an integration step <= 0\.25 s, the most the remus100"),
     (lambda d: d.update(dt=1e-300), r"scenario\.dt: expected an integration step >= ts / 10000"),
@@ -83,8 +78,11 @@ def _mpc(**values):
     # a start the plant cannot integrate
     (lambda d: d["vehicles"][1].update(actuators=[1e9, 0.0, 0.0]), r"vehicles\[1\]\.actuators: expected actuator"),
     (lambda d: d["vehicles"][1].update(nu=[1e6, 0, 0, 0, 0, 0]), r"vehicles\[1\]\.nu: expected velocities within"),
-])
-def test_scenarios_that_would_fail_only_once_running_are_refused_when_read(mutate, match):
+]
+
+
+@pytest.mark.parametrize("mutate,match", BAD_FIELDS + FAILING_ONCE_RUNNING)
+def test_errors_name_the_file_and_the_field(mutate, match):
     data = case1()
     mutate(data)
     with pytest.raises(ScenarioError, match=match) as info:
