@@ -64,8 +64,8 @@ class TreeSampler:
 
     CPU times are read every ``period`` s (cheap: a few ms for 50 processes). PSS is costly: the kernel walks
     every page table, about 130 ms of CPU for a 48-follower fleet, and read every 0.5 s that took a quarter of a
-    core from the fleet being measured. It is read whenever the tree changes (start-up), then 1, 2, 4, ... s
-    later, up to every ``memory_period`` s: the forked vehicles' memory grows as they touch their pages after
+    core from the fleet being measured. It is read whenever the tree changes (start-up), then at gaps of 1, 2,
+    4, ... s, up to every ``memory_period`` s: the forked vehicles' memory grows as they touch their pages after
     start-up (copy on write), then stays flat."""
 
     def __init__(self, pid: int, period: float = 0.5, memory_period: float = 8.0) -> None:
@@ -97,7 +97,7 @@ class TreeSampler:
         roles = {"supervisor_router": 0.0, "leader": 0.0, "followers": 0.0, "other": 0.0}
         for pid, seconds in self.cpu_seconds.items():
             name = self.names.get(pid, "")
-            role = ("supervisor_router" if pid == self.root.pid else "leader" if name == f"fleet-{leader}"
+            role = ("supervisor_router" if pid == self.root.pid else "leader" if name == f"fleet-{leader}"[:15]
                     else "followers" if name.startswith("fleet-") else "other")
             roles[role] += seconds
         return roles
@@ -130,8 +130,8 @@ class TreeSampler:
             try:
                 times = proc.cpu_times()
                 self.cpu_seconds[proc.pid] = times.user + times.system
-                if proc.pid not in self.names:
-                    self.names[proc.pid] = proc.name()
+                if not self.names.get(proc.pid, "").startswith("fleet-"):  # a forked vehicle names itself
+                    self.names[proc.pid] = proc.name()  # after the fork: look again until it has
                 if with_memory:
                     total += self._memory(proc)
             except psutil.NoSuchProcess:

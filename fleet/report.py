@@ -433,6 +433,13 @@ def formation_phases(schedules: list[tuple[float, FormationSchedule, int]], t0: 
     return pieces
 
 
+def _phase_begins_at(schedules: list[tuple[float, FormationSchedule, int]], t0: float, t_end: float) -> bool:
+    """Whether a phase or a schedule comes into force exactly at ``t_end`` (a run cut at a phase change, a formation
+    request at the last tick): the final sample is then measured against the new slot and must not be counted in
+    the part before it."""
+    return any(abs(p.start - t_end) <= 1e-9 for p in formation_phases(schedules, t0, t_end + 1.0))
+
+
 def split_parts(phases: list[Interval], cuts: Iterable[float]) -> list[Interval]:
     """Each phase split at the cut times strictly inside it (the leader's program changes)."""
     cuts = sorted(set(float(c) for c in cuts))
@@ -833,9 +840,13 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
     ctx.warnings += _sample_warnings(log, ctx, data)
     phases = formation_phases(schedules, t0, t_end)
     cuts = ctx.program_starts if parts == "program" else []
+    begins_at_end = _phase_begins_at(schedules, t0, t_end)
+    if begins_at_end:
+        ctx.warnings.append(f"a formation phase begins at the run's last sample ({t_end:g} s): that sample, the "
+                            f"only one of its phase, is left out of every part")
     part_list = []
     for p in split_parts(phases, cuts):
-        closed = p.end >= t_end  # the run's last part: it holds the final sample
+        closed = p.end >= t_end and not begins_at_end  # the run's last part holds the final sample, if it is its own
         part_list.append(replace(p, label=_part_label(leader, p.start, p.end, closed), closed=closed))
 
     summary: dict[str, Any] = {

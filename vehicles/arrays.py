@@ -40,6 +40,10 @@ def _first_beyond(rows: np.ndarray, limits: np.ndarray) -> int:
 
 
 def _flat_float64(array: np.ndarray) -> np.ndarray:
+    """Real numbers as float64 (what numpy's own checks took); text, complex and objects are refused."""
+    array = np.asarray(array)
+    if array.dtype.kind not in "fiub":
+        raise TypeError(f"expected an array of real numbers, got dtype {array.dtype}")
     return np.ascontiguousarray(array, dtype=np.float64).reshape(-1)
 
 
@@ -55,6 +59,8 @@ def all_finite(array: np.ndarray) -> bool:
 
 def strictly_increasing(values: np.ndarray) -> bool:
     """Whether each element of the 1-D ``values`` is greater than the one before (NaN compares as not greater)."""
+    if np.ndim(values) != 1:
+        raise ValueError(f"expected a 1-D array, got shape {np.shape(values)}")
     return bool(_strictly_increasing(_flat_float64(values)))
 
 

@@ -314,13 +314,14 @@ def _check_environment_limits(r: _Reader, current: Current, proximity: Proximity
     """The environment a vehicle can be sent (ENV_LIMITS): a current, a shear or a force beyond them is refused
     here, not at the tick where it first occurs, hours into a run."""
     factors = [abs(f) for _, f in current.profile] or [1.0]
-    horizontal = current.speed * max(factors)
+    beta = math.radians(current.direction_deg)  # the clock carries north and east components, each limited
+    horizontal = current.speed * max(factors) * max(abs(math.cos(beta)), abs(math.sin(beta)))
     pairs = list(current.profile)
     shear = max((current.speed * abs(f2 - f1) / (d2 - d1) for (d1, f1), (d2, f2) in zip(pairs, pairs[1:])),
                 default=0.0)
     force = proximity.max_force * max(n_vehicles - 1, 0) if proximity.enabled else 0.0
     checks = (("environment.current", "a current of at most", max(horizontal, abs(current.vertical)), ENV_LIMITS[0],
-               "m/s (speed times the largest profile factor, and vertical)"),
+               "m/s north, east or down (speed times the largest profile factor, by direction; vertical)"),
               ("environment.current.profile", "a change of current with depth of at most", shear, ENV_LIMITS[3],
                "1/s"),
               ("environment.proximity.max_force", "a total proximity force of at most", force, ENV_LIMITS[6],

@@ -82,7 +82,9 @@ def move_time(lateral: float, drop_back: float, turn: Turning, slowest: float, l
         return math.inf
     advance = turn.turning_speed * (2.0 / rate) * math.sin(rate * t / 2.0)
     left = drop_back - (leader * t - advance)  # negative: the turn itself dropped back enough
-    return t + max(left, 0.0) / (leader - slowest)
+    if left <= 0.0:
+        return t
+    return t + left / (leader - slowest) if leader > slowest else math.inf
 
 
 def analyse(model: VehicleModel | None = None) -> dict:

@@ -433,3 +433,22 @@ def test_a_log_of_another_program_gets_a_clear_error_not_a_traceback(tmp_path, c
     assert main([str(log), "--no-figures", "--out", str(tmp_path / "rep")]) == 2
     err = capsys.readouterr().err
     assert says in err and "Traceback" not in err
+
+
+def test_a_phase_beginning_at_the_final_sample_leaves_that_sample_out(tmp_path):
+    """A run cut at a phase change (``fleet run case2.toml --duration 600``): the final sample is measured
+    against the new slot, so the part before it stays half-open, and a warning says the sample is left out."""
+    offset = OFFSET.tolist()
+    with McapLogger(tmp_path / "run.mcap", "syn", _scenario("syn", "auv0", offset, PROGRAM), "synthetic") as log:
+        phases = [{"t": 0.0, "offsets": {"auv1": offset}}, {"t": 20.0, "offsets": {"auv1": [-30.0, 0.0, 0.0]}}]
+        log.log(keys.formation("syn"), m.decode(m.encode("formation", seq=0, transition="instant", blend_time=60.0,
+                                                         phases=phases)), 0.0)
+        for k, (t, vehicles) in enumerate(_on_slot(21)):
+            for vid, (eta, nu) in vehicles.items():
+                log.log(keys.state("syn", vid), _state(vid, k, t, eta, nu), t)
+        log.close({"outcome": "completed"})
+    s = build_report(tmp_path, figures=False)
+    last = s["tracking"]["auv1"][-1]
+    assert last["end_s"] == 20.0 and last["settling_time_s"] == 0.0
+    np.testing.assert_allclose(last["max_abs_m"], [0.0, 0.0, 0.0], atol=1e-9)
+    assert any("begins at the run's last sample (20 s)" in w for w in s["warnings"])

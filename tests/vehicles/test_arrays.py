@@ -43,3 +43,13 @@ def test_first_beyond_limits_by_column():
     assert first_beyond(rows[:2], limits) is None
     with pytest.raises(ValueError):
         first_beyond(rows, np.array([1.0]))
+
+
+def test_only_real_numbers_are_checked_and_increasing_is_one_dimensional():
+    with pytest.raises(TypeError):
+        all_finite(np.array(["1", "2"]))
+    with pytest.raises(TypeError):
+        first_non_finite(np.array([complex(1, np.inf)]))
+    assert all_finite(np.array([True, False])) and all_finite(np.float32([1.0, 2.0]))
+    with pytest.raises(ValueError):
+        strictly_increasing(np.array([[0.0], [1.0]]))

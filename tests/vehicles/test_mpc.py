@@ -123,3 +123,15 @@ def test_a_controller_starts_from_the_command_that_holds_the_actuators():
     assert np.allclose(rov.command_holding(thrusts), demand, atol=1e-6)
     remus = get_model("remus100")
     assert np.array_equal(remus.command_holding(np.array([896.0, 0.1, 0.0])), [896.0, 0.1, 0.0])
+
+
+def test_configs_take_numbers_from_code_as_well_as_from_scenarios():
+    """Arrays and numpy scalars, as code passes them, are as good as a scenario's lists and floats; garbage is not."""
+    from vehicles.control.pid import PidConfig
+
+    assert MpcConfig(increment_factors=np.ones(3)).increment_factors is not None
+    assert PidConfig(ts=np.float32(1.0), k_speed_p=np.int64(300)).ts == 1.0
+    with pytest.raises(ValueError, match="pid: k_avoid must be numbers, finite and >= 0"):
+        PidConfig(k_avoid=float("nan"))
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        MpcConfig(increment_factors=(1.0, -1.0, 1.0))

@@ -22,6 +22,7 @@ def test_a_drop_back_left_after_the_turn_is_flown_at_the_slowest_speed():
     extra = move_time(10.0, 20.0, turn, 0.125) - t
     advance = 0.25 * (2 / math.radians(0.5)) * math.sin(math.radians(0.5) * t / 2)
     assert extra == pytest.approx((20.0 - (0.25 * t - advance)) / 0.125)
+    assert move_time(10.0, 20.0, turn, 0.25) == math.inf  # no slower than the leader: it never drops back
 
 
 def test_the_remus_turns_faster_the_faster_it_goes():

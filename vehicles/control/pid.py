@@ -11,6 +11,7 @@ stern plane (PD). The same actuator bounds and rates as the MPC are enforced on 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields
 from typing import Sequence
 
@@ -50,10 +51,10 @@ class PidConfig:
 
     def __post_init__(self) -> None:
         values = {f.name: getattr(self, f.name) for f in fields(self)}
-        bad = [name for name, v in values.items() if not (isinstance(v, (int, float)) and not isinstance(v, bool)
+        bad = [name for name, v in values.items() if not (isinstance(v, numbers.Real) and not isinstance(v, bool)
                                                            and math.isfinite(v) and v >= 0)]
         if bad:
-            raise ValueError(f"pid: {', '.join(bad)} must be finite numbers >= 0")
+            raise ValueError(f"pid: {', '.join(bad)} must be numbers, finite and >= 0")
         positive = [name for name in ("ts", "lookahead", "rpm_per_speed") if values[name] <= 0]
         if positive:
             raise ValueError(f"pid: {', '.join(positive)} must be > 0")

@@ -70,7 +70,7 @@ class Plan:
 
     def __post_init__(self) -> None:
         n = len(self.times)
-        if n < 2 or self.eta.shape != (n, 6) or self.nu.shape != (n, 6):
+        if n < 2 or np.ndim(self.times) != 1 or self.eta.shape != (n, 6) or self.nu.shape != (n, 6):
             raise ValueError(f"plan: need n >= 2 times with (n, 6) eta and nu, got {len(self.times)}, "
                              f"{self.eta.shape}, {self.nu.shape}")
         if not (all_finite(self.times) and all_finite(self.eta) and all_finite(self.nu)):
