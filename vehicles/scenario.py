@@ -240,8 +240,8 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     if dt > ts:
         raise r.fail("scenario.dt", f"an integration step <= ts ({ts})", dt)
     if ts / dt > MAX_STEPS_PER_PERIOD:
-        raise r.fail("scenario.dt", f"an integration step >= ts / {MAX_STEPS_PER_PERIOD} ({ts / MAX_STEPS_PER_PERIOD:g})",
-                     dt)
+        smallest = ts / MAX_STEPS_PER_PERIOD
+        raise r.fail("scenario.dt", f"an integration step >= ts / {MAX_STEPS_PER_PERIOD} ({smallest:g})", dt)
     if duration < ts:
         raise r.fail("scenario.duration", f"at least one control period (ts = {ts})", duration)
 

@@ -96,7 +96,8 @@ class MpcConfig:
                    self.separation_horizon, self.slack_linear, self.slack_quadratic, self.horizon_decay,
                    self.approach_speed, self.approach_clearance, self.approach_taper,
                    self.approach_catch_up_speed, self.approach_catch_up_distance, *self.position_weight,
-                   *(() if self.increment_factors is None else self.increment_factors), *([] if self.schedule_preview is None else [self.schedule_preview])]
+                   *(() if self.increment_factors is None else self.increment_factors),
+                   *(() if self.schedule_preview is None else (self.schedule_preview,))]
         if not all(math.isfinite(v) and v >= 0 for v in numbers):
             raise ValueError("mpc: weights, slack penalties, increment factors, limits and times must be finite "
                              "and >= 0")
