@@ -74,7 +74,6 @@ class TreeSampler:
         self.memory_period = memory_period
         self.peak_memory = 0
         self.memory_kind = "pss"
-        self.memory_samples = 0
         self.cpu_seconds: dict[int, float] = {}
         self.names: dict[int, str] = {}
         self._last_pids: frozenset[int] = frozenset()
@@ -137,7 +136,6 @@ class TreeSampler:
             except psutil.NoSuchProcess:
                 continue
         if with_memory:
-            self.memory_samples += 1
             self.peak_memory = max(self.peak_memory, total)
         return True
 

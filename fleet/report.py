@@ -600,7 +600,7 @@ def state_checks(t: np.ndarray, eta: np.ndarray, nu: np.ndarray, leader_eta: np.
     if turn["worst"] is not None:
         i = _finite_argmax(ratio)
         turn["worst_radius_m"] = _f(speed[i] / yaw_rate[i]) if yaw_rate[i] > 0 else None
-    turn.update(limit=_f(limits.min_turn_radius_m), measure="|r| R_min / U (> 1 violates)")
+    turn.update(limit=limits.min_turn_radius_m, measure="|r| R_min / U (> 1 violates)")
     pitch = exceedances(t, np.degrees(np.abs(eta[:, 4])), limits.max_pitch_deg)
     pitch["unit"] = "deg"
     angle, distance = _bearing_off_heading(eta, leader_eta, eta[:, 5])
@@ -609,7 +609,7 @@ def state_checks(t: np.ndarray, eta: np.ndarray, nu: np.ndarray, leader_eta: np.
     consistent = seen & np.isfinite(slot_angle) & (slot_distance > MIN_BEARING_RANGE_M) & \
         (np.abs(slot_angle) <= math.radians(limits.sensor_cone_deg))
     off = np.degrees(np.abs(np.nan_to_num(angle)))
-    cone = {"limit_deg": _f(limits.sensor_cone_deg), "all": exceedances(t, off, limits.sensor_cone_deg, seen),
+    cone = {"limit_deg": limits.sensor_cone_deg, "all": exceedances(t, off, limits.sensor_cone_deg, seen),
             "slot_inside": exceedances(t, off, limits.sensor_cone_deg, consistent)}
     return {"turn_radius": turn, "pitch": pitch, "sensor_cone": cone}
 
@@ -629,7 +629,7 @@ def separation(tracks: Mapping[str, Track], threshold: float) -> dict[str, Any]:
         pairs[f"{a}-{b}"] = {"min_m": _f(d[i]), "t_s": _f(grid[i]), "below_threshold": int(np.sum(d[ok] < threshold))}
         if best["min_m"] is None or d[i] < best["min_m"]:
             best = {"min_m": _f(d[i]), "t_s": _f(grid[i]), "pair": [a, b]}
-    return {**best, "threshold_m": _f(threshold), "pairs": pairs}
+    return {**best, "threshold_m": threshold, "pairs": pairs}
 
 
 def _percentiles(values: np.ndarray) -> dict[str, Any]:
@@ -855,7 +855,7 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
                    "truncated": log.truncated, "scenario_attached": log.scenario_text is not None,
                    "run": log.metadata.get("run", {}), "outcome": log.metadata.get("summary", {}).get("outcome")},
         "settings": {"tolerance_m": tolerance, "steady_fraction": STEADY_FRACTION, "parts": parts,
-                     "program_changes_s": [_f(t) for t in ctx.program_starts]},
+                     "program_changes_s": list(ctx.program_starts)},
         "vehicles": {"leader": ctx.leader, "followers": followers, "all": sorted(log.states)},
         "time_s": [t0, t_end],
         "phases": [{"index": p.index, "seq": p.seq, "phase": p.phase, "start_s": p.start, "end_s": p.end,
@@ -876,8 +876,7 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
             entry.update(state_checks(d.t, d.eta, d.nu, d.leader_eta, d.slots, ctx.limits.get(vid, _default_limits())))
         constraints[vid] = entry
     summary["constraints"] = constraints
-    summary["limits"] = {vid: {k: _f(v) for k, v in vars(ctx.limits.get(vid, _default_limits())).items()}
-                         for vid in followers}
+    summary["limits"] = {vid: vars(ctx.limits.get(vid, _default_limits())) for vid in followers}
     threshold = min((ctx.limits.get(v, _default_limits()).min_separation_m for v in followers),
                     default=_default_limits().min_separation_m)
     summary["separation"] = separation(log.states, threshold)

@@ -114,19 +114,15 @@ class _Reader:
     def fail(self, path: str, expected: str, got: Any) -> ScenarioError:
         return ScenarioError(f"{self.source}: {path}: expected {expected}, got {got!r}")
 
-    def table(self, data: Any, path: str, known: set[str]) -> Mapping[str, Any]:
+    def table(self, data: Any, path: str, known: set[str] | None) -> Mapping[str, Any]:
+        """``data`` if it is a table with only ``known`` fields (None: keys that are the caller's to check, such as
+        offsets by follower id or model parameters by name)."""
         if not isinstance(data, Mapping):
             raise self.fail(path, "a table", data)
-        unknown = set(data) - known
+        unknown = set(data) - known if known is not None else set()
         if unknown:
             raise ScenarioError(f"{self.source}: {path}: unknown field(s) {sorted(unknown)}; "
                                 f"known: {sorted(known)}")
-        return data
-
-    def any_table(self, data: Any, path: str) -> Mapping[str, Any]:
-        """A table whose keys are the caller's to check (offsets by follower id, model parameters by name)."""
-        if not isinstance(data, Mapping):
-            raise self.fail(path, "a table", data)
         return data
 
     def number(self, data: Mapping[str, Any], key: str, path: str, default: Any = None, *, minimum: float | None = None,
@@ -272,7 +268,7 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     for i, ph in enumerate(phases_raw):
         path = f"formation.phases[{i}]"
         ph = r.table(ph, path, {"t", "offsets"})
-        offsets_raw = r.any_table(ph.get("offsets"), f"{path}.offsets")
+        offsets_raw = r.table(ph.get("offsets"), f"{path}.offsets", None)
         offsets = {str(k): tuple(r.vector(offsets_raw, k, f"{path}.offsets", 3)) for k in offsets_raw}
         phases.append(Phase(r.number(ph, "t", path), offsets))
     try:
@@ -370,9 +366,8 @@ def _check_start(r: _Reader, path: str, model: VehicleModel, nu: np.ndarray, act
                      nu.tolist())
     if model.command_of_actuators is not None:  # thrusters: their limits are the model's own business
         return
-    held = actuators
     slack = 1e-9 * np.maximum(1.0, np.abs(model.input_upper - model.input_lower))
-    if np.any(held < model.input_lower - slack) or np.any(held > model.input_upper + slack):
+    if np.any(actuators < model.input_lower - slack) or np.any(actuators > model.input_upper + slack):
         raise r.fail(f"{path}.actuators", f"actuator states within the inputs' bounds "
                                           f"{model.input_lower.tolist()} to {model.input_upper.tolist()}",
                      actuators.tolist())
@@ -385,7 +380,7 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
         raise r.fail(f"{path}.id", "an id of 1-64 letters, digits, '_' or '-'", vid)
     role = r.text(v, "role", path, choices=ROLES)
     controller = r.text(v, "controller", path, CONTROLLERS[role][0], choices=CONTROLLERS[role])
-    params = r.any_table(v.get("model_params", {}), f"{path}.model_params")
+    params = r.table(v.get("model_params", {}), f"{path}.model_params", None)
     try:
         model = get_model(r.text(v, "model", path, "remus100"), **params)
     except (TypeError, ValueError) as exc:
@@ -429,7 +424,7 @@ def _vehicle(r: _Reader, data: Any, path: str, ts: float) -> VehicleSpec:
 def _tuning(r: _Reader, v: Mapping[str, Any], key: str, path: str) -> dict[str, Any]:
     """A follower's ``mpc`` or ``pid`` table. Its period is the scenario's ``ts``: a controller planning on another
     period than the one it is called at predicts the wrong motion (the MPC fell back every tick)."""
-    table = r.any_table(v.get(key, {}), f"{path}.{key}")
+    table = r.table(v.get(key, {}), f"{path}.{key}", None)
     if "ts" in table:
         raise r.fail(f"{path}.{key}.ts", "no ts here (the scenario's ts is every controller's period)", table["ts"])
     return dict(table)
