@@ -13,6 +13,19 @@ import math
 import numba as nb
 import numpy as np
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+@nb.njit(cache=True, nogil=True)
+def _finite(array: np.ndarray) -> bool:
+    """Whether every element of a float64 array (any shape) is finite. No early exit: without one the loop is
+    vectorised, and all finite is what nearly every call finds (three times faster for a plan)."""
+    flat = array.ravel()  # a view of a C-contiguous array, a copy of any other
+    ok = True
+    for i in range(flat.shape[0]):
+        ok &= abs(flat[i]) < math.inf  # False for infinities and NaN
+    return ok
+
 
 @nb.njit(cache=True, nogil=True)
 def _first_non_finite(flat: np.ndarray) -> int:
@@ -39,29 +52,36 @@ def _first_beyond(rows: np.ndarray, limits: np.ndarray) -> int:
     return -1
 
 
-def _flat_float64(array: np.ndarray) -> np.ndarray:
-    """Real numbers as float64 (what numpy's own checks took); text, complex and objects are refused."""
+def _float64(array: np.ndarray) -> np.ndarray:
+    """Real numbers as a float64 array (what numpy's own checks took); text, complex and objects are refused. What
+    messages and plans bring, float64 arrays already, passes as it is."""
+    if type(array) is np.ndarray and array.dtype is _FLOAT64:
+        return array
     array = np.asarray(array)
     if array.dtype.kind not in "fiub":
         raise TypeError(f"expected an array of real numbers, got dtype {array.dtype}")
-    return np.ascontiguousarray(array, dtype=np.float64).reshape(-1)
+    return np.ascontiguousarray(array, dtype=np.float64)
 
 
 def first_non_finite(array: np.ndarray) -> tuple[int, ...] | None:
     """The index of the first infinite or NaN element of ``array`` (row-major order), or None if all are finite."""
-    i = _first_non_finite(_flat_float64(array))
-    return None if i < 0 else tuple(int(j) for j in np.unravel_index(i, np.shape(array)))
+    values = _float64(array)
+    if _finite(values):
+        return None
+    i = _first_non_finite(values.ravel())
+    return tuple(int(j) for j in np.unravel_index(i, np.shape(array)))
 
 
 def all_finite(array: np.ndarray) -> bool:
-    return _first_non_finite(_flat_float64(array)) < 0
+    return _finite(_float64(array))
 
 
 def strictly_increasing(values: np.ndarray) -> bool:
     """Whether each element of the 1-D ``values`` is greater than the one before (NaN compares as not greater)."""
-    if np.ndim(values) != 1:
-        raise ValueError(f"expected a 1-D array, got shape {np.shape(values)}")
-    return bool(_strictly_increasing(_flat_float64(values)))
+    values = _float64(values)
+    if values.ndim != 1:
+        raise ValueError(f"expected a 1-D array, got shape {values.shape}")
+    return _strictly_increasing(values)
 
 
 def first_beyond(rows: np.ndarray, limits: np.ndarray) -> tuple[int, int] | None:
