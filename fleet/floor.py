@@ -3,7 +3,7 @@
 ``fleet bench --floor`` runs, for each N, a router and N + 1 Python processes that exchange exactly the fleet's
 messages per tick, in lockstep, with the fleet's reliable, blocking publishers, and do nothing else: each waits
 for the clock, empties its plan channels (the leader's and up to four neighbours', as a follower's are) without
-decoding them, and publishes a command, a status, a plan and a state of the real encoded sizes; the router's
+decoding them, and publishes a plan and a tick (command, status and state) of the real encoded sizes; the router's
 process takes in everything, as the supervisor does, without decoding it either.
 What the real fleet costs beyond this floor is our own work (checking, decoding, the controller, the log), not
 Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree.
@@ -23,11 +23,11 @@ import psutil
 import zenoh
 
 from fleet import keys
-from fleet.messages import encode, encode_clock, encode_state
+from fleet.messages import encode, encode_clock, encode_tick, state_fields
 from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
 
 FLEET = "floor"
-KINDS = ("cmd", "status", "plan", "state")  # in the order a vehicle publishes them; the state ends its tick
+KINDS = ("plan", "tick")  # in the order a vehicle publishes them; the tick, with the state, ends its tick
 NEIGHBOURS = 4
 PR_SET_PDEATHSIG = 1  # prctl(2)
 STOP = b"stop"  # the clock's payload that ends the run (no fleet message is these four bytes)
@@ -50,21 +50,21 @@ def heard_by(index: int, n_followers: int) -> list[int]:
 
 
 def payloads(vid: str) -> dict[str, bytes]:
-    """A vehicle's four messages, encoded as the fleet encodes them (a 41-point plan)."""
+    """A vehicle's two messages of a tick, encoded as the fleet encodes them (a 41-point plan)."""
     n = 41
     return {
-        "cmd": encode("cmd", id=vid, k=1, t=1.0, u=np.array([900.0, 0.01, -0.02])),
-        "status": encode("status", id=vid, k=1, t=1.0, solve_ms=1.0, cpu_ms=1.0, qp_ms=0.2, status="solved",
-                         mode="mpc", iterations=8, slack={"dynamic": 0.0, "cone": 0.0, "separation": 0.0},
-                         rejected=0),
         "plan": encode("plan", id=vid, k=1, t=1.0, times=np.arange(n, dtype=float), eta=np.ones((n, 6)),
                        nu=np.ones((n, 6))),
-        "state": encode_state(vid, 1, 1.0, np.ones(15)),
+        "tick": encode_tick(vid, cmd={"k": 0, "t": 0.0, "u": np.array([900.0, 0.01, -0.02])},
+                            status={"k": 0, "t": 0.0, "solve_ms": 1.0, "cpu_ms": 1.0, "qp_ms": 0.2,
+                                    "status": "solved", "mode": "mpc", "iterations": 8,
+                                    "slack": {"dynamic": 0.0, "cone": 0.0, "separation": 0.0}, "rejected": 0},
+                            state={"k": 1, "t": 1.0, **state_fields(np.ones(15))}),
     }
 
 
 def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
-    """One process: hear the clock and the plans, publish four messages a tick, until the clock says stop."""
+    """One process: hear the clock and the plans, publish two messages a tick, until the clock says stop."""
     _die_with_parent()
     names = ids(n_followers)
     vid = names[index]
@@ -148,7 +148,7 @@ def _wait_for_all(alive: zenoh.Subscriber, n: int) -> None:
 
 
 def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: int) -> None:
-    """Publish the clock; take in every sample until each vehicle's state has come (the tick's end)."""
+    """Publish the clock; take in every sample until each vehicle's tick has come (the tick's end)."""
     clock.put(tick)
     states, pause, end = 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
     while states < n:
@@ -158,7 +158,7 @@ def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: 
                 raise RuntimeError(f"messaging floor: {n - states} of {n} states missing after {TICK_TIMEOUT_S} s")
             time.sleep(pause)
             pause = min(2 * pause, MAX_POLL_S)
-        elif str(sample.key_expr).endswith("/state"):
+        elif str(sample.key_expr).endswith("/tick"):
             states += 1
 
 

@@ -1,6 +1,8 @@
 """The Zenoh key space of a fleet, in one place so that no process spells a key by hand.
 
-    fleet/<fleet>/auv/<id>/{state,plan,cmd,status}       per-vehicle messages
+    fleet/<fleet>/auv/<id>/{tick,plan}                  what a vehicle publishes each tick
+    fleet/<fleet>/auv/<id>/{state,cmd,status}          the parts of a tick, each logged on its own topic (and
+                                                       accepted by the supervisor when sent on their own)
     fleet/<fleet>/formation                            the schedule in force (published by the leader)
     fleet/<fleet>/formation/request                    a user asks the leader to change the schedule
     fleet/<fleet>/clock                                simulation ticks, with every vehicle's environment
@@ -19,7 +21,7 @@ import re
 from typing import Callable
 
 ROOT = "fleet"
-VEHICLE_KINDS = ("state", "plan", "cmd", "status")
+VEHICLE_KINDS = ("state", "plan", "cmd", "status", "tick")
 FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
                "clock": ("clock",), "control": ("control",)}
 ID_PATTERN = "[A-Za-z0-9_-]{1,64}"
@@ -68,6 +70,7 @@ state = _per_vehicle("state")
 plan = _per_vehicle("plan")
 cmd = _per_vehicle("cmd")
 status = _per_vehicle("status")
+tick = _per_vehicle("tick")
 
 
 def any_vehicle(fleet: str, kind: str) -> str:

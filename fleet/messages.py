@@ -31,7 +31,8 @@ from vehicles.arrays import first_beyond, first_non_finite, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
 
-VERSION = 3  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment
+VERSION = 4  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment;
+# 4: a vehicle sends its command, status and state of a tick as one ``tick`` message
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
 MAX_VEHICLES = 1025  # ids (and environment rows) one clock may carry: a formation's 1024 followers and the leader
@@ -114,6 +115,8 @@ def number(minimum: float | None = None, exclusive: bool = False) -> Field:
 
 def _as_float(value: Any) -> Any:
     """A number field's wire form: an integer goes as a float (anything else as it is, for the check to name)."""
+    if type(value) is float:
+        return value
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         return float(value)
     return _plain(value)
@@ -322,6 +325,43 @@ def phases() -> Field:
     return Field(check, _array_schema(item, 1, MAX_PHASES))
 
 
+TICK_PARTS = ("cmd", "status", "state")  # what a vehicle reports of one tick, in one sample
+
+
+def _part_wire(kind: str, fields: Any) -> Any:
+    """A part given to ``encode`` as its kind's fields, to the wire form of a whole message of that kind."""
+    if not isinstance(fields, dict):
+        return fields  # for the check to refuse by name
+    return {"v": VERSION, "kind": kind, **{name: wire_value(kind, name, v) for name, v in fields.items()}}
+
+
+def tick_parts() -> Field:
+    """A tick's parts: a map from part kind (TICK_PARTS) to a whole message of that kind, checked as if it had come
+    on its own (its version and kind included). One sample instead of three: each message a vehicle sends costs
+    it, the router and the supervisor a wake-up and a pass through the network stack (docs/messages.md)."""
+    def check(x: Any, where: str) -> dict[str, dict[str, Any]]:
+        out = {}
+        for kind, raw in _map(x, where, len(TICK_PARTS)).items():
+            if kind not in TICK_PARTS:
+                raise MessageError("unknown_field", f"{where}: unknown part {_show(kind)}; known: {list(TICK_PARTS)}")
+            try:
+                out[kind] = _validate(raw, kind)
+            except MessageError as exc:
+                raise MessageError(exc.reason, f"{where}.{kind}: {exc}") from None
+        if not out:
+            raise MessageError("size", f"{where}: expected at least one part of {list(TICK_PARTS)}")
+        return out
+
+    def pack(value: Any) -> Any:
+        if not isinstance(value, dict):
+            return value
+        return {kind: _part_wire(kind, fields) if kind in TICK_PARTS else fields for kind, fields in value.items()}
+
+    schema = {"type": "object", "minProperties": 1, "additionalProperties": False,
+              "properties": {kind: {"type": "object"} for kind in TICK_PARTS}}
+    return Field(check, schema, pack=pack)
+
+
 # --- the message kinds ------------------------------------------------------------------------------------------
 _VEHICLE = {"id": ident(), "k": count(), "t": number()}
 _SCHEDULE = {"transition": choice("instant", "smooth"), "blend_time": number(0.0, exclusive=True),
@@ -340,6 +380,7 @@ KINDS: dict[str, dict[str, Field]] = {
     "clock": {"k": count(), "t": number(), "stop": optional(boolean()),
               "ids": optional(id_list(MAX_VEHICLES)), "env": optional(packed(ENV_SIZE, 1, MAX_VEHICLES))},
     "control": {"command": choice("stop")},
+    "tick": {"id": ident(), "parts": tick_parts()},
 }
 
 
@@ -353,6 +394,7 @@ class _Layout:
     required: frozenset[str]
 
 
+_PACKERS = {kind: {name: f.pack for name, f in fields.items() if f.pack is not None} for kind, fields in KINDS.items()}
 _LAYOUTS = {kind: _Layout(tuple((name, f, f"{kind}.{name}") for name, f in fields.items()),
                           frozenset(fields) | {"v", "kind"},
                           frozenset(name for name, f in fields.items() if f.required))
@@ -367,6 +409,12 @@ def _check_plan(msg: dict[str, Any]) -> None:
                                    f"{msg['nu'].shape[0]}; they must match")
     if not strictly_increasing(times):
         raise MessageError("value", "plan.times: must be strictly increasing")
+
+
+def _check_tick(msg: dict[str, Any]) -> None:
+    for kind, part in msg["parts"].items():
+        if part["id"] != msg["id"]:
+            raise MessageError("id_mismatch", f"tick of {msg['id']!r} carries a {kind} of {part['id']!r}")
 
 
 def _check_clock(msg: dict[str, Any]) -> None:
@@ -384,7 +432,8 @@ def _check_clock(msg: dict[str, Any]) -> None:
                                     f"limit {ENV_LIMITS[col]:g} of that column")
 
 
-_CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan, "clock": _check_clock}
+_CROSS_CHECKS: dict[str, Callable[[dict[str, Any]], None]] = {"plan": _check_plan, "clock": _check_clock,
+                                                              "tick": _check_tick}
 
 
 def _validate(raw: Any, expected_kind: str | None) -> dict[str, Any]:
@@ -434,8 +483,13 @@ def decode(payload: bytes, expected_kind: str | None = None) -> dict[str, Any]:
     return _validate(raw, expected_kind)
 
 
+_SCALARS = frozenset((str, int, float, bool, type(None)))
+
+
 def _plain(value: Any) -> Any:
     """Numpy arrays and scalars, tuples and nested containers into plain Python for checking."""
+    if type(value) in _SCALARS:  # most fields of every message: no conversion, no isinstance chain
+        return value
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -455,8 +509,8 @@ def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
 def wire_value(kind: str, name: str, value: Any) -> Any:
     """A field's value in its wire form, by the field's own ``pack`` (packed bytes for a plan's arrays, floats
     for numbers, so that an integer array is sent as floats); plain Python for everything else."""
-    field = KINDS.get(kind, {}).get(name)
-    return field.pack(value) if field is not None and field.pack is not None else _plain(value)
+    pack = _PACKERS.get(kind, {}).get(name)
+    return _plain(value) if pack is None else pack(value)
 
 
 def encode(kind: str, **fields: Any) -> bytes:
@@ -523,8 +577,19 @@ class RejectCounter:
 # --- helpers for the frequent messages ----------------------------------------------------------------------------
 def encode_state(vid: str, k: int, t: float, x: np.ndarray) -> bytes:
     """A state message from a model's full state vector: eta (6), nu (6), then its actuator states."""
+    return encode("state", id=vid, k=k, t=t, **state_fields(x))
+
+
+def state_fields(x: np.ndarray) -> dict[str, np.ndarray]:
+    """A state message's vector fields from a model's full state vector: eta (6), nu (6), then its actuators."""
     x = np.asarray(x, dtype=float)
-    return encode("state", id=vid, k=k, t=t, eta=x[ETA], nu=x[NU], act=x[NU.stop:])
+    return {"eta": x[ETA], "nu": x[NU], "act": x[NU.stop:]}
+
+
+def encode_tick(vid: str, **parts: Mapping[str, Any]) -> bytes:
+    """A vehicle's tick: each keyword (one of TICK_PARTS) gives a part's fields but its id, e.g.
+    ``encode_tick("auv1", state={"k": 1, "t": 1.0, **state_fields(x)})``."""
+    return encode("tick", id=vid, parts={kind: {"id": vid, **fields} for kind, fields in parts.items()})
 
 
 def state_vector(msg: Mapping[str, Any]) -> np.ndarray:

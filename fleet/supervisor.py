@@ -7,7 +7,8 @@ then as fast as the machine allows and deterministic. In real time the clock tic
 whose state of tick k+1 has not come when tick k+1 is due has missed a deadline (counted, per vehicle).
 
 Every sample under ``fleet/<fleet>/**`` is decoded (malformed ones are dropped and counted), logged to MCAP with
-Foxglove topics, and the run ends with ``summary.json`` beside ``run.mcap``.
+Foxglove topics, and the run ends with ``summary.json`` beside ``run.mcap``. A vehicle's ``tick`` message is logged
+as its parts, each on its own kind's topic (``auv/<id>/state``, ``cmd``, ``status``), as if sent on its own.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import zenoh
 
 from fleet import keys
 from fleet.mcaplog import McapLogger
-from fleet.messages import MAX_PAYLOAD, MessageError, RejectCounter, encode, encode_clock
+from fleet.messages import MAX_PAYLOAD, TICK_PARTS, MessageError, RejectCounter, encode, encode_clock
 from fleet.vehicle import CLOCKS, SUPERVISOR_ID
 from vehicles.metrics import percentiles
 from vehicles.scenario import Scenario
@@ -100,6 +101,7 @@ class Supervisor:
         self._backlog_bytes = 0
         self.logger = McapLogger(self.out_dir / "run.mcap", self.fleet, scenario_text, scenario.name)
         f = self.fleet
+        self._part_keys = {(vid, kind): keys.vehicle_key(f, vid, kind) for vid in self.ids for kind in TICK_PARTS}
         # A Rust-side FIFO, read by the main thread: no Python callback thread competes for the GIL with the
         # decoding and logging of a few hundred samples per tick (shared/notes/zenoh.md).
         self._sub = session.declare_subscriber(keys.all_keys(f), zenoh.handlers.FifoChannel(SAMPLE_QUEUE))
@@ -147,21 +149,29 @@ class Supervisor:
 
     def _take(self, key: str, payload: bytes) -> None:
         self.received += 1
-        if key.endswith("/state"):
+        if key.endswith("/tick") or key.endswith("/state"):  # decoded at once: the tick's barrier and the
+            # environment wait for the states; a vehicle sends its state inside its tick, a script may send it alone
             msg = self._accept(key, payload)
             if msg is not None:
-                self.states[msg["id"]] = msg
-                self._backlog.append((key, b"", msg, self.t))
-            return
-        if len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory (the
+                for part_key, part in self._logged_parts(key, msg):
+                    if part["kind"] == "state":
+                        self.states[part["id"]] = part
+                    self._backlog.append((part_key, b"", part, self.t))
+        elif len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory (the
             # decoder refuses it by its size, before unpacking, and counts it under its key's kind)
             self._accept(key, payload)
-            return
-        self._backlog.append((key, payload, None, self.t))
-        self._backlog_bytes += len(payload)
+        else:
+            self._backlog.append((key, payload, None, self.t))
+            self._backlog_bytes += len(payload)
         # falling behind: keep up now rather than hold ever more in memory
         while len(self._backlog) > MAX_BACKLOG or self._backlog_bytes > MAX_BACKLOG_BYTES:
             self._work_off(*self._backlog.popleft())
+
+    def _logged_parts(self, key: str, msg: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+        """(key, message) pairs to log: a tick's parts, each on its own kind's key; any other message as it came."""
+        if msg["kind"] != "tick":
+            return [(key, msg)]
+        return [(self._part_keys[msg["id"], kind], part) for kind, part in msg["parts"].items()]
 
     def _work_off_backlog(self) -> None:
         while self._backlog:

@@ -7,7 +7,8 @@ Per tick k (the timing rule of vehicles/agent.py, which the in-process simulatio
    with the latest);
 2. the controller computes the command from the own state at t_k (nothing is solved in a Zenoh callback);
 3. the command is checked (finite, within bounds) and applied for one period;
-4. publish cmd(k), status(k), plan(k+1) and, last, state(k+1): the supervisor's sign that this tick is done.
+4. publish plan(k+1), then one ``tick`` message with cmd(k), status(k) and state(k+1): the supervisor's sign that
+   this tick is done.
 
 A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan and its
 neighbours' plans (a bounded set). Malformed messages are dropped and counted (status.rejected). The clock,
@@ -33,7 +34,7 @@ from fleet import keys
 from fleet.backend import Backend, make_backend
 from fleet.inbox import CHANNEL, LATEST, QUEUE, Inbox
 from fleet.messages import (MessageError, RejectCounter, clock_env, decode, decode_schedule, encode,
-                            encode_clock, encode_formation, encode_state)
+                            encode_clock, encode_formation, encode_tick, state_fields)
 from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.mpc import warm_up as mpc_warm_up
@@ -100,7 +101,7 @@ class VehicleProcess:
             return s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
                                        reliability=zenoh.Reliability.RELIABLE)
 
-        self.pub = {kind: publisher(keys.vehicle_key(f, self.id, kind)) for kind in ("state", "plan", "cmd", "status")}
+        self.pub = {kind: publisher(keys.vehicle_key(f, self.id, kind)) for kind in ("tick", "plan")}
         if self.agent.is_leader:
             self.pub["formation"] = publisher(keys.formation(f))
         self._token = s.liveliness().declare_token(keys.alive(f, self.id))
@@ -121,25 +122,29 @@ class VehicleProcess:
         plan = self.agent.plan(t, x)
         self.pub["plan"].put(encode("plan", id=self.id, k=k, t=t, times=plan.times, eta=plan.eta, nu=plan.nu))
 
-    def _publish_state(self, k: int, t: float, x: np.ndarray) -> None:
-        self.pub["state"].put(encode_state(self.id, k, t, x))
-
     def _publish_formation(self) -> None:
         self.pub["formation"].put(encode_formation(self.agent.schedule, self.formation_seq))
 
-    def _publish_tick(self, k: int, t: float, command: np.ndarray, out: ControlOutput) -> None:
-        self.pub["cmd"].put(encode("cmd", id=self.id, k=k, t=t, u=command))
+    def _publish_ready(self, x: np.ndarray) -> None:
+        """The state of tick 0, alone: the supervisor starts the clock when every vehicle has sent it."""
+        self.pub["tick"].put(encode_tick(self.id, state={"k": 0, "t": 0.0, **state_fields(x)}))
+
+    def _publish_tick(self, k: int, t: float, command: np.ndarray, out: ControlOutput, x_next: np.ndarray) -> None:
+        """cmd(k), status(k) and state(k+1) in one sample (docs/messages.md); its state is the supervisor's sign
+        that this vehicle is done with tick k."""
         slack = {name: float(v) for name, v in out.slack.items()}
         extra = {"deadline_misses": self.deadline_misses} if self.options.clock == "realtime" else {}
         status = out.status
         faults = getattr(self.backend, "faults", None)
         if faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears
             status = f"bridge:{getattr(self.backend, 'status_text', 'fault')}"
-        self.pub["status"].put(encode("status", id=self.id, k=k, t=t, solve_ms=float(out.solve_ms),
-                                      cpu_ms=float(out.cpu_ms),
-                                      qp_ms=float(out.qp_ms), status=status[:64], mode=out.mode[:64],
-                                      iterations=int(out.iterations), slack=slack, rejected=self.rejects.total,
-                                      **extra))
+        ts = self.scenario.ts
+        self.pub["tick"].put(encode_tick(
+            self.id, cmd={"k": k, "t": t, "u": command},
+            status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),
+                    "qp_ms": float(out.qp_ms), "status": status[:64], "mode": out.mode[:64],
+                    "iterations": int(out.iterations), "slack": slack, "rejected": self.rejects.total, **extra},
+            state={"k": k + 1, "t": t + ts, **state_fields(x_next)}))
 
     # --- one tick ----------------------------------------------------------------------------------------------
     def _inputs(self, k: int) -> None:
@@ -240,9 +245,8 @@ class VehicleProcess:
             log.error("%s: tick %d: the backend failed (%s: %s); keeping the last state", self.id, k,
                       type(exc).__name__, exc)
             x_next = self.backend.state()
-        self._publish_tick(k, t, command, result.output)
         self._publish_plan(k + 1, t + self.scenario.ts, x_next)
-        self._publish_state(k + 1, t + self.scenario.ts, x_next)
+        self._publish_tick(k, t, command, result.output, x_next)
 
     # --- the loop ----------------------------------------------------------------------------------------------
     def warm_up(self) -> None:
@@ -256,7 +260,7 @@ class VehicleProcess:
     def run(self) -> int:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
         self.warm_up()
-        self._publish_state(0, 0.0, self.backend.state())  # "ready": the supervisor starts when all are
+        self._publish_ready(self.backend.state())
         last_tick = time.monotonic()
         try:
             while not self.stop_requested.is_set():
@@ -331,8 +335,8 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
         mpc_warm_up(spec.model)
     # the wire path of a tick: each kind a vehicle sends, encoded and decoded once
     decode(encode("plan", id=spec.id, k=1, t=ts, times=plan.times, eta=plan.eta, nu=plan.nu), "plan")
-    decode(encode_state(spec.id, 1, ts, x_next), "state")
-    decode(encode("cmd", id=spec.id, k=0, t=0.0, u=out.command), "cmd")
+    decode(encode_tick(spec.id, cmd={"k": 0, "t": 0.0, "u": out.command},
+                       state={"k": 1, "t": ts, **state_fields(x_next)}), "tick")
     clock_env(decode(encode_clock(1, ts, {spec.id: make_env(np.zeros(3))}), "clock"), spec.id)
 
 

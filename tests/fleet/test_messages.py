@@ -138,6 +138,59 @@ def test_a_clock_whose_environment_does_not_add_up_is_refused(change, reason, wo
     assert info.value.reason == reason and words in str(info.value)
 
 
+def _part(kind, **changes):
+    """A sample's fields for a tick's part: its id comes from the tick."""
+    fields = {k: v for k, v in SAMPLES[kind].items() if k != "id"}
+    return {**fields, **changes}
+
+
+def test_a_tick_carries_whole_messages_of_its_parts():
+    payload = m.encode_tick("auv1", cmd=_part("cmd"), status=_part("status"), state=_part("state"))
+    tick = m.decode_from("fleet/f/auv/auv1/tick", payload)
+    assert tick["id"] == "auv1" and sorted(tick["parts"]) == ["cmd", "state", "status"]
+    for kind, part in tick["parts"].items():  # each part is what it would be had it come on its own
+        alone = m.decode(m.encode(kind, **SAMPLES[kind]), kind)
+        assert part.keys() == alone.keys()
+        for name, value in alone.items():
+            assert np.array_equal(part[name], value) if name in ARRAY_FIELDS else part[name] == value, (kind, name)
+    ready = m.decode(m.encode_tick("auv1", state=_part("state")), "tick")  # a vehicle's first: the state alone
+    assert list(ready["parts"]) == ["state"]
+    assert m.state_vector(ready["parts"]["state"]).shape == (15,)
+    assert json.loads(json.dumps(m.to_json(tick))) == m.to_json(tick)
+
+
+def _raw_tick(parts, vid="auv1"):
+    return msgpack.packb({"v": m.VERSION, "kind": "tick", "id": vid, "parts": parts}, use_bin_type=True)
+
+
+def _wire_part(kind, **changes):
+    return msgpack.unpackb(raw(kind, **changes))
+
+
+@pytest.mark.parametrize("parts,reason,words", [
+    ({"state": _wire_part("state", eta=[0.0, 0.0, float("nan"), 0.0, 0.0, 0.0])}, "non_finite",
+     "tick.parts.state: state.eta[2]"),
+    ({"cmd": _wire_part("cmd"), "state": _wire_part("state", id="auv2")}, "id_mismatch", "carries a state of 'auv2'"),
+    ({"plan": _wire_part("plan")}, "unknown_field", "unknown part 'plan'"),
+    ({}, "size", "at least one part"),
+    ({"cmd": {**_wire_part("cmd"), "v": 3}}, "version", "tick.parts.cmd"),
+    ({"cmd": {**_wire_part("cmd"), "kind": "state"}}, "kind", "expected a 'cmd' message"),
+    ({"status": [1, 2]}, "not_map", "tick.parts.status"),
+    ({"cmd": _wire_part("cmd", u=DROP)}, "missing_field", "missing field(s) ['u']"),
+])
+def test_a_tick_with_one_bad_part_is_refused_whole(parts, reason, words):
+    with pytest.raises(m.MessageError) as info:
+        m.decode(_raw_tick(parts), "tick")
+    assert info.value.reason == reason and words in str(info.value) and info.value.kind == "tick"
+
+
+def test_encode_tick_refuses_a_bad_part_at_the_sender():
+    with pytest.raises(m.MessageError, match="tick.parts.cmd: cmd.u"):
+        m.encode_tick("auv1", cmd=_part("cmd", u=[float("inf"), 0.0, 0.0]))
+    with pytest.raises(m.MessageError, match="unknown part 'env'"):
+        m.encode_tick("auv1", env={"k": 0})
+
+
 def test_schedule_round_trip_and_semantic_check():
     schedule = FormationSchedule((Phase(0.0, {"a": (0, 5, 0)}), Phase(50.0, {"a": (0, -5, 0)})), "smooth", 20.0)
     formation = m.decode(m.encode_formation(schedule, 4), "formation")

@@ -37,6 +37,8 @@ def malformed_payloads() -> list[bytes]:
         msgpack.packb({**good_state, "eta": [math.nan] * 6}),
         msgpack.packb({**good_state, "t": True}),
         msgpack.packb({**good_state, "id": "auv9"}),
+        msgpack.packb({"v": VERSION, "kind": "tick", "id": "auv1", "parts": {"state": {**good_state, "k": "3"}}}),
+        msgpack.packb({"v": VERSION, "kind": "tick", "id": "auv1", "parts": {"state": {**good_state, "id": "auv2"}}}),
         msgpack.packb({"v": VERSION, "kind": "clock", "k": -1, "t": 0.0}),
         msgpack.packb({"v": VERSION, "kind": "clock", "k": 0, "t": 0.0, "ids": ["auv1"],  # a NaN current
                        "env": np.full(12, math.nan).tobytes()}, use_bin_type=True),
@@ -45,13 +47,14 @@ def malformed_payloads() -> list[bytes]:
 
 def every_key(fleet: str) -> list[str]:
     # "env" is no message kind (the clock carries the environment): a key outside the space, refused too
-    per_vehicle = [f"fleet/{fleet}/auv/{vid}/{kind}" for vid in IDS for kind in ("state", "plan", "cmd", "env",
-                                                                                   "status")]
+    per_vehicle = [f"fleet/{fleet}/auv/{vid}/{kind}" for vid in IDS for kind in ("tick", "state", "plan", "cmd",
+                                                                                   "env", "status")]
     return per_vehicle + [f"fleet/{fleet}/{k}" for k in ("formation", "formation/request", "clock", "control")]
 
 
 def test_malformed_payloads_on_every_key_are_rejected_and_change_nothing(tmp_path):
-    """Also: a plain Zenoh session with msgpack alone (no project code) decodes the fleet's states."""
+    """Also: a plain Zenoh session with msgpack alone (no project code) decodes the fleet's states (each inside its
+    vehicle's tick message)."""
     duration = 300
     proc, endpoint = start_fleet(tmp_path, "--duration", str(duration))
     states: list[dict] = []
@@ -62,13 +65,13 @@ def test_malformed_payloads_on_every_key_are_rejected_and_change_nothing(tmp_pat
     def on_state(sample: zenoh.Sample) -> None:
         if not injecting.is_set():  # afterwards the test's own garbage arrives here too
             with lock:
-                states.append(msgpack.unpackb(sample.payload.to_bytes()))
+                states.append(msgpack.unpackb(sample.payload.to_bytes())["parts"]["state"])
 
     conf = zenoh.Config.from_json5(json.dumps({"mode": "client", "connect": {"endpoints": [endpoint]},
                                                "scouting": {"multicast": {"enabled": False}}}))
     wait_for(lambda: (tmp_path / "run.mcap").exists(), 60, "the router")  # the log opens once the router is up
     with zenoh.open(conf) as session:
-        sub = session.declare_subscriber("fleet/case1/auv/*/state", on_state)
+        sub = session.declare_subscriber("fleet/case1/auv/*/tick", on_state)
         wait_for(lambda: len(states) > 30, 60, "states from the running fleet")
         injecting.set()
         for _ in range(3):  # while the fleet runs

@@ -60,7 +60,7 @@ def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
     backend = _FailingLink(load_scenario_file(CASE1)[0].vehicle("auv0").x0)
     with case1_vehicle("auv0", backend) as (process, session, scenario):
         states = []
-        sub = session.declare_subscriber(f"fleet/{scenario.fleet}/auv/auv0/state",
+        sub = session.declare_subscriber(f"fleet/{scenario.fleet}/auv/auv0/tick",
                                          lambda s: states.append(s.payload.to_bytes()))
         try:
             for k in range(3):
@@ -70,7 +70,7 @@ def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
             end = time.monotonic() + 5.0
             while len(states) < 3 and time.monotonic() < end:
                 time.sleep(0.01)
-            last = decode(states[-1], "state")  # it went on publishing, with the state it had
+            last = decode(states[-1], "tick")["parts"]["state"]  # it went on publishing, with the state it had
             assert last["k"] == 3 and np.array_equal(last["eta"], backend.x0[0:6])
         finally:
             sub.undeclare()
