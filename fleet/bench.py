@@ -144,9 +144,10 @@ class TreeSampler:
             self._stop.wait(self.period)
 
 
-def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int) -> dict[str, Any]:
+def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
+            controller: str = "mpc") -> dict[str, Any]:
     path = workdir / f"bench-{n}.toml"
-    path.write_text(scenario_text(n, duration))
+    path.write_text(scenario_text(n, duration, controller))
     out = workdir / f"run-{n}-{clock}"
     cmd = [sys.executable, "-m", "fleet", "run", str(path), "--out", str(out), "--clock", clock,
            "--listen", free_loopback_endpoint(), "--no-progress", "--plan-every", str(plan_every)]
@@ -163,7 +164,7 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int)
     by_role = {role: round(1e3 * seconds / ticks, 2) if ticks else None
                for role, seconds in sampler.cpu_by_role(LEADER_ID).items()}
     return {
-        "followers": n, "clock": clock, "ticks": summary["ticks"], "rtf": summary["rtf"],
+        "followers": n, "clock": clock, "controller": controller, "ticks": summary["ticks"], "rtf": summary["rtf"],
         "step_ms_p50": summary["step_ms"]["p50"], "step_ms_p99": summary["step_ms"]["p99"],
         "step_cpu_ms_p50": summary["step_cpu_ms"]["p50"], "step_cpu_ms_p99": summary["step_cpu_ms"]["p99"],
         "tick_ms_p50": summary["tick_ms"]["p50"] if summary["tick_ms"] else None,
@@ -235,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run")
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--plan-every", type=int, default=1, help="log every N-th tick's plans")
+    parser.add_argument("--controller", choices=("mpc", "pid"), default="mpc",
+                        help="the followers' controller: pid, whose step costs microseconds, shows what the runtime "
+                             "around the controller costs")
     parser.add_argument("--centralised", default="2,6,12,24", help="sizes for the centralised baseline ('' none)")
     parser.add_argument("--floor", action="store_true",
                         help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py); "
@@ -251,14 +255,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine speed before: one follower's MPC step p50 {speed_before:.3f} ms in a single process", flush=True)
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
         for n in sizes:
-            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every)
+            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every, args.controller)
             runs.append(result)
             print(_row(result), flush=True)
     baseline = []
     if args.centralised:
         for n in [int(v) for v in args.centralised.split(",") if v]:
             base = measure_centralised(n, min(args.duration, 60.0))
-            decentral = next((r for r in runs if r["followers"] == n), None)
+            decentral = next((r for r in runs if r["followers"] == n and r["controller"] == "mpc"), None)
             if decentral is not None:
                 base["ratio_to_decentralised_p50"] = round(base["step_ms_p50"] / decentral["step_ms_p50"], 1)
             baseline.append(base)
@@ -293,7 +297,8 @@ def _floor(sizes: list[int], ticks: int, json_path: Path | None) -> int:
 
 def _row(r: dict[str, Any]) -> str:
     tick = f"tick p50 {r['tick_ms_p50']:.1f} p99 {r['tick_ms_p99']:.1f} ms" if r["tick_ms_p50"] is not None else ""
-    return (f"N={r['followers']:3d} {r['clock']}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
+    controller = " pid" if r.get("controller") == "pid" else ""
+    return (f"N={r['followers']:3d} {r['clock']}{controller}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
             f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, startup {r['startup_s']} s, {r['memory_kind']} "
             f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "
             f"of which supervisor and router {r['cpu_ms_per_tick_by_role']['supervisor_router']}, leader "

@@ -6,7 +6,7 @@ import tomllib
 
 import numpy as np
 
-from fleet.bench import follower_offsets, machine_speed, measure_centralised, run_one, scenario_text
+from fleet.bench import _row, follower_offsets, machine_speed, measure_centralised, run_one, scenario_text
 from vehicles.scenario import load_scenario
 
 
@@ -41,3 +41,10 @@ def test_the_centralised_baseline_solves_one_qp_for_all():
 
 def test_the_machine_speed_is_one_measured_mpc_step():
     assert 0.01 < machine_speed(10.0) < 50.0  # ms: measured, not a constant (a step is 0.5 to 1 ms here)
+
+
+def test_a_pid_fleet_measures_the_runtime_without_the_mpc(tmp_path):
+    result = run_one(2, 100.0, "lockstep", tmp_path, plan_every=1, controller="pid")
+    assert result["controller"] == "pid" and result["ticks"] == 100 and result["dropped"] == 0
+    assert result["rtf"] > 0 and result["cpu_ms_per_follower_tick"] > 0
+    assert "pid" in _row(result)
