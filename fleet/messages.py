@@ -161,14 +161,18 @@ def id_list(max_items: int) -> Field:
     """Distinct vehicle ids: checked with one regular-expression match over the whole list (the clock carries
     every vehicle's id, and every vehicle reads every clock)."""
     joined = re.compile(f"{keys.ID_PATTERN}(?:,{keys.ID_PATTERN})*")
+    last_valid: list[list[str]] = [[]]  # a fleet's clock names the same ids every tick: compared, not re-checked
 
     def check(x: Any, where: str) -> list[str]:
         items = _list(x, where, 1, max_items)
+        if items == last_valid[0]:  # equal lists of the same str ids (a str never equals a non-str)
+            return items
         if not all(type(v) is str for v in items) or not joined.fullmatch(",".join(items)):
             bad = next(i for i, v in enumerate(items) if type(v) is not str or not keys.valid_id(v))
             ident().check(items[bad], f"{where}[{bad}]")  # raises, naming what is wrong with it
         if len(set(items)) != len(items):
             raise MessageError("value", f"{where}: ids must be distinct")
+        last_valid[0] = list(items)
         return items
     return Field(check, {**_array_schema(ident().schema, 1, max_items), "uniqueItems": True})
 

@@ -163,7 +163,8 @@ class VehicleProcess:
         msg = self.inbox.at_tick(key, k)
         if msg is None:
             return None
-        return Plan(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+        # writable copies (the compiled code is specialised for them); checked when the message was decoded
+        return Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
 
     def _env(self, clock: dict[str, Any]) -> np.ndarray:
         """This vehicle's environment from the tick's clock; still water if the clock carries none for it (a

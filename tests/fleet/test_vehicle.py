@@ -110,3 +110,18 @@ def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one
         offered(wider, 1)  # the leader's next
         assert process.formation_seq == 1 and process.agent.schedule.to_dict() == wider.to_dict()
         assert process.rejects.as_dict() == {"formation": {"value": 1}}
+
+
+def test_a_plan_built_from_a_decoded_message_is_the_checked_plan():
+    """A follower builds the plans it hears without checking them again: the decoder has checked the same."""
+    from vehicles.control.reference import Plan
+
+    times = np.linspace(3.0, 43.0, 41)
+    eta = np.column_stack([np.linspace(0, 60, 41), np.zeros(41), np.full(41, 20.0), np.zeros((41, 2)),
+                           np.linspace(0, 7, 41)])  # the heading winds past pi: sampling unwraps it
+    nu = np.tile([1.5, 0, 0, 0, 0, 0.17], (41, 1))
+    msg = decode(encode("plan", id="auv0", k=3, t=3.0, times=times, eta=eta, nu=nu), "plan")
+    fast = Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+    checked = Plan(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+    at = np.linspace(2.0, 45.0, 30)
+    assert np.array_equal(fast.sample(at), checked.sample(at)) and np.array_equal(fast.nu, checked.nu)

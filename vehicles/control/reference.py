@@ -78,6 +78,16 @@ class Plan:
         if not strictly_increasing(self.times):
             raise ValueError("plan: times must increase")
 
+    @classmethod
+    def from_checked(cls, times: np.ndarray, eta: np.ndarray, nu: np.ndarray) -> "Plan":
+        """A plan from arrays that a plan message's decoder has checked exactly as ``__post_init__`` would
+        (fleet.messages: n >= 2 rows, (n, 6) eta and nu, all finite, times strictly increasing), so they are not
+        checked again: a follower builds five plans a tick from its messages."""
+        plan = object.__new__(cls)
+        for name, value in (("times", times), ("eta", eta), ("nu", nu)):
+            object.__setattr__(plan, name, value)
+        return plan
+
     def sample(self, times: np.ndarray) -> np.ndarray:
         """Eta at the given times: linear interpolation (angles unwrapped), constant-rate extrapolation."""
         return _sample(np.ascontiguousarray(self.times, dtype=np.float64),
