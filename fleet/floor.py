@@ -150,16 +150,16 @@ def _wait_for_all(alive: zenoh.Subscriber, n: int) -> None:
 def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: int) -> None:
     """Publish the clock; take in every sample until each vehicle's tick has come (the tick's end)."""
     clock.put(tick)
-    states, pause, end = 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
-    while states < n:
+    done, pause, end = 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
+    while done < n:
         sample = everything.handler.try_recv()
         if sample is None:  # polled as the supervisor does (fleet/supervisor.py)
             if time.monotonic() > end:
-                raise RuntimeError(f"messaging floor: {n - states} of {n} states missing after {TICK_TIMEOUT_S} s")
+                raise RuntimeError(f"messaging floor: {n - done} of {n} ticks missing after {TICK_TIMEOUT_S} s")
             time.sleep(pause)
             pause = min(2 * pause, MAX_POLL_S)
         elif str(sample.key_expr).endswith("/tick"):
-            states += 1
+            done += 1
 
 
 def _tree_cpu(process: psutil.Process) -> float:

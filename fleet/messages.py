@@ -345,9 +345,10 @@ def tick_parts() -> Field:
     it, the router and the supervisor a wake-up and a pass through the network stack (docs/messages.md)."""
     def check(x: Any, where: str) -> dict[str, dict[str, Any]]:
         out = {}
+        unknown = [kind for kind in x if kind not in TICK_PARTS] if type(x) is dict else []
+        if unknown:  # named before the size is checked: a fourth part is an unknown one
+            raise MessageError("unknown_field", f"{where}: unknown part {_show(unknown[0])}; known: {list(TICK_PARTS)}")
         for kind, raw in _map(x, where, len(TICK_PARTS)).items():
-            if kind not in TICK_PARTS:
-                raise MessageError("unknown_field", f"{where}: unknown part {_show(kind)}; known: {list(TICK_PARTS)}")
             try:
                 out[kind] = _validate(raw, kind)
             except MessageError as exc:
@@ -416,9 +417,16 @@ def _check_plan(msg: dict[str, Any]) -> None:
 
 
 def _check_tick(msg: dict[str, Any]) -> None:
-    for kind, part in msg["parts"].items():
+    """Every part is the tick's vehicle's, and of one tick k: cmd and status of k, the state after it (k + 1)."""
+    parts = msg["parts"]
+    for kind, part in parts.items():
         if part["id"] != msg["id"]:
             raise MessageError("id_mismatch", f"tick of {msg['id']!r} carries a {kind} of {part['id']!r}")
+    ticks = {kind: part["k"] - (kind == "state") for kind, part in parts.items()}
+    if len(set(ticks.values())) > 1:
+        found = ", ".join(f"{kind} {parts[kind]['k']}" for kind in ticks)
+        raise MessageError("value", f"tick: the parts are of different ticks ({found}); a tick's cmd and status "
+                                    f"are of tick k and its state of k + 1")
 
 
 def _check_clock(msg: dict[str, Any]) -> None:
@@ -593,7 +601,8 @@ def state_fields(x: np.ndarray) -> dict[str, np.ndarray]:
 def encode_tick(vid: str, **parts: Mapping[str, Any]) -> bytes:
     """A vehicle's tick: each keyword (one of TICK_PARTS) gives a part's fields but its id, e.g.
     ``encode_tick("auv1", state={"k": 1, "t": 1.0, **state_fields(x)})``."""
-    return encode("tick", id=vid, parts={kind: {"id": vid, **fields} for kind, fields in parts.items()})
+    return encode("tick", id=vid, parts={kind: {"id": vid, **fields} if isinstance(fields, dict) else fields
+                                         for kind, fields in parts.items()})
 
 
 def state_vector(msg: Mapping[str, Any]) -> np.ndarray:

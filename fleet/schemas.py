@@ -74,5 +74,7 @@ FOXGLOVE: dict[str, dict[str, Any]] = {
                               "entities": {"type": "array", "items": _ENTITY}})},
 }
 
-# Every schema the logger may register, by MCAP schema name.
-SCHEMAS: dict[str, dict[str, Any]] = {**{schema_name(kind): message_schema(kind) for kind in KINDS}, **FOXGLOVE}
+# Every schema the logger may register, by MCAP schema name. A tick is logged as its parts, each on its own
+# kind's topic (fleet.supervisor), so there is no tick schema: the log refuses a tick key.
+SCHEMAS: dict[str, dict[str, Any]] = {**{schema_name(kind): message_schema(kind) for kind in KINDS if kind != "tick"},
+                                      **FOXGLOVE}

@@ -95,6 +95,7 @@ class Supervisor:
         self.received = 0  # every sample seen under fleet/<fleet>/**, the supervisor's own included
         self.tick_ms: list[float] = []  # lockstep: clock published -> last vehicle done
         self._tick_sent = 0.0
+        self._awaited = 0  # the latest tick whose states may have come: the first states before any clock
         self._last_poll = 0.0
         # (key, payload, decoded message or None, simulation time at arrival): see _drain
         self._backlog: collections.deque[tuple[str, bytes, dict[str, Any] | None, float]] = collections.deque()
@@ -127,9 +128,10 @@ class Supervisor:
 
     # --- the main thread's work -------------------------------------------------------------------------------
     def _drain(self, timeout: float) -> None:
-        """Take in what has arrived, waiting up to ``timeout`` for the first sample. States are decoded at once
-        (the tick's barrier and the env wait for them); everything else, and the logging, waits in the backlog,
-        which is worked off whenever nothing new has come: while the fleet computes, not between its ticks."""
+        """Take in what has arrived, waiting up to ``timeout`` for the first sample. States, and the ticks that
+        carry them, are decoded at once (the tick's barrier and the env wait for them); everything else, and the
+        logging, waits in the backlog, which is worked off whenever nothing new has come: while the fleet
+        computes, not between its ticks."""
         end = time.monotonic() + timeout
         handler = self._sub.handler
         pause = POLL_S
@@ -152,6 +154,8 @@ class Supervisor:
         if key.endswith("/tick") or key.endswith("/state"):  # decoded at once: the tick's barrier and the
             # environment wait for the states; a vehicle sends its state inside its tick, a script may send it alone
             msg = self._accept(key, payload)
+            if msg is not None and self._ahead(msg):
+                msg = None
             if msg is not None:
                 for part_key, part in self._logged_parts(key, msg):
                     if part["kind"] == "state":
@@ -166,6 +170,17 @@ class Supervisor:
         # falling behind: keep up now rather than hold ever more in memory
         while len(self._backlog) > MAX_BACKLOG or self._backlog_bytes > MAX_BACKLOG_BYTES:
             self._work_off(*self._backlog.popleft())
+
+    def _ahead(self, msg: dict[str, Any]) -> bool:
+        """A state (alone or in a tick) of a tick no vehicle can have reached yet is refused and counted: taken, it
+        would stand for that vehicle at every barrier and deadline to come, whatever the vehicle really did."""
+        state = msg if msg["kind"] == "state" else msg["parts"].get("state")
+        if state is None or state["k"] <= self._awaited:
+            return False
+        self.rejects.add(MessageError("value", f"{msg['kind']} of {msg['id']!r} with a state of tick {state['k']}, "
+                                               f"ahead of tick {self._awaited}: the latest the fleet can be at",
+                                      msg["kind"]))
+        return True
 
     def _logged_parts(self, key: str, msg: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
         """(key, message) pairs to log: a tick's parts, each on its own kind's key; any other message as it came."""
@@ -255,6 +270,7 @@ class Supervisor:
         except MessageError as exc:  # e.g. a scenario whose current is beyond what any vehicle can be sent
             raise FleetError(f"tick {k}: the environment cannot be sent: {exc}") from None
         self._tick_sent = time.perf_counter()
+        self._awaited = k + 1  # from now on the vehicles' states of tick k + 1 may come
         self._clock_pub.put(clock)
 
     # --- a run --------------------------------------------------------------------------------------------------

@@ -78,10 +78,9 @@ def all_finite(array: np.ndarray) -> bool:
 
 def strictly_increasing(values: np.ndarray) -> bool:
     """Whether each element of the 1-D ``values`` is greater than the one before (NaN compares as not greater)."""
-    values = _float64(values)
-    if values.ndim != 1:
-        raise ValueError(f"expected a 1-D array, got shape {values.shape}")
-    return _strictly_increasing(values)
+    if np.ndim(values) != 1:
+        raise ValueError(f"expected a 1-D array, got shape {np.shape(values)}")
+    return _strictly_increasing(_float64(values))
 
 
 def first_beyond(rows: np.ndarray, limits: np.ndarray) -> tuple[int, int] | None:

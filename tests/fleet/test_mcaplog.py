@@ -152,6 +152,9 @@ def test_close_twice_late_messages_and_wrong_keys(tmp_path):
         log.log(keys.state("f2", "auv1"), state("auv1", 3, 0.3), 0.3)
     with pytest.raises(ValueError, match="carries no messages"):
         log.log(keys.alive(FLEET, "auv1"), state("auv1", 3, 0.3), 0.3)
+    tick = m.decode(m.encode_tick("auv1", state={"k": 3, "t": 0.3, **m.state_fields(np.zeros(15))}), "tick")
+    with pytest.raises(ValueError, match="carries no messages"):  # a tick is logged as its parts, not as a tick
+        log.log(keys.tick(FLEET, "auv1"), tick, 0.3)
     with pytest.raises(ValueError, match="from 0 to"):
         log.log(key, state("auv1", 3, 0.3), -1.0)
     with pytest.raises(ValueError, match="from 0 to"):  # beyond MCAP's 64-bit nanoseconds: refused, harmless

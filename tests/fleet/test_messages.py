@@ -145,11 +145,11 @@ def _part(kind, **changes):
 
 
 def test_a_tick_carries_whole_messages_of_its_parts():
-    payload = m.encode_tick("auv1", cmd=_part("cmd"), status=_part("status"), state=_part("state"))
+    payload = m.encode_tick("auv1", cmd=_part("cmd", k=11), status=_part("status", k=11), state=_part("state"))
     tick = m.decode_from("fleet/f/auv/auv1/tick", payload)
     assert tick["id"] == "auv1" and sorted(tick["parts"]) == ["cmd", "state", "status"]
     for kind, part in tick["parts"].items():  # each part is what it would be had it come on its own
-        alone = m.decode(m.encode(kind, **SAMPLES[kind]), kind)
+        alone = m.decode(m.encode(kind, **{**SAMPLES[kind], "k": part["k"]}), kind)
         assert part.keys() == alone.keys()
         for name, value in alone.items():
             assert np.array_equal(part[name], value) if name in ARRAY_FIELDS else part[name] == value, (kind, name)
@@ -177,6 +177,10 @@ def _wire_part(kind, **changes):
     ({"cmd": {**_wire_part("cmd"), "kind": "state"}}, "kind", "expected a 'cmd' message"),
     ({"status": [1, 2]}, "not_map", "tick.parts.status"),
     ({"cmd": _wire_part("cmd", u=DROP)}, "missing_field", "missing field(s) ['u']"),
+    ({"cmd": _wire_part("cmd", k=4), "status": _wire_part("status", k=5)}, "value", "cmd 4, status 5"),
+    ({"cmd": _wire_part("cmd", k=4), "state": _wire_part("state", k=4)}, "value", "its state of k + 1"),
+    ({"cmd": _wire_part("cmd"), "status": _wire_part("status"), "state": _wire_part("state"), "env": {}},
+     "unknown_field", "unknown part 'env'"),
 ])
 def test_a_tick_with_one_bad_part_is_refused_whole(parts, reason, words):
     with pytest.raises(m.MessageError) as info:
@@ -189,6 +193,8 @@ def test_encode_tick_refuses_a_bad_part_at_the_sender():
         m.encode_tick("auv1", cmd=_part("cmd", u=[float("inf"), 0.0, 0.0]))
     with pytest.raises(m.MessageError, match="unknown part 'env'"):
         m.encode_tick("auv1", env={"k": 0})
+    with pytest.raises(m.MessageError, match="tick.parts.state: expected a msgpack map"):
+        m.encode_tick("auv1", state=None)
 
 
 def test_schedule_round_trip_and_semantic_check():

@@ -66,3 +66,50 @@ def test_oversized_payloads_are_refused_before_they_are_held(tmp_path):
             assert supervisor.rejects.as_dict() == {"status": {"too_large": 5}}
         finally:
             supervisor.close()
+
+
+def _tick(vid, k, x, **changes):
+    from fleet.messages import encode_tick, state_fields
+
+    parts = {"cmd": {"k": k, "t": float(k), "u": [500.0, 0.0, 0.0]},
+             "status": {"k": k, "t": float(k), "solve_ms": 1.0, "qp_ms": 0.5, "status": "solved", "mode": "mpc",
+                        "iterations": 5, "slack": {}, "rejected": 0},
+             "state": {"k": k + 1, "t": float(k + 1), **state_fields(x)}}
+    return encode_tick(vid, **{**parts, **changes})
+
+
+def test_a_tick_is_taken_as_its_parts_and_a_bad_one_is_refused_whole(tmp_path):
+    import msgpack
+
+    from fleet import keys
+    from fleet.mcaplog import read_topic
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    f, x = scenario.fleet, scenario.vehicle("auv1").x0
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        supervisor = Supervisor(scenario, None, tmp_path, session)
+        try:
+            from fleet.messages import encode_tick, state_fields
+
+            for v in scenario.vehicles:  # every vehicle's first state, alone in its tick: ready
+                supervisor._take(keys.tick(f, v.id), encode_tick(v.id, state={"k": 0, "t": 0.0,
+                                                                              **state_fields(v.x0)}))
+            supervisor._step_out(0)  # the fleet may now reach tick 1, and no further
+            supervisor._take(keys.tick(f, "auv1"), _tick("auv1", 0, x))
+            assert supervisor.states["auv1"]["k"] == 1 and supervisor.rejects.total == 0
+            assert [key.rsplit("/", 1)[1] for key, *_ in list(supervisor._backlog)[-3:]] == ["cmd", "status",
+                                                                                             "state"]
+            bad_status = msgpack.unpackb(_tick("auv1", 1, x))
+            bad_status["parts"]["status"]["solve_ms"] = -1.0
+            far_ahead = _tick("auv1", 10**9, x + 1.0)  # would stand for auv1 at every barrier to come
+            for payload in (msgpack.packb(bad_status), far_ahead, _tick("auv7", 0, x)):
+                supervisor._take(keys.tick(f, "auv1"), payload)
+            supervisor._take(keys.tick(f, "auv7"), _tick("auv7", 0, x))  # no such vehicle
+            assert supervisor.states["auv1"]["k"] == 1 and np.array_equal(supervisor.states["auv1"]["eta"], x[0:6])
+            assert supervisor.rejects.as_dict() == {"tick": {"value": 2, "id_mismatch": 1, "unknown_vehicle": 1}}
+        finally:
+            supervisor.close()
+    for kind in ("cmd", "status", "state"):  # each part on its own kind's topic, and no tick topic
+        assert [msg["k"] for msg in read_topic(tmp_path / "run.mcap", keys.vehicle_key(f, "auv1", kind))] == \
+            ([0, 1] if kind == "state" else [0])
+    assert read_topic(tmp_path / "run.mcap", keys.tick(f, "auv1")) == []
