@@ -332,13 +332,6 @@ def phases() -> Field:
 TICK_PARTS = ("cmd", "status", "state")  # what a vehicle reports of one tick, in one sample
 
 
-def _part_wire(kind: str, fields: Any) -> Any:
-    """A part given to ``encode`` as its kind's fields, to the wire form of a whole message of that kind."""
-    if not isinstance(fields, dict):
-        return fields  # for the check to refuse by name
-    return {"v": VERSION, "kind": kind, **{name: wire_value(kind, name, v) for name, v in fields.items()}}
-
-
 def tick_parts() -> Field:
     """A tick's parts: a map from part kind (TICK_PARTS) to a whole message of that kind, checked as if it had come
     on its own (its version and kind included). One sample instead of three: each message a vehicle sends costs
@@ -360,7 +353,9 @@ def tick_parts() -> Field:
     def pack(value: Any) -> Any:
         if not isinstance(value, dict):
             return value
-        return {kind: _part_wire(kind, fields) if kind in TICK_PARTS else fields for kind, fields in value.items()}
+        # a part that is no map, or of no part kind, is left as it is, for the check to refuse by name
+        return {kind: wire_message(kind, fields) if kind in TICK_PARTS and isinstance(fields, dict) else fields
+                for kind, fields in value.items()}
 
     schema = {"type": "object", "minProperties": 1, "additionalProperties": False,
               "properties": {kind: {"type": "object"} for kind in TICK_PARTS}}
@@ -525,9 +520,15 @@ def wire_value(kind: str, name: str, value: Any) -> Any:
     return _plain(value) if pack is None else pack(value)
 
 
+def wire_message(kind: str, fields: Mapping[str, Any]) -> dict[str, Any]:
+    """A message of ``kind`` with these fields in its wire form (``v``, ``kind``, each field's ``wire_value``),
+    unchecked: what ``encode`` checks and packs, and what a tick carries as each of its parts."""
+    return {"v": VERSION, "kind": kind, **{name: wire_value(kind, name, v) for name, v in fields.items()}}
+
+
 def encode(kind: str, **fields: Any) -> bytes:
     """Check the fields as a receiver would and pack them; garbage raises MessageError here, not at the peer."""
-    raw = {"v": VERSION, "kind": kind, **{k: wire_value(kind, k, v) for k, v in fields.items()}}
+    raw = wire_message(kind, fields)
     _validate(raw, kind)
     payload = msgpack.packb(raw, use_bin_type=True)
     if len(payload) > MAX_PAYLOAD:

@@ -31,7 +31,7 @@ ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env"}
 
 def raw(sample, **changes):
     """A hand-made wire map of a sample, bypassing encode's checks, with some fields changed or removed."""
-    body = {"v": m.VERSION, "kind": sample, **{k: m.wire_value(sample, k, v) for k, v in SAMPLES[sample].items()}}
+    body = m.wire_message(sample, SAMPLES[sample])
     for name, value in changes.items():
         if value is DROP:
             body.pop(name)
