@@ -25,6 +25,7 @@ import psutil
 from fleet.session import free_loopback_endpoint
 
 COLUMNS = 6  # followers per row behind the leader
+PLAN_TOLERANCE_M = 0.05  # a follower sends its plan when it has moved by more than this (vehicles/plan_policy.py)
 LEADER_ID = "auv0"
 
 
@@ -42,7 +43,8 @@ def scenario_text(n: int, duration: float, controller: str = "mpc") -> str:
     """A formation of n followers that widens from 8 m to 10 m spacing half-way: every follower moves."""
     first, second = follower_offsets(n, 8.0), follower_offsets(n, 10.0)
     lines = [f'name = "bench-{n}"', f'fleet = "bench{n}"', f"duration = {duration}", "ts = 1.0", "",
-             "[environment.current]", "speed = 0.1", "direction_deg = 90.0", "", "[formation]",
+             "[environment.current]", "speed = 0.1", "direction_deg = 90.0", "",
+             "[plans]", f"tolerance_m = {PLAN_TOLERANCE_M}", "", "[formation]",
              'transition = "smooth"', "blend_time = 30.0"]
     for t, offsets in ((0.0, first), (duration / 2, second)):
         lines += ["[[formation.phases]]", f"t = {t}",
@@ -175,6 +177,7 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
         "cpu_ms_per_tick_by_role": by_role,
         "cpu_ms_per_follower_tick": round(by_role["followers"] / n, 3) if ticks and n else None,
         "msgs_per_tick": summary["msgs_per_tick"],
+        "plans_per_tick": summary["plans_per_tick"],
         "dropped": summary["rejected_total"], "deadline_misses": summary["deadline_misses_total"],
         "deadline_misses_first": summary.get("deadline_misses_first", []),
         "mcap_mb": round((out / "run.mcap").stat().st_size / 2**20, 1),
@@ -303,7 +306,7 @@ def _row(r: dict[str, Any]) -> str:
             f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "
             f"of which supervisor and router {r['cpu_ms_per_tick_by_role']['supervisor_router']}, leader "
             f"{r['cpu_ms_per_tick_by_role']['leader']}, followers {r['cpu_ms_per_tick_by_role']['followers']} "
-            f"({r['cpu_ms_per_follower_tick']} each), {r['msgs_per_tick']} msgs/tick, "
+            f"({r['cpu_ms_per_follower_tick']} each), {r['msgs_per_tick']} msgs/tick ({r['plans_per_tick']} plans), "
             f"dropped {r['dropped']}, misses {r['deadline_misses']}")
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Mapping
 
 import zenoh
 
@@ -126,8 +126,9 @@ class Inbox:
                 self._cond.wait(min(poll, remaining))
             poll = min(2 * poll, MAX_POLL_S)  # a long wait (the slowest vehicle) costs few looks, a short one none
 
-    def have_tick(self, keys: Iterable[str], k: int) -> bool:
-        """Every key has its message of tick k (call inside wait_until, which holds the lock)."""
-        return all(any(m.get("k") == k for m in self._recent.get(key, ())) for key in keys)
+    def have_plans(self, needed: Mapping[str, int]) -> bool:
+        """Every key has its message of the tick ``needed`` gives for it (call inside wait_until, which holds the
+        lock)."""
+        return all(any(m.get("k") == k for m in self._recent.get(key, ())) for key, k in needed.items())
 
 

@@ -31,8 +31,9 @@ from vehicles.arrays import first_beyond, first_non_finite, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
 
-VERSION = 4  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment;
-# 4: a vehicle sends its command, status and state of a tick as one ``tick`` message
+VERSION = 5  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment;
+# 4: a vehicle sends its command, status and state of a tick as one ``tick`` message; 5: plans are sent when they
+# change, and the clock says which plan of each vehicle is the one to use (tick.plan_k, clock.plans)
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
 MAX_VEHICLES = 1025  # ids (and environment rows) one clock may carry: a formation's 1024 followers and the leader
@@ -175,6 +176,23 @@ def id_list(max_items: int) -> Field:
         last_valid[0] = list(items)
         return items
     return Field(check, {**_array_schema(ident().schema, 1, max_items), "uniqueItems": True})
+
+
+_INT_TYPE = frozenset((int,))
+
+
+def counts(max_items: int) -> Field:
+    """A list of integers >= 0 (the clock's plan ticks, one per id)."""
+    def check(x: Any, where: str) -> list[int]:
+        items = _list(x, where, 0, max_items)
+        if not _INT_TYPE.issuperset(map(type, items)):  # C-level; bools are not ints here
+            i = next(i for i, v in enumerate(items) if type(v) is not int)
+            raise _wrong_type(f"{where}[{i}]", "an integer", items[i])
+        if items and min(items) < 0:
+            i = next(i for i, v in enumerate(items) if v < 0)
+            raise MessageError("value", f"{where}[{i}]: expected an integer >= 0, got {items[i]}")
+        return items
+    return Field(check, _array_schema({"type": "integer", "minimum": 0}, 0, max_items))
 
 
 def boolean() -> Field:
@@ -378,9 +396,10 @@ KINDS: dict[str, dict[str, Field]] = {
     "formation": {"seq": count(), **_SCHEDULE},
     "formation_request": {**_SCHEDULE, "from": optional(text())},
     "clock": {"k": count(), "t": number(), "stop": optional(boolean()),
-              "ids": optional(id_list(MAX_VEHICLES)), "env": optional(packed(ENV_SIZE, 1, MAX_VEHICLES))},
+              "ids": optional(id_list(MAX_VEHICLES)), "env": optional(packed(ENV_SIZE, 1, MAX_VEHICLES)),
+              "plans": optional(counts(MAX_VEHICLES))},
     "control": {"command": choice("stop")},
-    "tick": {"id": ident(), "parts": tick_parts()},
+    "tick": {"id": ident(), "parts": tick_parts(), "plan_k": optional(count())},
 }
 
 
@@ -422,16 +441,29 @@ def _check_tick(msg: dict[str, Any]) -> None:
         found = ", ".join(f"{kind} {parts[kind]['k']}" for kind in ticks)
         raise MessageError("value", f"tick: the parts are of different ticks ({found}); a tick's cmd and status "
                                     f"are of tick k and its state of k + 1")
+    k = next(iter(ticks.values()))  # the tick's k, every part's
+    if msg.get("plan_k", 0) > k + 1:  # plan k + 1 goes out before the tick of k
+        raise MessageError("value", f"tick.plan_k: plan {msg['plan_k']} is ahead of the tick's state ({k + 1}); "
+                                    f"a vehicle's plans are of ticks it has reached")
 
 
 def _check_clock(msg: dict[str, Any]) -> None:
     if ("ids" in msg) != ("env" in msg):
         raise MessageError("missing_field", "clock: ids and env come together (one environment row per id)")
+    if "plans" in msg and "ids" not in msg:
+        raise MessageError("missing_field", "clock: plans come with ids (one plan tick per id)")
     if "ids" not in msg:
         return
     env = msg["env"]
     if len(msg["ids"]) != env.shape[0]:
         raise MessageError("size", f"clock: {len(msg['ids'])} ids but {env.shape[0]} environment rows")
+    plans = msg.get("plans")
+    if plans is not None:
+        if len(plans) != len(msg["ids"]):
+            raise MessageError("size", f"clock: {len(msg['ids'])} ids but {len(plans)} plan ticks")
+        if plans and max(plans) > msg["k"]:
+            raise MessageError("value", f"clock.plans: a plan of tick {max(plans)} is ahead of the clock's tick "
+                                        f"{msg['k']}")
     beyond = first_beyond(env, ENV_LIMITS)
     if beyond is not None:
         row, col = beyond
@@ -599,11 +631,22 @@ def state_fields(x: np.ndarray) -> dict[str, np.ndarray]:
     return {"eta": x[ETA], "nu": x[NU], "act": x[NU.stop:]}
 
 
-def encode_tick(vid: str, **parts: Mapping[str, Any]) -> bytes:
+def encode_tick(vid: str, plan_k: int | None = None, **parts: Mapping[str, Any]) -> bytes:
     """A vehicle's tick: each keyword (one of TICK_PARTS) gives a part's fields but its id, e.g.
-    ``encode_tick("auv1", state={"k": 1, "t": 1.0, **state_fields(x)})``."""
+    ``encode_tick("auv1", state={"k": 1, "t": 1.0, **state_fields(x)})``; ``plan_k``: the tick of the newest plan
+    the vehicle has sent (none: it sends one every tick)."""
+    extra = {} if plan_k is None else {"plan_k": plan_k}
     return encode("tick", id=vid, parts={kind: {"id": vid, **fields} if isinstance(fields, dict) else fields
-                                         for kind, fields in parts.items()})
+                                         for kind, fields in parts.items()}, **extra)
+
+
+def clock_plan_k(msg: Mapping[str, Any], vid: str) -> int:
+    """The tick of vehicle ``vid``'s plan to use at the clock's tick: the clock's ``plans`` entry for it, or the
+    clock's own tick when it carries none (every vehicle sends its first plan at the first tick)."""
+    plans, ids = msg.get("plans"), msg.get("ids")
+    if plans is None or not ids or vid not in ids:
+        return msg["k"]
+    return plans[ids.index(vid)]
 
 
 def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
@@ -611,16 +654,19 @@ def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
     return np.concatenate([msg["eta"], msg["nu"], msg["act"]])
 
 
-def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray]) -> bytes:
+def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray], plans: Mapping[str, int] | None = None) -> bytes:
     """Tick k at simulation time t, with each vehicle's environment array for the tick (layout in
     vehicles.models.base): one message for the whole fleet, not one per vehicle, because every message on the
-    tick's critical path costs the supervisor, the router and each vehicle a wake-up."""
+    tick's critical path costs the supervisor, the router and each vehicle a wake-up. ``plans``: the tick of the
+    plan of each vehicle (by id, for every id of ``envs``) that the others are to use at this tick."""
     rows = [np.asarray(env, dtype=float) for env in envs.values()]
     if any(row.shape != (ENV_SIZE,) for row in rows):
         shapes = sorted({row.shape for row in rows if row.shape != (ENV_SIZE,)})
         raise MessageError("size", f"clock: expected environment arrays of {ENV_SIZE} numbers, got {shapes}",
                            "clock")
-    return encode("clock", k=k, t=t, ids=list(envs), env=np.stack(rows) if rows else np.empty((0, ENV_SIZE)))
+    extra = {} if plans is None else {"plans": [plans[vid] for vid in envs]}
+    return encode("clock", k=k, t=t, ids=list(envs), env=np.stack(rows) if rows else np.empty((0, ENV_SIZE)),
+                  **extra)
 
 
 def clock_env(msg: Mapping[str, Any], vid: str) -> np.ndarray | None:

@@ -83,6 +83,7 @@ class Supervisor:
         self.rejects = RejectCounter()
         self.stop_requested = threading.Event()
         self.states: dict[str, dict[str, Any]] = {}
+        self.plan_k: dict[str, int] = {}  # by vehicle: the tick of the plan the others are to use (clock.plans)
         self.solve_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.cpu_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
@@ -93,6 +94,7 @@ class Supervisor:
         self.lost: list[str] = []
         self.t = 0.0
         self.received = 0  # every sample seen under fleet/<fleet>/**, the supervisor's own included
+        self.plans_received = 0  # of which plans (sent when they change: vehicles/plan_policy.py)
         self.tick_ms: list[float] = []  # lockstep: clock published -> last vehicle done
         self._tick_sent = 0.0
         self._awaited = 0  # the latest tick whose states may have come: the first states before any clock
@@ -151,6 +153,8 @@ class Supervisor:
 
     def _take(self, key: str, payload: bytes) -> None:
         self.received += 1
+        if key.endswith("/plan"):
+            self.plans_received += 1
         if key.endswith("/tick") or key.endswith("/state"):  # decoded at once: the tick's barrier and the
             # environment wait for the states; a vehicle sends its state inside its tick, a script may send it alone
             msg = self._accept(key, payload)
@@ -160,6 +164,9 @@ class Supervisor:
                 for part_key, part in self._logged_parts(key, msg):
                     if part["kind"] == "state":
                         self.states[part["id"]] = part
+                        # the plan the others are to use next: the one the tick names, else (a vehicle that
+                        # names none sends one every tick) the plan of the state's tick
+                        self.plan_k[part["id"]] = msg.get("plan_k", part["k"])
                     self._backlog.append((part_key, b"", part, self.t))
         elif len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory (the
             # decoder refuses it by its size, before unpacking, and counts it under its key's kind)
@@ -266,7 +273,8 @@ class Supervisor:
         self.t = t
         etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
         try:
-            clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))))
+            clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))),
+                                 {vid: min(self.plan_k.get(vid, 0), k) for vid in self.ids})
         except MessageError as exc:  # e.g. a scenario whose current is beyond what any vehicle can be sent
             raise FleetError(f"tick {k}: the environment cannot be sent: {exc}") from None
         self._tick_sent = time.perf_counter()
@@ -367,6 +375,7 @@ class Supervisor:
             "step_ms": percentiles(steps), "step_cpu_ms": percentiles(cpu), "tick_ms": percentiles(self.tick_ms),
             "messages_received": self.received,
             "msgs_per_tick": round(self.received / ticks, 2) if ticks else None,
+            "plans_per_tick": round(self.plans_received / ticks, 2) if ticks else None,
             "logged_messages": dict(sorted(self.logger.counts.items())),
             "files": {"mcap": "run.mcap", "summary": "summary.json"},
         }

@@ -33,7 +33,7 @@ import zenoh
 from fleet import keys
 from fleet.backend import Backend, make_backend
 from fleet.inbox import CHANNEL, LATEST, QUEUE, Inbox
-from fleet.messages import (MessageError, RejectCounter, clock_env, decode, decode_schedule, encode,
+from fleet.messages import (MessageError, RejectCounter, clock_env, clock_plan_k, decode, decode_schedule, encode,
                             encode_clock, encode_formation, encode_tick, state_fields)
 from vehicles.agent import VehicleAgent
 from vehicles.control.mpc import ControlOutput, safe_command
@@ -77,6 +77,8 @@ class VehicleProcess:
         self.deadline_misses = 0
         self.late_inputs = 0
         self.formation_seq = 0
+        self.plan_k: int | None = None  # the tick of the newest plan sent (None: none yet)
+        self._plans_built: dict[str, tuple[dict[str, Any], Plan]] = {}  # by key: the last message built, and its plan
         self._last_k = -1  # the last tick served
         self._clocks_refused = 0
         self._refused_formation: int | None = None  # the last formation seq refused as out of sequence
@@ -88,6 +90,9 @@ class VehicleProcess:
         f, s = self.fleet, self.session
         self.leader_plan_key = keys.plan(f, self.scenario.leader.id)
         self.neighbour_keys = [keys.plan(f, n) for n in self.agent.neighbour_ids]
+        # whose plans a tick needs (a follower's: the leader's and its neighbours'), by key
+        self._plan_sources = {} if self.agent.is_leader else {
+            self.leader_plan_key: self.scenario.leader.id, **dict(zip(self.neighbour_keys, self.agent.neighbour_ids))}
         subscriptions = [(keys.clock(f), QUEUE), (keys.control(f), QUEUE)]
         if self.agent.is_leader:
             subscriptions.append((keys.formation_request(f), QUEUE))
@@ -119,8 +124,12 @@ class VehicleProcess:
 
     # --- publishing --------------------------------------------------------------------------------------------
     def _publish_plan(self, k: int, t: float, x: np.ndarray) -> None:
-        plan = self.agent.plan(t, x)
+        """Plan k, if the plan policy says it is due (vehicles/plan_policy.py); else the last one sent stands."""
+        plan = self.agent.plan_to_send(t, x)
+        if plan is None:
+            return
         self.pub["plan"].put(encode("plan", id=self.id, k=k, t=t, times=plan.times, eta=plan.eta, nu=plan.nu))
+        self.plan_k = k
 
     def _publish_formation(self) -> None:
         self.pub["formation"].put(encode_formation(self.agent.schedule, self.formation_seq))
@@ -140,31 +149,39 @@ class VehicleProcess:
             status = f"bridge:{getattr(self.backend, 'status_text', 'fault')}"
         ts = self.scenario.ts
         self.pub["tick"].put(encode_tick(
-            self.id, cmd={"k": k, "t": t, "u": command},
+            self.id, plan_k=self.plan_k, cmd={"k": k, "t": t, "u": command},
             status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),
                     "qp_ms": float(out.qp_ms), "status": status[:64], "mode": out.mode[:64],
                     "iterations": int(out.iterations), "slack": slack, "rejected": self.rejects.total, **extra},
             state={"k": k + 1, "t": t + ts, **state_fields(x_next)}))
 
     # --- one tick ----------------------------------------------------------------------------------------------
-    def _inputs(self, k: int) -> None:
-        """Wait for this tick's plans: in lockstep until they come, in real time for a bounded time."""
-        needed = [] if self.agent.is_leader else [self.leader_plan_key, *self.neighbour_keys]
+    def _inputs(self, clock: dict[str, Any]) -> None:
+        """Wait for this tick's plans (the clock says which plan of each vehicle: the newest it has sent): in
+        lockstep until they come, in real time for a bounded time."""
+        needed = {key: clock_plan_k(clock, vid) for key, vid in self._plan_sources.items()}
         if self.options.clock == "realtime":
-            if not self.inbox.wait_until(lambda: self.inbox.have_tick(needed, k),
+            if not self.inbox.wait_until(lambda: self.inbox.have_plans(needed),
                                          self.options.input_wait * self.scenario.ts):
                 self.late_inputs += 1
             return
-        while not self.inbox.wait_until(lambda: self.inbox.have_tick(needed, k), 0.5):
+        while not self.inbox.wait_until(lambda: self.inbox.have_plans(needed), 0.5):
             if self.stop_requested.is_set() or self.supervisor_gone.is_set():
                 raise _Stop()
 
     def _plan_of(self, key: str, k: int) -> Plan | None:
+        """The newest plan on ``key`` of tick k or before, built once per message (a plan that is not re-sent
+        stands for many ticks)."""
         msg = self.inbox.at_tick(key, k)
         if msg is None:
             return None
+        built = self._plans_built.get(key)
+        if built is not None and built[0] is msg:
+            return built[1]
         # writable copies (the compiled code is specialised for them); checked when the message was decoded
-        return Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+        plan = Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
+        self._plans_built[key] = (msg, plan)
+        return plan
 
     def _env(self, clock: dict[str, Any]) -> np.ndarray:
         """This vehicle's environment from the tick's clock; still water if the clock carries none for it (a
@@ -228,7 +245,7 @@ class VehicleProcess:
             if self.agent.is_leader:
                 self._publish_formation()
             self._publish_plan(k, t, self.backend.state())
-        self._inputs(k)
+        self._inputs(clock)
         self._apply_formation_updates()
         x = self.backend.state()
         neighbours = [p for key in self.neighbour_keys if (p := self._plan_of(key, k)) is not None]

@@ -26,6 +26,7 @@ from vehicles.control.reference import Plan
 from vehicles.control.target import TargetEstimator
 from vehicles.control.yaw_mpc import YawTrackingMpc
 from vehicles.formation import FormationSchedule, neighbours
+from vehicles.plan_policy import PlanPolicy
 from vehicles.scenario import Scenario, VehicleSpec
 from vehicles.sensors import Camera
 
@@ -64,6 +65,8 @@ class VehicleAgent:
             self.controller = PidFollower(spec.model, spec.id, scenario.schedule, spec.pid)
             self.controller.reset(x0_act)
         self._last_output: ControlOutput | None = None
+        self.plan_policy: PlanPolicy = scenario.plans
+        self.sent_plan: Plan | None = None  # the last plan sent (plan_to_send)
 
     @property
     def is_leader(self) -> bool:
@@ -99,6 +102,15 @@ class VehicleAgent:
         if last is not None and last.current_estimate is not None:
             self.pursuit.current = np.asarray(last.current_estimate, dtype=float)
         return self.pursuit.reference(t, x, detection, self.schedule)
+
+    def plan_to_send(self, t: float, x: np.ndarray) -> Plan | None:
+        """The plan for time t and state x if it is to be sent now, else None (the last one sent stands): the
+        leader's always, a follower's by the scenario's plan policy (vehicles/plan_policy.py)."""
+        plan = self.plan(t, x)
+        if not self.is_leader and not self.plan_policy.due(self.sent_plan, plan):
+            return None
+        self.sent_plan = plan
+        return plan
 
     def plan(self, t: float, x: np.ndarray) -> Plan:
         """The plan to publish for time t and state x (after the plant has advanced to t)."""

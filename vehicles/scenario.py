@@ -27,6 +27,7 @@ from vehicles.formation import FormationSchedule, Phase, ScheduleError
 from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
 from vehicles.models.base import ENV_LIMITS
+from vehicles.plan_policy import PlanPolicy
 from vehicles.sensors import CameraConfig
 
 ROLES = ("leader", "follower")
@@ -83,6 +84,7 @@ class Scenario:
     source: str = "<scenario>"
     raw: Mapping[str, Any] = field(default_factory=dict, compare=False, repr=False)
     pool: PoolSpec | None = None
+    plans: PlanPolicy = PlanPolicy()  # when followers send their plans (vehicles/plan_policy.py)
 
     @property
     def leader(self) -> VehicleSpec:
@@ -217,7 +219,7 @@ MAX_STEPS_PER_PERIOD = 10_000  # ts / dt: more would make one tick of one vehicl
 SCENARIO_BRIDGE_OPTIONS = set(BRIDGE_OPTIONS) - {"pace"}
 
 TOP_FIELDS = {"name", "description", "duration", "ts", "dt", "environment", "formation", "vehicles", "fleet",
-              "clock", "supervisor", "paper", "pool"}
+              "clock", "supervisor", "paper", "pool", "plans"}
 VEHICLE_FIELDS = {"id", "role", "controller", "model", "model_params", "eta", "nu", "actuators", "program", "mpc",
                   "pid", "backend", "connection", "bridge", "announce_s", "camera", "estimator", "pursuit"}
 POOL_FIELDS = {"size_m", "depth_tolerance_m", "heading_tolerance_deg", "acquisition_s", "description"}
@@ -303,7 +305,15 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     _check_controllers(r, vehicles, schedule)
     pool = _pool(r, top.get("pool"), vehicles) if "pool" in top else None
     return Scenario(name, duration, ts, dt, Environment(current, proximity), schedule, tuple(vehicles), source,
-                    dict(data), pool)
+                    dict(data), pool, _plans(r, top.get("plans", {})))
+
+
+def _plans(r: _Reader, data: Any) -> PlanPolicy:
+    """The ``[plans]`` table: when followers send their plans (vehicles/plan_policy.py)."""
+    table = r.table(data, "plans", {"tolerance_m", "max_age_s"})
+    default = PlanPolicy()
+    return PlanPolicy(r.number(table, "tolerance_m", "plans", default.tolerance_m, minimum=0.0),
+                      r.number(table, "max_age_s", "plans", default.max_age_s, positive=True))
 
 
 def _check_environment_limits(r: _Reader, current: Current, proximity: ProximityForce, n_vehicles: int) -> None:

@@ -27,6 +27,7 @@ class VehicleLog:
     slack: list[dict[str, float]] = field(default_factory=list)
     breakdown: list[dict[str, float]] = field(default_factory=list)
     current_estimate: list[np.ndarray] = field(default_factory=list)
+    plan_ticks: list[int] = field(default_factory=list)  # the ticks of the plans it sent (the plan policy's choice)
 
 
 @dataclass
@@ -48,10 +49,13 @@ class Simulation:
         self.leader_id = sc.leader.id
         self.k = 0
         self.t = 0.0
-        self.plans: dict[str, Plan] = {vid: self.agents[vid].plan(0.0, p.state()) for vid, p in self.plants.items()}
+        # the plans each vehicle last sent (the agents' plan policy says when; every vehicle sends its first)
+        self.plans: dict[str, Plan] = {vid: self.agents[vid].plan_to_send(0.0, p.state())
+                                       for vid, p in self.plants.items()}
         self.log = SimulationLog(sc, np.array([0.0]), {vid: VehicleLog() for vid in self.agents})
         for vid, plant in self.plants.items():
             self.log.vehicles[vid].states.append(plant.state())
+            self.log.vehicles[vid].plan_ticks.append(0)
 
     def step(self) -> None:
         sc = self.scenario
@@ -66,8 +70,11 @@ class Simulation:
         t_next = (self.k + 1) * sc.ts  # k * ts, not a running sum: the distributed runtime uses the same times
         for vid in ids:
             x_next = self.plants[vid].apply(results[vid].command, envs[vid], sc.ts)
-            self.plans[vid] = self.agents[vid].plan(t_next, x_next)
+            plan = self.agents[vid].plan_to_send(t_next, x_next)
             vlog, out = self.log.vehicles[vid], results[vid].output
+            if plan is not None:
+                self.plans[vid] = plan
+                vlog.plan_ticks.append(self.k + 1)
             vlog.states.append(x_next)
             vlog.commands.append(results[vid].command.copy())
             vlog.status.append(out.status)

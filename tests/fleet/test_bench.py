@@ -26,8 +26,11 @@ def test_a_small_real_fleet_reports_every_figure(tmp_path):
     for key in ("rtf", "step_ms_p99", "step_cpu_ms_p99", "tick_ms_p99", "startup_s", "memory_mb", "msgs_per_tick",
                 "cpu_ms_per_tick"):
         assert result[key] is not None and result[key] > 0, key
-    # each of 3 vehicles sends its plan and its tick, the supervisor the clock: 7 (and a few at start-up)
-    assert 7 <= result["msgs_per_tick"] <= 8
+    # each of 3 vehicles sends its tick, the supervisor the clock, the leader its plan; each follower its plan
+    # when it has changed (vehicles/plan_policy.py): at most 7 (and a few at start-up)
+    plans = result["plans_per_tick"]
+    assert 1 <= plans < 2.5  # the bench's formation change moves the followers' plans for a while, not always
+    assert 4 + plans <= result["msgs_per_tick"] <= 4 + plans + 0.1
     roles = result["cpu_ms_per_tick_by_role"]
     assert all(roles[r] > 0 for r in ("supervisor_router", "leader", "followers")), roles
     assert abs(sum(roles.values()) - result["cpu_ms_per_tick"]) < 0.5  # the parts add up to the whole

@@ -13,8 +13,8 @@ def test_a_tick_uses_its_own_plan_even_when_a_newer_one_has_come():
     assert inbox.at_tick("plan", 3)["k"] == 3
     assert inbox.at_tick("plan", 9)["k"] == 4
     assert inbox.at_tick("plan", 2) is None
-    assert inbox.wait_until(lambda: inbox.have_tick(["plan"], 4), 0.0)
-    assert not inbox.wait_until(lambda: inbox.have_tick(["plan"], 5), 0.0)
+    assert inbox.wait_until(lambda: inbox.have_plans({"plan": 4}), 0.0)
+    assert not inbox.wait_until(lambda: inbox.have_plans({"plan": 5}), 0.0)
 
 
 def test_only_the_last_few_messages_are_kept():
@@ -57,7 +57,7 @@ def test_plans_wait_in_channels_until_drained_the_formation_survives_a_flood_and
         time.sleep(0.5)  # the subscriptions reach the router
         plan = encode("plan", id="auv0", k=1, t=1.0, times=[1.0, 2.0], eta=np.zeros((2, 6)), nu=np.zeros((2, 6)))
         router.put(plan_key, plan)
-        assert inbox.wait_until(lambda: inbox.have_tick([plan_key], 1), 2.0)
+        assert inbox.wait_until(lambda: inbox.have_plans({plan_key: 1}), 2.0)
         router.put(formation_key, encode_formation(FormationSchedule((Phase(0.0, {"auv1": (0, 5, 0)}),)), 1))
         for _ in range(3 * CHANNEL_DEPTH):
             router.put(plan_key, b"\x00garbage")

@@ -23,7 +23,8 @@ SAMPLES = {
                    iterations=7, slack={"depth": 0.0, "separation": 0.3}, rejected=2, deadline_misses=1),
     "formation": dict(seq=2, transition="smooth", blend_time=30.0, phases=PHASES),
     "formation_request": {"transition": "instant", "blend_time": 60.0, "phases": PHASES[:1], "from": "operator"},
-    "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12) / 4),
+    "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12) / 4,
+                  plans=[10, 7]),
     "control": dict(command="stop"),
 }
 ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env"}
@@ -131,6 +132,12 @@ def test_the_clock_carries_each_vehicle_its_own_environment():
     (dict(env=np.full((2, 12), np.inf)), "non_finite", "clock.env[0, 0]"),
     (dict(env=np.vstack([np.zeros(12), np.r_[np.zeros(6), 1e12, np.zeros(5)]])), "value",  # finite, absurd
      "clock.env[1, 6]: 1000000000000.0 is beyond the physical limit"),
+    (dict(plans=[10]), "size", "2 ids but 1 plan ticks"),
+    (dict(plans=[10, 11]), "value", "a plan of tick 11 is ahead of the clock's tick 10"),
+    (dict(plans=[10, -1]), "value", "clock.plans[1]: expected an integer >= 0"),
+    (dict(plans=AsIs([10, 1.0])), "type", "clock.plans[1]: expected an integer"),
+    (dict(plans=AsIs([True, 1])), "type", "clock.plans[0]: expected an integer"),
+    (dict(ids=DROP, env=DROP), "missing_field", "plans come with ids"),
 ])
 def test_a_clock_whose_environment_does_not_add_up_is_refused(change, reason, words):
     with pytest.raises(m.MessageError) as info:
@@ -186,6 +193,24 @@ def test_a_tick_with_one_bad_part_is_refused_whole(parts, reason, words):
     with pytest.raises(m.MessageError) as info:
         m.decode(_raw_tick(parts), "tick")
     assert info.value.reason == reason and words in str(info.value) and info.value.kind == "tick"
+
+
+def test_the_clock_says_which_plan_of_each_vehicle_to_use():
+    envs = {vid: np.zeros(12) for vid in ("auv0", "auv1", "auv2")}
+    clock = m.decode(m.encode_clock(9, 0.9, envs, {"auv0": 9, "auv1": 4, "auv2": 0}), "clock")
+    assert clock["plans"] == [9, 4, 0]
+    assert [m.clock_plan_k(clock, vid) for vid in envs] == [9, 4, 0]
+    plain = m.decode(m.encode_clock(9, 0.9, envs), "clock")  # none named: every vehicle's plan of this tick
+    assert "plans" not in plain and m.clock_plan_k(plain, "auv1") == 9
+    assert m.clock_plan_k(clock, "auv7") == 9  # a vehicle the clock does not name
+
+
+def test_a_tick_names_the_newest_plan_its_vehicle_has_sent():
+    tick = m.decode(m.encode_tick("auv1", plan_k=12, cmd=_part("cmd", k=11), state=_part("state")), "tick")
+    assert tick["plan_k"] == 12  # plan k + 1 goes out before the tick of k
+    assert "plan_k" not in m.decode(m.encode_tick("auv1", state=_part("state")), "tick")
+    with pytest.raises(m.MessageError, match="plan 13 is ahead of the tick's state"):
+        m.encode_tick("auv1", plan_k=13, cmd=_part("cmd", k=11), state=_part("state"))
 
 
 def test_encode_tick_refuses_a_bad_part_at_the_sender():

@@ -92,3 +92,29 @@ def test_vehicles_started_as_fresh_interpreters_fly_the_same(tmp_path, in_proces
     for vid in ("auv0", "auv1", "auv2"):
         _, states = logged_states(tmp_path / "run.mcap", "case1", vid)
         assert np.max(np.abs(states - in_process.states(vid)[: len(states)])) <= 1e-9
+
+
+def test_plans_sent_only_when_they_change_give_the_in_process_run(tmp_path):
+    """Followers that send their plans only when they have moved (vehicles/plan_policy.py): every vehicle still
+    uses the plan the in-process run uses, because the clock names it (clock.plans), so the two runs agree."""
+    text = CASE1.read_text().replace("duration = 800.0", "duration = 150.0") + "\n[plans]\ntolerance_m = 0.05\n"
+    scenario_file = tmp_path / "sparse.toml"
+    scenario_file.write_text(text)
+    done = run_fleet(tmp_path / "run", scenario=scenario_file)
+    assert done.returncode == 0, done.stderr
+    mcap = tmp_path / "run" / "run.mcap"
+    scenario, _ = load_scenario_file(scenario_file)
+    expected = Simulation(scenario).run()
+    for vid in ("auv0", "auv1", "auv2"):
+        _, states = logged_states(mcap, "case1", vid)
+        assert np.max(np.abs(states - expected.states(vid))) <= 1e-9
+        sent = [msg["k"] for msg in read_topic(mcap, f"fleet/case1/auv/{vid}/plan")]
+        assert sent == expected.vehicles[vid].plan_ticks
+    assert len(sent) < 100  # most of the followers' plans stayed home
+    clocks = [clock for clock in read_topic(mcap, "fleet/case1/clock") if not clock.get("stop")]
+    assert [clock["k"] for clock in clocks] == list(range(150))
+    ids = clocks[0]["ids"]
+    for clock in clocks:  # the plan each vehicle is to use: the newest it had sent by then
+        for vid, k in zip(ids, clock["plans"]):
+            ticks = expected.vehicles[vid].plan_ticks
+            assert k == max(p for p in ticks if p <= clock["k"]), (clock["k"], vid)

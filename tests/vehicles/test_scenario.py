@@ -7,6 +7,12 @@ from vehicles.scenario import ScenarioError, load_scenario
 def test_case1_loads():
     sc = load_scenario(case1(), "case1")
     assert sc.leader.id == "auv0" and [f.id for f in sc.followers] == ["auv1", "auv2"]
+    assert sc.plans.tolerance_m == 0.0  # by default every plan is sent, as the paper's cases ran
+
+
+def test_a_scenario_says_when_followers_send_their_plans():
+    sc = load_scenario({**case1(), "plans": {"tolerance_m": 0.05, "max_age_s": 5}}, "case1")
+    assert (sc.plans.tolerance_m, sc.plans.max_age_s) == (0.05, 5.0)
 
 
 BAD_FIELDS = [
@@ -78,6 +84,11 @@ FAILING_ONCE_RUNNING = [
     # a start the plant cannot integrate
     (lambda d: d["vehicles"][1].update(actuators=[1e9, 0.0, 0.0]), r"vehicles\[1\]\.actuators: expected actuator"),
     (lambda d: d["vehicles"][1].update(nu=[1e6, 0, 0, 0, 0, 0]), r"vehicles\[1\]\.nu: expected velocities within"),
+    # when followers send their plans
+    (lambda d: d.update(plans={"tolerance_m": -0.1}), r"plans\.tolerance_m: expected a number >= 0"),
+    (lambda d: d.update(plans={"max_age_s": 0.0}), r"plans\.max_age_s: expected a number > 0"),
+    (lambda d: d.update(plans={"tolerance": 0.1}), r"plans: unknown field\(s\) \['tolerance'\]"),
+    (lambda d: d.update(plans=0.1), r"plans: expected a table"),
 ]
 
 

@@ -1,0 +1,50 @@
+"""When a follower sends its plan: when it has changed, not at every tick.
+
+A follower's plan (its own predicted trajectory) serves its neighbours' separation constraints. In steady
+formation flight each plan is the last one moved on by a period, to well within a centimetre, so a plan is sent
+only when it differs from the last one sent by more than ``tolerance_m`` anywhere the two overlap, or when the last
+one sent is ``max_age_s`` old. Neighbours keep using the last plan they received, sampled at their own times (the
+plan is a trajectory in time, so an older one still says where the vehicle will be).
+
+On two cores shared by dozens of vehicles this removes most of the traffic: every plan not sent is a message its
+sender encodes, the router forwards five times, and five neighbours and the supervisor decode. On a real fleet
+the same rule saves a link's bandwidth. The leader's plan is what every follower tracks; it is sent at every tick.
+
+The rule is the vehicle's own (vehicles/agent.py), so the in-process simulation and the distributed runtime send
+the same plans at the same ticks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vehicles.control.reference import Plan
+
+
+@dataclass(frozen=True)
+class PlanPolicy:
+    """``tolerance_m`` 0 sends every plan; above 0, a plan is sent when it has moved by more than this."""
+
+    tolerance_m: float = 0.0
+    max_age_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.tolerance_m) and self.tolerance_m >= 0):
+            raise ValueError(f"plans: tolerance_m must be a finite number >= 0, got {self.tolerance_m!r}")
+        if not (math.isfinite(self.max_age_s) and self.max_age_s > 0):
+            raise ValueError(f"plans: max_age_s must be a finite number > 0, got {self.max_age_s!r}")
+
+    def due(self, sent: Plan | None, new: Plan) -> bool:
+        """Whether ``new`` must go out, given the plan last sent (None: nothing sent yet)."""
+        if sent is None or self.tolerance_m <= 0:
+            return True
+        if new.times[0] - sent.times[0] >= self.max_age_s - 1e-9:
+            return True
+        overlap = new.times <= sent.times[-1]
+        if not overlap.any():
+            return True
+        moved = sent.sample(new.times[overlap])[:, 0:3] - new.eta[overlap, 0:3]
+        return bool(np.einsum("ij,ij->i", moved, moved).max() > self.tolerance_m * self.tolerance_m)
