@@ -90,6 +90,8 @@ def _is_number(x: Any) -> bool:
 
 
 def _finite(x: Any, where: str) -> float:
+    if type(x) is float and math.isfinite(x):  # the common case first; the rest says what is wrong
+        return x
     if not _is_number(x):
         raise _wrong_type(where, "a number", x)
     try:
@@ -125,7 +127,9 @@ def _as_float(value: Any) -> Any:
 
 def _as_float_list(value: Any) -> Any:
     """A vector field's wire form: an array goes as a list of floats, whatever its dtype."""
-    return value.astype(float).tolist() if isinstance(value, np.ndarray) else _plain(value)
+    if isinstance(value, np.ndarray):
+        return (value if value.dtype == np.float64 else value.astype(float)).tolist()
+    return _plain(value)
 
 
 def count() -> Field:
@@ -140,6 +144,8 @@ def count() -> Field:
 
 
 def _string(x: Any, where: str, max_len: int) -> str:
+    if type(x) is str and len(x) <= max_len:
+        return x
     return _sized(x, where, str, "a string", 0, max_len, "characters")
 
 
@@ -147,14 +153,24 @@ def text(max_len: int = MAX_TEXT) -> Field:
     return Field(lambda x, where: _string(x, where, max_len), {"type": "string", "maxLength": max_len})
 
 
+_VALID_IDS: set[str] = set()  # ids checked once: a fleet's messages name the same few dozen ids every tick
+MAX_VALID_IDS = 4096  # then forgotten and checked again (a flood of distinct valid ids cannot grow the set)
+
+
 def ident() -> Field:
     """A vehicle id, valid inside a key."""
     def check(x: Any, where: str) -> str:
+        if type(x) is str and x in _VALID_IDS:  # a str equals only a str: an id checked before
+            return x
         _string(x, where, MAX_TEXT)
         try:
-            return keys.check_id(x)
+            keys.check_id(x)
         except ValueError as exc:
             raise MessageError("value", f"{where}: {exc}") from None
+        if len(_VALID_IDS) >= MAX_VALID_IDS:
+            _VALID_IDS.clear()
+        _VALID_IDS.add(x)
+        return x
     return Field(check, {"type": "string", "pattern": f"^{keys.ID_PATTERN}$"})
 
 
@@ -216,6 +232,7 @@ def _list(x: Any, where: str, lo: int, hi: int) -> list:
 
 
 _NUMBER_TYPES = frozenset((float, int))
+_FLOAT_TYPE = frozenset((float,))
 
 
 def _numbers(x: Any, where: str, lo: int, hi: int) -> list:
@@ -253,8 +270,16 @@ def _array_schema(items: Mapping[str, Any], lo: int, hi: int) -> dict[str, Any]:
 def vector(lo: int, hi: int | None = None) -> Field:
     """A list of lo (to hi) finite numbers, decoded to a read-only float array."""
     top = lo if hi is None else hi
-    return Field(lambda x, where: _finite_array(_numbers(x, where, lo, top), where),
-                 _array_schema({"type": "number"}, lo, top), pack=_as_float_list)
+
+    def check(x: Any, where: str) -> np.ndarray:
+        # the common case first, in C-level passes: a list of the right length of finite floats
+        if type(x) is list and lo <= len(x) <= top and _FLOAT_TYPE.issuperset(map(type, x)) \
+                and all(map(math.isfinite, x)):
+            array = np.array(x, dtype=float)
+            array.flags.writeable = False
+            return array
+        return _finite_array(_numbers(x, where, lo, top), where)
+    return Field(check, _array_schema({"type": "number"}, lo, top), pack=_as_float_list)
 
 
 FLOAT64 = np.dtype("<f8")
@@ -555,7 +580,12 @@ def wire_value(kind: str, name: str, value: Any) -> Any:
 def wire_message(kind: str, fields: Mapping[str, Any]) -> dict[str, Any]:
     """A message of ``kind`` with these fields in its wire form (``v``, ``kind``, each field's ``wire_value``),
     unchecked: what ``encode`` checks and packs, and what a tick carries as each of its parts."""
-    return {"v": VERSION, "kind": kind, **{name: wire_value(kind, name, v) for name, v in fields.items()}}
+    packers = _PACKERS.get(kind, {})
+    out = {"v": VERSION, "kind": kind}
+    for name, value in fields.items():  # wire_value, with the kind's packers looked up once
+        pack = packers.get(name)
+        out[name] = pack(value) if pack is not None else _plain(value)
+    return out
 
 
 def encode(kind: str, **fields: Any) -> bytes:

@@ -368,3 +368,11 @@ def test_reject_counter_counts_by_kind_and_reason_across_threads():
     assert counter.total == 4 * 200 * 3
     assert counter.as_dict() == {"cmd": {"id_mismatch": 800}, "state": {"non_finite": 800, "not_msgpack": 800}}
     assert counter.last
+
+
+def test_ids_once_checked_are_remembered_within_a_bound():
+    for i in range(m.MAX_VALID_IDS + 10):  # a flood of distinct valid ids cannot grow the memory for ever
+        m.decode(m.encode("cmd", id=f"v{i}", k=0, t=0.0, u=[0.0]), "cmd")
+    assert 0 < len(m._VALID_IDS) <= m.MAX_VALID_IDS
+    with pytest.raises(m.MessageError, match="cmd.id"):  # and what is not an id is still refused
+        m.decode(raw("cmd", id="auv1/x"), "cmd")
