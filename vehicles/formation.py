@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+import numba as nb
 import numpy as np
 
 from vehicles.frames import ned_to_level, offsets_to_ned
@@ -33,6 +34,37 @@ def smoothstep(s: np.ndarray | float) -> np.ndarray:
     """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends (element-wise)."""
     s = np.clip(s, 0.0, 1.0)
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+@nb.njit(cache=True, nogil=True)
+def _offsets(starts: np.ndarray, table: np.ndarray, times: np.ndarray, smooth: bool, blend_time: float) -> np.ndarray:
+    """Compiled :meth:`FormationSchedule.offsets`, operation for operation (the same numbers): the phase of each
+    time (phase 0 before its start; a NaN time in the last, as numpy's searchsorted puts it), blended from the
+    phase before by the smooth-step when ``smooth``."""
+    n = starts.shape[0]
+    out = np.empty((times.shape[0], 3))
+    for m in range(times.shape[0]):
+        t = times[m]
+        after = n  # the first phase that starts after t
+        if t == t:
+            after = 0
+            while after < n and starts[after] <= t:
+                after += 1
+        index = max(after - 1, 0)
+        if smooth and index > 0:
+            s = (t - starts[index]) / blend_time
+            if s < 0.0:  # np.clip: a NaN stays NaN
+                s = 0.0
+            elif s > 1.0:
+                s = 1.0
+            weight = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+            for j in range(3):
+                before = table[index - 1, j]
+                out[m, j] = before + weight * (table[index, j] - before)
+        else:
+            for j in range(3):
+                out[m, j] = table[index, j]
+    return out
 
 
 @dataclass(frozen=True)
@@ -85,19 +117,17 @@ class FormationSchedule:
         return self.offsets(follower, np.array([float(t)]))[0]
 
     def offsets(self, follower: str, times: np.ndarray) -> np.ndarray:
-        """Offsets (n, 3) at many times at once (phase 0 before its start): the MPC asks for the whole horizon."""
-        if follower not in self.phases[0].offsets:
-            raise KeyError(f"follower {follower!r} is not in the formation schedule")
-        starts = np.array([p.start for p in self.phases])
-        table = np.array([p.offsets[follower] for p in self.phases], dtype=float)
-        index = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
-        out = table[index]
-        if self.transition == "smooth":
-            weight = smoothstep((times - starts[index]) / self.blend_time)
-            blended = index > 0
-            before = table[np.maximum(index - 1, 0)]
-            out = np.where(blended[:, None], before + weight[:, None] * (out - before), out)
-        return out
+        """Offsets (n, 3) at many times at once (phase 0 before its start): the MPC asks for the whole horizon,
+        every step (compiled; each follower's table of phase starts and offsets is built once)."""
+        tables = self.__dict__.setdefault("_tables", {})  # not a field: no part of equality or the dict form
+        if follower not in tables:
+            if follower not in self.phases[0].offsets:
+                raise KeyError(f"follower {follower!r} is not in the formation schedule")
+            tables[follower] = (np.array([p.start for p in self.phases], dtype=float),
+                                np.array([p.offsets[follower] for p in self.phases], dtype=float))
+        starts, table = tables[follower]
+        return _offsets(starts, table, np.ascontiguousarray(times, dtype=float), self.transition == "smooth",
+                        float(self.blend_time))
 
     def desired_positions(self, follower: str, times: np.ndarray, leader_eta: np.ndarray,
                           offset_times: np.ndarray | None = None) -> np.ndarray:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vehicles.frames import level_to_ned
-from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours
+from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours, smoothstep
 
 
 def schedule(**kw):
@@ -61,3 +61,28 @@ def test_vectorised_slots_equal_the_rotated_offsets():
         many = sched.desired_positions("a", times, eta)
         one = np.array([eta[i, 0:3] + level_to_ned(eta[i, 5], sched.offset("a", t)) for i, t in enumerate(times)])
         assert np.allclose(many, one)
+
+
+def _offsets_by_numpy(schedule: FormationSchedule, follower: str, times: np.ndarray) -> np.ndarray:
+    """The schedule's offsets written with numpy's whole-array operations: the specification of the compiled one."""
+    starts = np.array([p.start for p in schedule.phases])
+    table = np.array([p.offsets[follower] for p in schedule.phases], dtype=float)
+    index = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
+    out = table[index]
+    if schedule.transition == "smooth":
+        weight = smoothstep((times - starts[index]) / schedule.blend_time)
+        before = table[np.maximum(index - 1, 0)]
+        out = np.where((index > 0)[:, None], before + weight[:, None] * (out - before), out)
+    return out
+
+
+def test_the_compiled_offsets_are_numpys_to_the_last_bit():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        starts = np.unique(rng.uniform(-50.0, 300.0, rng.integers(1, 5)))
+        phases = tuple(Phase(float(s), {"a": tuple(rng.normal(0.0, 20.0, 3)), "b": (1.0, 2.0, 3.0)}) for s in starts)
+        schedule = FormationSchedule(phases, str(rng.choice(["instant", "smooth"])), float(rng.uniform(0.5, 80.0)))
+        times = np.concatenate([rng.uniform(-100.0, 400.0, 50), starts, starts + 1e-9, [np.nan, np.inf, -np.inf]])
+        assert np.array_equal(schedule.offsets("a", times), _offsets_by_numpy(schedule, "a", times), equal_nan=True)
+    with pytest.raises(KeyError, match="'z' is not in the formation schedule"):
+        schedule.offsets("z", times)

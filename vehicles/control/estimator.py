@@ -9,6 +9,8 @@ constant disturbance as an equivalent current.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vehicles.models import VehicleModel, make_env
@@ -56,11 +58,11 @@ class CurrentEstimator:
             delta = self._step_matrix @ (x[_ROWS] - base)
             if np.isfinite(delta).all():
                 change = self.gain * delta
-                size = float(np.linalg.norm(change))
+                size = math.sqrt(float(change @ change))  # np.linalg.norm's own formula, without its overhead
                 if size > self.max_change:
                     change *= self.max_change / size
                 self.estimate = self.estimate + change
-                speed = float(np.linalg.norm(self.estimate))
+                speed = math.sqrt(float(self.estimate @ self.estimate))
                 if speed > self.max_speed:
                     self.estimate *= self.max_speed / speed
                 self.updates += 1

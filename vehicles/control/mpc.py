@@ -19,6 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
+from vehicles.arrays import all_finite
 from vehicles.control.dropback import Loop, LoopSettings, plan_loop
 from vehicles.control.estimator import CurrentEstimator
 from vehicles.control.linearise import predict_affine
@@ -189,6 +190,8 @@ class MpcFollower:
         if cfg.horizon_decay > 0:
             self._decay = np.exp(-cfg.ts * np.arange(cfg.n_p) / cfg.horizon_decay)
         self.scale = self.upper - model.input_lower
+        self._dscale = np.tile(self.scale, cfg.n_c)  # per decision variable: the increments are normalised by it
+        self._dscale.flags.writeable = False
         self.rate_step = model.input_rate * cfg.ts
         trust = np.broadcast_to(np.asarray(cfg.trust_region, dtype=float), (model.n_input,)) \
             if np.ndim(cfg.trust_region) == 0 or len(cfg.trust_region) == model.n_input else None
@@ -261,11 +264,11 @@ class MpcFollower:
         free, sens = predict_affine(model.model_id, x, self.u_prev, env, model.params, cfg.ts, cfg.n_sub,
                                     cfg.n_p, cfg.n_c, self._eps_x, self._eps_u, cfg.relinearise_every)
         marks["predict"] = time.perf_counter()
-        if not (np.isfinite(free).all() and np.isfinite(sens).all()):
+        if not (all_finite(free) and all_finite(sens)):
             return self._fallback("prediction_not_finite", start)
         n_u, n_c, n_p = model.n_input, cfg.n_c, cfg.n_p
         n_dec = n_u * n_c
-        dscale = np.tile(self.scale, n_c)
+        dscale = self._dscale
         sens = np.ascontiguousarray(sens * dscale[None, None, :])  # sensitivities to normalised increments
 
         self._update_loop(t, x, leader)
@@ -357,7 +360,7 @@ class MpcFollower:
         n_p = cfg.n_p
         times = t + cfg.ts * np.arange(n_p + 1)
         others = [ref.leader_position] + [plan.sample(times)[:, 0:3] for plan in neighbours]
-        others = [q for q in others if q.shape == (n_p + 1, 3) and np.isfinite(q).all()]
+        others = [q for q in others if q.shape == (n_p + 1, 3) and all_finite(q)]
         stacked = np.array(others) if others else np.empty((0, n_p + 1, 3))
         cone = math.radians(cfg.sensor_cone_deg)
         return follower_rows(free, sens, z_reach, n_dec + 3, self.scale, self.lower - self.u_prev,
