@@ -88,16 +88,19 @@ class VehicleProcess:
     # --- Zenoh wiring ------------------------------------------------------------------------------------------
     def _declare(self) -> None:
         f, s = self.fleet, self.session
+        # the fleet's own keys, made (and their fleet id checked) once, not at every look at the inbox
+        self.clock_key, self.control_key = keys.clock(f), keys.control(f)
+        self.formation_key, self.formation_request_key = keys.formation(f), keys.formation_request(f)
         self.leader_plan_key = keys.plan(f, self.scenario.leader.id)
         self.neighbour_keys = [keys.plan(f, n) for n in self.agent.neighbour_ids]
         # whose plans a tick needs (a follower's: the leader's and its neighbours'), by key
         self._plan_sources = {} if self.agent.is_leader else {
             self.leader_plan_key: self.scenario.leader.id, **dict(zip(self.neighbour_keys, self.agent.neighbour_ids))}
-        subscriptions = [(keys.clock(f), QUEUE), (keys.control(f), QUEUE)]
+        subscriptions = [(self.clock_key, QUEUE), (self.control_key, QUEUE)]
         if self.agent.is_leader:
-            subscriptions.append((keys.formation_request(f), QUEUE))
+            subscriptions.append((self.formation_request_key, QUEUE))
         else:
-            subscriptions += [(keys.formation(f), LATEST), (self.leader_plan_key, CHANNEL)]
+            subscriptions += [(self.formation_key, LATEST), (self.leader_plan_key, CHANNEL)]
             subscriptions += [(k, CHANNEL) for k in self.neighbour_keys]
         self._subscribers = [self.inbox.subscribe(s, k, how) for k, how in subscriptions]
         self._watch = s.liveliness().declare_subscriber(keys.alive(f, SUPERVISOR_ID), self._on_supervisor)
@@ -108,7 +111,7 @@ class VehicleProcess:
 
         self.pub = {kind: publisher(keys.vehicle_key(f, self.id, kind)) for kind in ("tick", "plan")}
         if self.agent.is_leader:
-            self.pub["formation"] = publisher(keys.formation(f))
+            self.pub["formation"] = publisher(self.formation_key)
         self._token = s.liveliness().declare_token(keys.alive(f, self.id))
 
     def _on_supervisor(self, sample: zenoh.Sample) -> None:
@@ -195,7 +198,7 @@ class VehicleProcess:
 
     def _apply_formation_updates(self) -> None:
         if self.agent.is_leader:
-            while (item := self.inbox.next_queued_of(keys.formation_request(self.fleet))) is not None:
+            while (item := self.inbox.next_queued_of(self.formation_request_key)) is not None:
                 try:
                     schedule = decode_schedule(item)
                     if schedule.followers != self.agent.schedule.followers:
@@ -210,7 +213,7 @@ class VehicleProcess:
                 self._publish_formation()
                 log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
             return
-        msg = self.inbox.latest(keys.formation(self.fleet))
+        msg = self.inbox.latest(self.formation_key)
         if msg is None or msg["seq"] <= self.formation_seq:
             return
         if msg["seq"] != self.formation_seq + 1:  # the leader counts its schedules one by one, and none is lost
@@ -324,19 +327,18 @@ class VehicleProcess:
         return ok
 
     def _control_stop(self) -> bool:
-        item = self.inbox.next_queued_of(keys.control(self.fleet))
+        item = self.inbox.next_queued_of(self.control_key)
         return item is not None and item["command"] == "stop"
 
     def _next_clock(self) -> dict[str, Any] | None:
-        key = keys.clock(self.fleet)
         if self.options.clock == "realtime":
-            newest = self.inbox.newest_queued_of(key, 0.5)
+            newest = self.inbox.newest_queued_of(self.clock_key, 0.5)
             if newest is None:
                 return None
             msg, skipped = newest
             self.deadline_misses += skipped
             return msg
-        return self.inbox.next_queued_of(key, 0.5)
+        return self.inbox.next_queued_of(self.clock_key, 0.5)
 
 
 def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:

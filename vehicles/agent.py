@@ -18,6 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
+from vehicles.arrays import all_finite
 from vehicles.control.leader import LeaderController
 from vehicles.control.mpc import ControlOutput, MpcFollower
 from vehicles.control.pid import PidFollower
@@ -117,7 +118,8 @@ class VehicleAgent:
         if self.is_leader:
             return self.controller.plan(t, x)
         out = self._last_output
-        if out is not None and out.plan is not None and np.isfinite(out.plan).all():
-            times = (t - self.ts) + self.ts * np.arange(out.plan.shape[0])
-            return Plan(times, out.plan.copy(), np.tile(x[6:12], (out.plan.shape[0], 1)))
+        if out is not None and out.plan is not None and all_finite(out.plan):
+            n = out.plan.shape[0]
+            times = (t - self.ts) + self.ts * np.arange(n)
+            return Plan(times, out.plan.copy(), np.repeat(np.asarray(x, dtype=float)[None, 6:12], n, axis=0))
         return Plan.from_state(t, x[0:6], x[6:12], PLAN_HORIZON * self.ts, self.ts)
