@@ -19,9 +19,32 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
-from vehicles.control.reference import Plan
+from vehicles.control.reference import Plan, sample_eta
+
+
+@nb.njit(cache=True, nogil=True)
+def _moved_beyond(sent_times: np.ndarray, sent_eta: np.ndarray, times: np.ndarray, eta: np.ndarray,
+                  tolerance: float) -> bool:
+    """Whether the new plan (times, eta) is farther than ``tolerance`` from the sent one, sampled at the new
+    plan's times up to the sent plan's end (the sent plan's own interpolation), anywhere; True if they do not
+    overlap at all."""
+    n = 0
+    while n < times.shape[0] and times[n] <= sent_times[-1]:
+        n += 1
+    if n == 0:
+        return True
+    then = sample_eta(sent_times, sent_eta, times[:n])
+    limit = tolerance * tolerance
+    for i in range(n):
+        d0 = then[i, 0] - eta[i, 0]
+        d1 = then[i, 1] - eta[i, 1]
+        d2 = then[i, 2] - eta[i, 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > limit:
+            return True
+    return False
 
 
 @dataclass(frozen=True)
@@ -43,8 +66,7 @@ class PlanPolicy:
             return True
         if new.times[0] - sent.times[0] >= self.max_age_s - 1e-9:
             return True
-        overlap = new.times <= sent.times[-1]
-        if not overlap.any():
-            return True
-        moved = sent.sample(new.times[overlap])[:, 0:3] - new.eta[overlap, 0:3]
-        return bool(np.einsum("ij,ij->i", moved, moved).max() > self.tolerance_m * self.tolerance_m)
+        return bool(_moved_beyond(np.ascontiguousarray(sent.times, dtype=float),
+                                  np.ascontiguousarray(sent.eta, dtype=float),
+                                  np.ascontiguousarray(new.times, dtype=float),
+                                  np.ascontiguousarray(new.eta, dtype=float), self.tolerance_m))

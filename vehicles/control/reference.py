@@ -19,7 +19,7 @@ from vehicles.frames import ned_to_level, offsets_to_ned
 
 
 @nb.njit(cache=True, nogil=True)
-def _sample(src_t: np.ndarray, src_eta: np.ndarray, times: np.ndarray) -> np.ndarray:
+def sample_eta(src_t: np.ndarray, src_eta: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Compiled :meth:`Plan.sample` (called for the leader and every neighbour at every step)."""
     n = src_t.shape[0]
     eta = src_eta.copy()
@@ -90,9 +90,9 @@ class Plan:
 
     def sample(self, times: np.ndarray) -> np.ndarray:
         """Eta at the given times: linear interpolation (angles unwrapped), constant-rate extrapolation."""
-        return _sample(np.ascontiguousarray(self.times, dtype=np.float64),
-                       np.ascontiguousarray(self.eta, dtype=np.float64),
-                       np.ascontiguousarray(times, dtype=np.float64))
+        return sample_eta(np.ascontiguousarray(self.times, dtype=np.float64),
+                          np.ascontiguousarray(self.eta, dtype=np.float64),
+                          np.ascontiguousarray(times, dtype=np.float64))
 
     @classmethod
     def from_state(cls, t: float, eta: np.ndarray, nu: np.ndarray, horizon: float, ts: float) -> "Plan":
