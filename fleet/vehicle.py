@@ -40,6 +40,7 @@ from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.mpc import warm_up as mpc_warm_up
 from vehicles.control.reference import Plan
 from vehicles.models import make_env
+from vehicles.plan_policy import PlanPolicy
 from vehicles.plant import SimulatedPlant
 from vehicles.scenario import Scenario, VehicleSpec
 
@@ -351,6 +352,7 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
     out = spare.tick(0.0, x, lead, [lead] if lead is not None else [])
     x_next = SimulatedPlant(spec.model, x, scenario.dt).apply(out.command, make_env(np.zeros(3)), ts)
     plan = spare.plan(ts, x_next)
+    PlanPolicy(tolerance_m=1.0).due(plan, plan)  # whether a plan has moved: compiled, called from the second tick
     if spare.spec.controller == "mpc" and not spare.is_leader:
         mpc_warm_up(spec.model)
     # the wire path of a tick: each kind a vehicle sends, encoded and decoded once

@@ -125,3 +125,43 @@ def test_a_plan_built_from_a_decoded_message_is_the_checked_plan():
     checked = Plan(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
     at = np.linspace(2.0, 45.0, 30)
     assert np.array_equal(fast.sample(at), checked.sample(at)) and np.array_equal(fast.nu, checked.nu)
+
+
+WARM_UP_CHECK = r'''
+import sys, dataclasses
+import numba
+from vehicles.plan_policy import PlanPolicy
+from vehicles.scenario import load_scenario_file
+from vehicles.sim import Simulation
+from fleet.vehicle import warm_up_agent
+
+def overloads():
+    found = {}
+    for name, module in list(sys.modules.items()):
+        if name.startswith(("vehicles", "fleet")):
+            for attr, value in vars(module).items():
+                if isinstance(value, numba.core.registry.CPUDispatcher):
+                    found[f"{name}.{attr}"] = len(value.overloads)
+    return found
+
+scenario, _ = load_scenario_file(sys.argv[1])
+scenario = dataclasses.replace(scenario, plans=PlanPolicy(0.05))
+for spec in (scenario.leader, scenario.followers[0]):  # what the launcher does before it forks the vehicles
+    warm_up_agent(spec, scenario)
+before = overloads()
+Simulation(scenario).run(30.0)
+after = overloads()
+print(sorted(name for name, n in after.items() if n > before.get(name, 0)))
+'''
+
+
+def test_the_warm_up_loads_every_compiled_function_a_tick_calls():
+    """Each forked vehicle would otherwise load a function the warm-up left out at its first call: tens of ms in
+    a real tick, and a few MiB of compiled code in every one of the fleet's processes."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", WARM_UP_CHECK, str(CASE1)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", done.stdout
