@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -39,12 +40,12 @@ def follower_offsets(n: int, spacing: float) -> dict[str, list[float]]:
     return out
 
 
-def scenario_text(n: int, duration: float, controller: str = "mpc") -> str:
+def scenario_text(n: int, duration: float, controller: str = "mpc", plan_tolerance: float = PLAN_TOLERANCE_M) -> str:
     """A formation of n followers that widens from 8 m to 10 m spacing half-way: every follower moves."""
     first, second = follower_offsets(n, 8.0), follower_offsets(n, 10.0)
     lines = [f'name = "bench-{n}"', f'fleet = "bench{n}"', f"duration = {duration}", "ts = 1.0", "",
              "[environment.current]", "speed = 0.1", "direction_deg = 90.0", "",
-             "[plans]", f"tolerance_m = {PLAN_TOLERANCE_M}", "", "[formation]",
+             "[plans]", f"tolerance_m = {float(plan_tolerance)}", "", "[formation]",
              'transition = "smooth"', "blend_time = 30.0"]
     for t, offsets in ((0.0, first), (duration / 2, second)):
         lines += ["[[formation.phases]]", f"t = {t}",
@@ -147,9 +148,9 @@ class TreeSampler:
 
 
 def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
-            controller: str = "mpc") -> dict[str, Any]:
+            controller: str = "mpc", plan_tolerance: float = PLAN_TOLERANCE_M) -> dict[str, Any]:
     path = workdir / f"bench-{n}.toml"
-    path.write_text(scenario_text(n, duration, controller))
+    path.write_text(scenario_text(n, duration, controller, plan_tolerance))
     out = workdir / f"run-{n}-{clock}"
     cmd = [sys.executable, "-m", "fleet", "run", str(path), "--out", str(out), "--clock", clock,
            "--listen", free_loopback_endpoint(), "--no-progress", "--plan-every", str(plan_every)]
@@ -166,7 +167,8 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
     by_role = {role: round(1e3 * seconds / ticks, 2) if ticks else None
                for role, seconds in sampler.cpu_by_role(LEADER_ID).items()}
     return {
-        "followers": n, "clock": clock, "controller": controller, "ticks": summary["ticks"], "rtf": summary["rtf"],
+        "followers": n, "clock": clock, "controller": controller, "plan_tolerance_m": plan_tolerance,
+        "ticks": summary["ticks"], "rtf": summary["rtf"],
         "step_ms_p50": summary["step_ms"]["p50"], "step_ms_p99": summary["step_ms"]["p99"],
         "step_cpu_ms_p50": summary["step_cpu_ms"]["p50"], "step_cpu_ms_p99": summary["step_cpu_ms"]["p99"],
         "tick_ms_p50": summary["tick_ms"]["p50"] if summary["tick_ms"] else None,
@@ -238,10 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--followers", default="2,6,12,24,48", help="comma-separated fleet sizes")
     parser.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run")
     parser.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
-    parser.add_argument("--plan-every", type=int, default=1, help="log every N-th tick's plans")
+    parser.add_argument("--plan-every", type=int, default=1, help="log every N-th plan of each vehicle")
     parser.add_argument("--controller", choices=("mpc", "pid"), default="mpc",
                         help="the followers' controller: pid, whose step costs microseconds, shows what the runtime "
                              "around the controller costs")
+    parser.add_argument("--plan-tolerance", type=float, default=PLAN_TOLERANCE_M, metavar="M",
+                        help="a follower sends its plan when it has moved by more than this (m; 0: every tick; "
+                             "vehicles/plan_policy.py)")
     parser.add_argument("--centralised", default="2,6,12,24", help="sizes for the centralised baseline ('' none)")
     parser.add_argument("--floor", action="store_true",
                         help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py); "
@@ -249,6 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
     sizes = [int(v) for v in args.followers.split(",") if v]
+    if not (math.isfinite(args.plan_tolerance) and args.plan_tolerance >= 0):
+        parser.error("--plan-tolerance must be a finite number >= 0")
     if args.floor:  # one tick a simulated second, as in the bench's fleets (ts = 1 s)
         if args.duration < 1:
             parser.error("--floor needs --duration of at least 1 (one tick a second)")
@@ -258,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine speed before: one follower's MPC step p50 {speed_before:.3f} ms in a single process", flush=True)
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
         for n in sizes:
-            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every, args.controller)
+            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every, args.controller,
+                             args.plan_tolerance)
             runs.append(result)
             print(_row(result), flush=True)
     baseline = []
@@ -301,6 +309,7 @@ def _floor(sizes: list[int], ticks: int, json_path: Path | None) -> int:
 def _row(r: dict[str, Any]) -> str:
     tick = f"tick p50 {r['tick_ms_p50']:.1f} p99 {r['tick_ms_p99']:.1f} ms" if r["tick_ms_p50"] is not None else ""
     controller = " pid" if r.get("controller") == "pid" else ""
+    controller += f", plans sent beyond {r['plan_tolerance_m']} m" if r.get("plan_tolerance_m") else ", every plan"
     return (f"N={r['followers']:3d} {r['clock']}{controller}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
             f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, startup {r['startup_s']} s, {r['memory_kind']} "
             f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "

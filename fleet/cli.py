@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
         p.add_argument("--duration", type=_duration, help="simulated seconds (default: the scenario's)")
         p.add_argument("--no-plans", action="store_true", help="do not log plans (smaller logs)")
-        p.add_argument("--plan-every", type=int, default=1, metavar="N", help="log every N-th tick's plans")
+        p.add_argument("--plan-every", type=int, default=1, metavar="N", help="log every N-th plan of each vehicle")
         p.add_argument("--spawn", choices=("fork", "exec"), default="fork",
                        help="fork vehicles from the warmed-up launcher (default) or start fresh interpreters")
         p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None)

@@ -6,7 +6,9 @@ for the clock, empties its plan channels (the leader's and up to four neighbours
 decoding them, and publishes a plan and a tick (command, status and state) of the real encoded sizes; the router's
 process takes in everything, as the supervisor does, without decoding it either.
 What the real fleet costs beyond this floor is our own work (checking, decoding, the controller, the log), not
-Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree.
+Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree. Every vehicle sends its plan every
+tick here, as with the scenarios' default plan policy; with plans sent only when they change (the scenario's
+``[plans]``, which ``fleet bench`` flies with) the real fleet sends fewer, so this floor is an upper bound.
 """
 
 from __future__ import annotations

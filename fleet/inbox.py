@@ -85,7 +85,7 @@ class Inbox:
             return recent[-1] if recent else None
 
     def at_tick(self, key: str, k: int) -> dict[str, Any] | None:
-        """The newest message of a key whose tick is at most k (the one of tick k when it has come)."""
+        """The newest message of a key whose tick is at most k (in lockstep, the plan the clock names)."""
         with self._cond:
             for msg in reversed(self._recent.get(key, ())):
                 if msg.get("k", -1) <= k:
@@ -127,8 +127,26 @@ class Inbox:
             poll = min(2 * poll, MAX_POLL_S)  # a long wait (the slowest vehicle) costs few looks, a short one none
 
     def have_plans(self, needed: Mapping[str, int]) -> bool:
-        """Every key has its message of the tick ``needed`` gives for it (call inside wait_until, which holds the
-        lock)."""
-        return all(any(m.get("k") == k for m in self._recent.get(key, ())) for key, k in needed.items())
+        """Every key has its message of the tick ``needed`` gives for it, or a newer one (call inside
+        wait_until, which holds the lock): one sender's messages come in order, so after a newer one the named
+        one cannot come any more."""
+        return not self.missing(needed)
+
+    def missing(self, needed: Mapping[str, int]) -> list[str]:
+        """The keys still without their message of the tick ``needed`` gives, and without any newer one."""
+        with self._cond:
+            return [key for key, k in needed.items() if k not in (ticks := self._ticks(key))
+                    and (not ticks or max(ticks) < k)]
+
+    def passed(self, needed: Mapping[str, int]) -> list[str]:
+        """The keys whose message of the tick ``needed`` gives is not held while a newer one is: it was pushed out
+        by newer ones (a stray flood on the key) or never sent (a clock naming a plan that was not), and the
+        caller counts it."""
+        with self._cond:
+            return [key for key, k in needed.items() if k not in (ticks := self._ticks(key))
+                    and ticks and max(ticks) > k]
+
+    def _ticks(self, key: str) -> list[int]:
+        return [m.get("k", -1) for m in self._recent.get(key, ())]
 
 

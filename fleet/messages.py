@@ -417,7 +417,7 @@ KINDS: dict[str, dict[str, Field]] = {
     "status": {**_VEHICLE, "solve_ms": number(0.0), "cpu_ms": optional(number(0.0)), "qp_ms": number(0.0),
                "status": text(), "mode": text(),
                "iterations": count(), "slack": float_map(16), "rejected": count(),
-               "deadline_misses": optional(count())},
+               "deadline_misses": optional(count()), "late_inputs": optional(count())},
     "formation": {"seq": count(), **_SCHEDULE},
     "formation_request": {**_SCHEDULE, "from": optional(text())},
     "clock": {"k": count(), "t": number(), "stop": optional(boolean()),
@@ -661,7 +661,7 @@ def state_fields(x: np.ndarray) -> dict[str, np.ndarray]:
     return {"eta": x[ETA], "nu": x[NU], "act": x[NU.stop:]}
 
 
-def encode_tick(vid: str, plan_k: int | None = None, **parts: Mapping[str, Any]) -> bytes:
+def encode_tick(vid: str, *, plan_k: int | None = None, **parts: Mapping[str, Any]) -> bytes:
     """A vehicle's tick: each keyword (one of TICK_PARTS) gives a part's fields but its id, e.g.
     ``encode_tick("auv1", state={"k": 1, "t": 1.0, **state_fields(x)})``; ``plan_k``: the tick of the newest plan
     the vehicle has sent (none: it sends one every tick)."""

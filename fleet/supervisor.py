@@ -50,7 +50,7 @@ class SupervisorOptions:
     startup_timeout: float = 120.0  # s for every vehicle to publish its first state
     tick_timeout: float = 30.0  # lockstep: s for every vehicle to finish a tick
     log_plans: bool = True  # plans are the bulk of a log (41 points per vehicle per tick)
-    plan_log_every: int = 1  # log every n-th tick's plans (large fleets: the other messages are all logged)
+    plan_log_every: int = 1  # log every n-th plan of each vehicle (large fleets: the other messages are all logged)
 
 
 SAMPLE_QUEUE = 1 << 16  # samples buffered between the network and the main thread (a full queue pushes back)
@@ -84,11 +84,14 @@ class Supervisor:
         self.stop_requested = threading.Event()
         self.states: dict[str, dict[str, Any]] = {}
         self.plan_k: dict[str, int] = {}  # by vehicle: the tick of the plan the others are to use (clock.plans)
+        self._plans_taken: dict[str, int] = {}  # by vehicle: plans taken in so far (for the log's thinning)
         self.solve_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.cpu_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.deadline_misses: dict[str, int] = {vid: 0 for vid in self.ids}
+        self.late_inputs: dict[str, int] = {vid: 0 for vid in self.ids}  # real time: ticks a vehicle went on
+        # without all of its plans (its own count, from its status)
         self.miss_ticks: list[tuple[int, str]] = []
         self.alive: set[str] = set()
         self.lost: list[str] = []
@@ -164,9 +167,7 @@ class Supervisor:
                 for part_key, part in self._logged_parts(key, msg):
                     if part["kind"] == "state":
                         self.states[part["id"]] = part
-                        # the plan the others are to use next: the one the tick names, else (a vehicle that
-                        # names none sends one every tick) the plan of the state's tick
-                        self.plan_k[part["id"]] = msg.get("plan_k", part["k"])
+                        self._name_plan(msg, part)
                     self._backlog.append((part_key, b"", part, self.t))
         elif len(payload) > MAX_PAYLOAD:  # refused now, not held: a flood of these would fill the memory (the
             # decoder refuses it by its size, before unpacking, and counts it under its key's kind)
@@ -177,6 +178,18 @@ class Supervisor:
         # falling behind: keep up now rather than hold ever more in memory
         while len(self._backlog) > MAX_BACKLOG or self._backlog_bytes > MAX_BACKLOG_BYTES:
             self._work_off(*self._backlog.popleft())
+
+    def _name_plan(self, msg: dict[str, Any], state: dict[str, Any]) -> None:
+        """The plan of this vehicle that the others are to use next: the one its tick names, else (a vehicle that
+        names none sends one every tick) the plan of the state's tick. A vehicle's newest plan only ever gets
+        newer: a name that goes back (a replayed or stray tick) is refused and counted, and the last one stands,
+        since a plan long gone would leave every vehicle that uses it waiting."""
+        vid, named = state["id"], msg.get("plan_k", state["k"])
+        if named < self.plan_k.get(vid, 0):
+            self.rejects.add(MessageError("value", f"{msg['kind']} of {vid!r} names plan {named}, older than its plan "
+                                                   f"{self.plan_k[vid]} already named", msg["kind"]))
+            return
+        self.plan_k[vid] = named
 
     def _ahead(self, msg: dict[str, Any]) -> bool:
         """A state (alone or in a tick) of a tick no vehicle can have reached yet is refused and counted: taken, it
@@ -222,14 +235,21 @@ class Supervisor:
         """Statistics and the log; a message without a valid time of its own is logged at the simulation time at
         which it arrived."""
         kind, vid = msg["kind"], msg.get("id")
-        if kind == "plan" and (not self.options.log_plans or msg["k"] % max(1, self.options.plan_log_every)):
-            return
+        if kind == "plan":
+            # every n-th plan of each vehicle: a follower sends its plan when it has changed, so thinning by its
+            # tick would keep all or none of a follower that sends one every max_age_s ticks
+            seen = self._plans_taken.get(vid, 0)
+            self._plans_taken[vid] = seen + 1
+            if not self.options.log_plans or seen % max(1, self.options.plan_log_every):
+                return
         if kind == "status":
             self.solve_ms[vid].append(msg["solve_ms"])
             if "cpu_ms" in msg:
                 self.cpu_ms[vid].append(msg["cpu_ms"])
             self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
             self.vehicle_rejects[vid] = msg["rejected"]
+            if "late_inputs" in msg:
+                self.late_inputs[vid] = msg["late_inputs"]
         t = msg.get("t", arrived_t)
         if not (math.isfinite(t) and 0 <= t <= arrived_t + LOG_LEAD_S):  # a time of its own that makes no sense
             t = arrived_t
@@ -360,6 +380,7 @@ class Supervisor:
             }
             if self.options.clock == "realtime":
                 vehicles[vid]["deadline_misses"] = self.deadline_misses[vid]
+                vehicles[vid]["late_inputs"] = self.late_inputs[vid]
         followers = [v.id for v in self.scenario.followers]
         steps = [ms for vid in followers for ms in self.solve_ms[vid]]
         cpu = [ms for vid in followers for ms in self.cpu_ms[vid]]
@@ -371,6 +392,7 @@ class Supervisor:
             "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
             "vehicles": vehicles, "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,
             "deadline_misses_total": sum(self.deadline_misses.values()),
+            "late_inputs_total": sum(self.late_inputs.values()),
             "deadline_misses_first": [f"{vid}@{k}" for k, vid in self.miss_ticks[:20]],
             "step_ms": percentiles(steps), "step_cpu_ms": percentiles(cpu), "tick_ms": percentiles(self.tick_ms),
             "messages_received": self.received,

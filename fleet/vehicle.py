@@ -2,13 +2,14 @@
 
 Per tick k (the timing rule of vehicles/agent.py, which the in-process simulation follows too):
 
-1. wait for the supervisor's clock tick k (which carries every vehicle's environment for the tick) and the plans
-   of tick k of the leader and the neighbours (in lockstep until they come; in real time for a bounded wait, then
-   with the latest);
+1. wait for the supervisor's clock tick k (which carries every vehicle's environment for the tick, and names the
+   plan of each vehicle to use: the leader's of tick k, each neighbour's newest) and those plans (in lockstep
+   until they come; in real time for a bounded wait, then with the latest);
 2. the controller computes the command from the own state at t_k (nothing is solved in a Zenoh callback);
 3. the command is checked (finite, within bounds) and applied for one period;
-4. publish plan(k+1), then one ``tick`` message with cmd(k), status(k) and state(k+1): the supervisor's sign that
-   this tick is done.
+4. publish plan(k+1) (a follower: when the scenario's plan policy says it has changed, vehicles/plan_policy.py),
+   then one ``tick`` message with cmd(k), status(k), state(k+1) and the tick of its newest plan: the supervisor's
+   sign that this tick is done.
 
 A follower subscribes only to what it needs: the clock and control keys, the formation, the leader's plan and its
 neighbours' plans (a bounded set). Malformed messages are dropped and counted (status.rejected). The clock,
@@ -47,6 +48,7 @@ from vehicles.scenario import Scenario, VehicleSpec
 log = logging.getLogger("fleet.vehicle")
 
 CLOCKS = ("lockstep", "realtime")
+SLOW_INPUT_S = 5.0  # s of waiting in lockstep for a tick's plans before the vehicle says which ones it waits for
 SUPERVISOR_ID = "supervisor"
 
 
@@ -146,7 +148,8 @@ class VehicleProcess:
         """cmd(k), status(k) and state(k+1) in one sample (docs/messages.md); its state is the supervisor's sign
         that this vehicle is done with tick k."""
         slack = {name: float(v) for name, v in out.slack.items()}
-        extra = {"deadline_misses": self.deadline_misses} if self.options.clock == "realtime" else {}
+        extra = {"deadline_misses": self.deadline_misses, "late_inputs": self.late_inputs} \
+            if self.options.clock == "realtime" else {}
         status = out.status
         faults = getattr(self.backend, "faults", None)
         if faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears
@@ -157,21 +160,32 @@ class VehicleProcess:
             status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),
                     "qp_ms": float(out.qp_ms), "status": status[:64], "mode": out.mode[:64],
                     "iterations": int(out.iterations), "slack": slack, "rejected": self.rejects.total, **extra},
-            state={"k": k + 1, "t": t + ts, **state_fields(x_next)}))
+            state={"k": k + 1, "t": (k + 1) * ts, **state_fields(x_next)}))
 
     # --- one tick ----------------------------------------------------------------------------------------------
     def _inputs(self, clock: dict[str, Any]) -> None:
-        """Wait for this tick's plans (the clock says which plan of each vehicle: the newest it has sent): in
-        lockstep until they come, in real time for a bounded time."""
-        needed = {key: clock_plan_k(clock, vid) for key, vid in self._plan_sources.items()}
+        """Wait for this tick's plans: the leader's of tick k (it sends one every tick), each neighbour's that the
+        clock names (the newest it has sent); in lockstep until they come, in real time for a bounded time (the
+        supervisor may not have heard a late neighbour's newest plan: its older one is then used)."""
+        k = clock["k"]
+        needed = {key: k if key == self.leader_plan_key else clock_plan_k(clock, vid)
+                  for key, vid in self._plan_sources.items()}
         if self.options.clock == "realtime":
             if not self.inbox.wait_until(lambda: self.inbox.have_plans(needed),
                                          self.options.input_wait * self.scenario.ts):
                 self.late_inputs += 1
-            return
-        while not self.inbox.wait_until(lambda: self.inbox.have_plans(needed), 0.5):
-            if self.stop_requested.is_set() or self.supervisor_gone.is_set():
-                raise _Stop()
+        else:
+            waited = time.monotonic()
+            while not self.inbox.wait_until(lambda: self.inbox.have_plans(needed), 0.5):
+                if self.stop_requested.is_set() or self.supervisor_gone.is_set():
+                    raise _Stop()
+                if waited is not None and time.monotonic() - waited > SLOW_INPUT_S:  # once, naming what is late
+                    log.warning("%s: tick %d: still waiting for %s", self.id, k, ", ".join(
+                        f"{key} of tick {needed[key]}" for key in self.inbox.missing(needed)))
+                    waited = None
+        for key in self.inbox.passed(needed):  # the newest plan up to tick k stands in for it (_plan_of)
+            self.rejects.add(MessageError("value", f"{key}: the plan of tick {needed[key]} that the clock of tick {k} "
+                                                   f"names is not held, a newer one is", "plan"))
 
     def _plan_of(self, key: str, k: int) -> Plan | None:
         """The newest plan on ``key`` of tick k or before, built once per message (a plan that is not re-sent
@@ -267,7 +281,7 @@ class VehicleProcess:
             log.error("%s: tick %d: the backend failed (%s: %s); keeping the last state", self.id, k,
                       type(exc).__name__, exc)
             x_next = self.backend.state()
-        self._publish_plan(k + 1, t + self.scenario.ts, x_next)
+        self._publish_plan(k + 1, (k + 1) * self.scenario.ts, x_next)  # the in-process run's times, to the bit
         self._publish_tick(k, t, command, result.output, x_next)
 
     # --- the loop ----------------------------------------------------------------------------------------------
@@ -352,7 +366,7 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
     out = spare.tick(0.0, x, lead, [lead] if lead is not None else [])
     x_next = SimulatedPlant(spec.model, x, scenario.dt).apply(out.command, make_env(np.zeros(3)), ts)
     plan = spare.plan(ts, x_next)
-    PlanPolicy(tolerance_m=1.0).due(plan, plan)  # whether a plan has moved: compiled, called from the second tick
+    PlanPolicy(tolerance_m=1.0).due(plan, plan, 0.0)  # whether a plan has moved: compiled, from the second tick
     if spare.spec.controller == "mpc" and not spare.is_leader:
         mpc_warm_up(spec.model)
     # the wire path of a tick: each kind a vehicle sends, encoded and decoded once

@@ -67,7 +67,8 @@ class VehicleAgent:
             self.controller.reset(x0_act)
         self._last_output: ControlOutput | None = None
         self.plan_policy: PlanPolicy = scenario.plans
-        self.sent_plan: Plan | None = None  # the last plan sent (plan_to_send)
+        self.sent_plan: Plan | None = None  # the last plan sent (plan_to_send), and when
+        self.sent_at = 0.0
 
     @property
     def is_leader(self) -> bool:
@@ -108,9 +109,9 @@ class VehicleAgent:
         """The plan for time t and state x if it is to be sent now, else None (the last one sent stands): the
         leader's always, a follower's by the scenario's plan policy (vehicles/plan_policy.py)."""
         plan = self.plan(t, x)
-        if not self.is_leader and not self.plan_policy.due(self.sent_plan, plan):
+        if not self.is_leader and not self.plan_policy.due(self.sent_plan, plan, t - self.sent_at):
             return None
-        self.sent_plan = plan
+        self.sent_plan, self.sent_at = plan, t
         return plan
 
     def plan(self, t: float, x: np.ndarray) -> Plan:

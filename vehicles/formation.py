@@ -118,7 +118,8 @@ class FormationSchedule:
 
     def offsets(self, follower: str, times: np.ndarray) -> np.ndarray:
         """Offsets (n, 3) at many times at once (phase 0 before its start): the MPC asks for the whole horizon,
-        every step (compiled; each follower's table of phase starts and offsets is built once)."""
+        every step (compiled; each follower's table of phase starts and offsets is built once, so a schedule
+        must not be changed in place: a new formation is a new schedule, as ``set_schedule`` takes it)."""
         tables = self.__dict__.setdefault("_tables", {})  # not a field: no part of equality or the dict form
         if follower not in tables:
             if follower not in self.phases[0].offsets:

@@ -2,9 +2,10 @@
 
 A follower's plan (its own predicted trajectory) serves its neighbours' separation constraints. In steady
 formation flight each plan is the last one moved on by a period, to well within a centimetre, so a plan is sent
-only when it differs from the last one sent by more than ``tolerance_m`` anywhere the two overlap, or when the last
-one sent is ``max_age_s`` old. Neighbours keep using the last plan they received, sampled at their own times (the
-plan is a trajectory in time, so an older one still says where the vehicle will be).
+only when it differs by more than ``tolerance_m`` anywhere from the last one sent as a neighbour reads it
+(sampled at the new plan's times, extrapolated beyond its end), or when the last one sent is ``max_age_s`` old.
+Neighbours keep using the last plan they received, sampled at their own times (the plan is a trajectory in time,
+so an older one still says where the vehicle will be).
 
 On two cores shared by dozens of vehicles this removes most of the traffic: every plan not sent is a message its
 sender encodes, the router forwards five times, and five neighbours and the supervisor decode. On a real fleet
@@ -28,17 +29,12 @@ from vehicles.control.reference import Plan, sample_eta
 @nb.njit(cache=True, nogil=True)
 def _moved_beyond(sent_times: np.ndarray, sent_eta: np.ndarray, times: np.ndarray, eta: np.ndarray,
                   tolerance: float) -> bool:
-    """Whether the new plan (times, eta) is farther than ``tolerance`` from the sent one, sampled at the new
-    plan's times up to the sent plan's end (the sent plan's own interpolation), anywhere; True if they do not
-    overlap at all."""
-    n = 0
-    while n < times.shape[0] and times[n] <= sent_times[-1]:
-        n += 1
-    if n == 0:
-        return True
-    then = sample_eta(sent_times, sent_eta, times[:n])
+    """Whether the new plan (times, eta) is farther than ``tolerance`` anywhere from the sent one as a neighbour
+    reads it at the new plan's times: interpolated, and extrapolated beyond its end at its last segment's rate
+    (``sample_eta``, what ``Plan.sample`` does for the neighbour)."""
+    then = sample_eta(sent_times, sent_eta, times)
     limit = tolerance * tolerance
-    for i in range(n):
+    for i in range(times.shape[0]):
         d0 = then[i, 0] - eta[i, 0]
         d1 = then[i, 1] - eta[i, 1]
         d2 = then[i, 2] - eta[i, 2]
@@ -60,11 +56,9 @@ class PlanPolicy:
         if not (math.isfinite(self.max_age_s) and self.max_age_s > 0):
             raise ValueError(f"plans: max_age_s must be a finite number > 0, got {self.max_age_s!r}")
 
-    def due(self, sent: Plan | None, new: Plan) -> bool:
-        """Whether ``new`` must go out, given the plan last sent (None: nothing sent yet)."""
-        if sent is None or self.tolerance_m <= 0:
-            return True
-        if new.times[0] - sent.times[0] >= self.max_age_s - 1e-9:
+    def due(self, sent: Plan | None, new: Plan, age_s: float) -> bool:
+        """Whether ``new`` must go out, given the plan last sent (None: nothing sent yet) ``age_s`` seconds ago."""
+        if sent is None or self.tolerance_m <= 0 or age_s >= self.max_age_s - 1e-9:
             return True
         return bool(_moved_beyond(np.ascontiguousarray(sent.times, dtype=float),
                                   np.ascontiguousarray(sent.eta, dtype=float),

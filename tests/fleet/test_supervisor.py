@@ -113,3 +113,48 @@ def test_a_tick_is_taken_as_its_parts_and_a_bad_one_is_refused_whole(tmp_path):
         assert [msg["k"] for msg in read_topic(tmp_path / "run.mcap", keys.vehicle_key(f, "auv1", kind))] == \
             ([0, 1] if kind == "state" else [0])
     assert read_topic(tmp_path / "run.mcap", keys.tick(f, "auv1")) == []
+
+
+def test_the_clock_names_each_vehicles_newest_plan_and_a_name_that_goes_back_is_refused(tmp_path):
+    import time
+
+    from fleet import keys
+    from fleet.mcaplog import read_topic
+    from fleet.messages import decode, encode, encode_tick, state_fields
+    from fleet.supervisor import SupervisorOptions
+    from vehicles.control.reference import Plan
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    f, x = scenario.fleet, scenario.vehicle("auv1").x0
+    clocks = []
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        sub = session.declare_subscriber(keys.clock(f), lambda s: clocks.append(decode(s.payload.to_bytes())))
+        supervisor = Supervisor(scenario, None, tmp_path, session, SupervisorOptions(plan_log_every=2))
+        try:
+            for v in scenario.vehicles:  # ready: a state alone names no plan, so its own tick's (0)
+                supervisor._take(keys.tick(f, v.id), encode_tick(v.id, state={"k": 0, "t": 0.0,
+                                                                              **state_fields(v.x0)}))
+            supervisor._step_out(0)
+            supervisor._take(keys.tick(f, "auv0"), _tick("auv0", 0, x))  # names none: it sends one every tick
+            for vid, named in (("auv1", 1), ("auv2", 0)):  # auv2 kept its plan of tick 0
+                supervisor._take(keys.tick(f, vid), encode_tick(vid, plan_k=named, state={"k": 1, "t": 1.0,
+                                                                                           **state_fields(x)}))
+            supervisor._step_out(1)
+            replayed = encode_tick("auv1", plan_k=0, state={"k": 1, "t": 1.0, **state_fields(x)})
+            supervisor._take(keys.tick(f, "auv1"), replayed)  # a stray copy naming an older plan
+            assert supervisor.plan_k == {"auv0": 1, "auv1": 1, "auv2": 0}
+            assert supervisor.rejects.as_dict() == {"tick": {"value": 1}}
+            plan = Plan.from_state(0.0, x[0:6], x[6:12], 4.0, 1.0)
+            for k in (1, 7, 17, 27):  # a follower's sparse plans: every second one is logged, whatever its tick
+                supervisor._take(keys.plan(f, "auv2"), encode("plan", id="auv2", k=k, t=float(k),
+                                                              times=plan.times + k, eta=plan.eta, nu=plan.nu))
+            supervisor._work_off_backlog()
+            end = time.monotonic() + 5.0
+            while len(clocks) < 2 and time.monotonic() < end:
+                time.sleep(0.01)
+            assert [(c["k"], c["ids"], c["plans"]) for c in clocks] == [
+                (0, ["auv0", "auv1", "auv2"], [0, 0, 0]), (1, ["auv0", "auv1", "auv2"], [1, 1, 0])]
+        finally:
+            sub.undeclare()
+            supervisor.close()
+    assert [msg["k"] for msg in read_topic(tmp_path / "run.mcap", keys.plan(f, "auv2"))] == [1, 17]

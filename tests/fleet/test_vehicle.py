@@ -165,3 +165,35 @@ def test_the_warm_up_loads_every_compiled_function_a_tick_calls():
                           timeout=300)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]", done.stdout
+
+
+def _plan_message(vid, k):
+    from vehicles.control.reference import Plan
+
+    plan = Plan.from_state(float(k), np.array([float(k), 0.0, 20.0, 0.0, 0.0, 0.0]), np.zeros(6), 4.0, 1.0)
+    return decode(encode("plan", id=vid, k=k, t=float(k), times=plan.times, eta=plan.eta, nu=plan.nu), "plan")
+
+
+def test_a_follower_uses_the_plans_the_clock_names_and_counts_one_it_cannot_have():
+    from fleet import keys
+
+    with case1_vehicle("auv1") as (process, _, scenario):
+        f = scenario.fleet
+        leader, neighbour = keys.plan(f, "auv0"), keys.plan(f, "auv2")
+        for k in (3, 4, 5):
+            process.inbox.put(leader, _plan_message("auv0", k))
+        process.inbox.put(neighbour, _plan_message("auv2", 1))  # auv2's plan has not changed since tick 1
+        rows = {vid: np.zeros(12) for vid in ("auv0", "auv1", "auv2")}
+        clock = decode(encode_clock(5, 5.0, rows, {"auv0": 5, "auv1": 5, "auv2": 1}), "clock")
+        started = time.monotonic()
+        process._inputs(clock)  # in lockstep: returns at once, with everything the clock names at hand
+        assert time.monotonic() - started < 0.4 and process.rejects.total == 0
+        assert process._plan_of(neighbour, 5).times[0] == 1.0 and process._plan_of(leader, 5).times[0] == 5.0
+        assert process._plan_of(neighbour, 5) is process._plan_of(neighbour, 5)  # built once per message
+        # a clock naming a plan of auv2 that is not held while a newer one is: it cannot come any more
+        process.inbox.put(neighbour, _plan_message("auv2", 6))
+        process.inbox.put(leader, _plan_message("auv0", 6))
+        later = decode(encode_clock(6, 6.0, rows, {"auv0": 6, "auv1": 6, "auv2": 2}), "clock")
+        process._inputs(later)
+        assert process.rejects.as_dict() == {"plan": {"value": 1}}
+        assert "plan of tick 2 that the clock of tick 6 names is not held" in process.rejects.last
