@@ -180,3 +180,24 @@ def test_real_time_runs_on_the_wall_clock(tmp_path):
     assert 5.0 <= summary["run_time_s"] <= 9.0
     assert all("deadline_misses" in v for v in summary["vehicles"].values())
     assert time.monotonic() - start >= 5.0  # the first tick runs in lockstep, the other five on the wall clock
+
+
+def test_real_time_with_plans_sent_when_they_change(tmp_path):
+    """The bench's formation on the wall clock with sparse plans: with a tolerance no plan exceeds, followers send
+    their first plan and then one every max_age_s (10 s), and every vehicle still finds the plans the clocks name
+    (a named plan it could not have would be counted as rejected)."""
+    from fleet.bench import scenario_text
+
+    scenario = tmp_path / "bench2.toml"
+    scenario.write_text(scenario_text(2, 12.0, plan_tolerance=1000.0))
+    done = run_fleet(tmp_path / "run", "--clock", "realtime", scenario=scenario)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["ticks"] == 12 and summary["rejected_total"] == 0
+    assert all("late_inputs" in v for v in summary["vehicles"].values())
+    mcap = tmp_path / "run" / "run.mcap"
+    served = len(read_topic(mcap, "fleet/bench2/auv/auv0/state"))
+    assert len(read_topic(mcap, "fleet/bench2/auv/auv0/plan")) == served  # the leader's, every tick
+    for vid in ("auv1", "auv2"):
+        assert [msg["k"] for msg in read_topic(mcap, f"fleet/bench2/auv/{vid}/plan")] == [0, 10]
+        assert all(m["rejected"] == 0 for m in read_topic(mcap, f"fleet/bench2/auv/{vid}/status"))
