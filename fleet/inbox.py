@@ -134,17 +134,20 @@ class Inbox:
 
     def missing(self, needed: Mapping[str, int]) -> list[str]:
         """The keys still without their message of the tick ``needed`` gives, and without any newer one."""
-        with self._cond:
-            return [key for key, k in needed.items() if k not in (ticks := self._ticks(key))
-                    and (not ticks or max(ticks) < k)]
+        return self._absent(needed, newer_held=False)
 
     def passed(self, needed: Mapping[str, int]) -> list[str]:
         """The keys whose message of the tick ``needed`` gives is not held while a newer one is: it was pushed out
         by newer ones (a stray flood on the key) or never sent (a clock naming a plan that was not), and the
         caller counts it."""
+        return self._absent(needed, newer_held=True)
+
+    def _absent(self, needed: Mapping[str, int], newer_held: bool) -> list[str]:
+        """The keys without their message of the tick ``needed`` gives, whose newest held message is (or is not,
+        by ``newer_held``) newer than that tick."""
         with self._cond:
             return [key for key, k in needed.items() if k not in (ticks := self._ticks(key))
-                    and ticks and max(ticks) > k]
+                    and bool(ticks and max(ticks) > k) == newer_held]
 
     def _ticks(self, key: str) -> list[int]:
         return [m.get("k", -1) for m in self._recent.get(key, ())]
