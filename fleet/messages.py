@@ -573,8 +573,7 @@ def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
 def wire_value(kind: str, name: str, value: Any) -> Any:
     """A field's value in its wire form, by the field's own ``pack`` (packed bytes for a plan's arrays, floats
     for numbers, so that an integer array is sent as floats); plain Python for everything else."""
-    pack = _PACKERS.get(kind, {}).get(name)
-    return _plain(value) if pack is None else pack(value)
+    return wire_message(kind, {name: value})[name]
 
 
 def wire_message(kind: str, fields: Mapping[str, Any]) -> dict[str, Any]:
