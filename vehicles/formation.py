@@ -30,17 +30,12 @@ class Phase:
     offsets: Mapping[str, tuple[float, float, float]]
 
 
-def smoothstep(s: np.ndarray | float) -> np.ndarray:
-    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends (element-wise)."""
-    s = np.clip(s, 0.0, 1.0)
-    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
-
-
 @nb.njit(cache=True, nogil=True)
 def _offsets(starts: np.ndarray, table: np.ndarray, times: np.ndarray, smooth: bool, blend_time: float) -> np.ndarray:
-    """Compiled :meth:`FormationSchedule.offsets`, operation for operation (the same numbers): the phase of each
-    time (phase 0 before its start; a NaN time in the last, as numpy's searchsorted puts it), blended from the
-    phase before by the smooth-step when ``smooth``."""
+    """Compiled :meth:`FormationSchedule.offsets`: the phase of each time (phase 0 before its start; a NaN time in
+    the last, as numpy's searchsorted puts it), blended from the phase before when ``smooth`` by the quintic
+    smooth-step, 0 -> 1 with zero first and second derivatives at both ends (tests/vehicles/test_formation.py
+    holds the numpy formula it equals to the last bit)."""
     n = starts.shape[0]
     out = np.empty((times.shape[0], 3))
     for m in range(times.shape[0]):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vehicles.frames import level_to_ned
-from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours, smoothstep
+from vehicles.formation import FormationSchedule, Phase, ScheduleError, level_frame_error, neighbours
 
 
 def schedule(**kw):
@@ -63,6 +63,12 @@ def test_vectorised_slots_equal_the_rotated_offsets():
         assert np.allclose(many, one)
 
 
+def _smoothstep(s: np.ndarray) -> np.ndarray:
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends (element-wise)."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
 def _offsets_by_numpy(schedule: FormationSchedule, follower: str, times: np.ndarray) -> np.ndarray:
     """The schedule's offsets written with numpy's whole-array operations: the specification of the compiled one."""
     starts = np.array([p.start for p in schedule.phases])
@@ -70,7 +76,7 @@ def _offsets_by_numpy(schedule: FormationSchedule, follower: str, times: np.ndar
     index = np.maximum(np.searchsorted(starts, times, side="right") - 1, 0)
     out = table[index]
     if schedule.transition == "smooth":
-        weight = smoothstep((times - starts[index]) / schedule.blend_time)
+        weight = _smoothstep((times - starts[index]) / schedule.blend_time)
         before = table[np.maximum(index - 1, 0)]
         out = np.where((index > 0)[:, None], before + weight[:, None] * (out - before), out)
     return out
