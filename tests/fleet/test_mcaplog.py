@@ -180,3 +180,48 @@ def test_schemas_are_valid_and_not_vacuous():
     for bad in ({**good, "eta": good["eta"][:5]}, {**good, "extra": 1}, {**good, "k": -1}, {**good, "v": m.VERSION + 1},
                 {k: v for k, v in good.items() if k != "nu"}, {**good, "id": "a/b"}):
         assert not validator.is_valid(bad)
+
+
+KILLED_WRITER = """
+import sys, time
+import numpy as np
+from fleet import keys, messages as m
+from fleet.mcaplog import McapLogger
+log = McapLogger(sys.argv[1], "f1", None, "killed", chunk_size=4096)
+for k in range(500):
+    log.log(keys.state("f1", "auv1"), m.decode(m.encode_state("auv1", k, k * 0.1, np.zeros(15))), k * 0.1)
+print("written", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_killed_writer_leaves_its_completed_chunks_readable(tmp_path):
+    """SIGKILL mid-run (no close, no footer): every chunk written so far reads back, in order, up to the unfinished
+    one; `fleet report --partial` reads such a log this way."""
+    import signal
+    import subprocess
+    import sys
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "written"
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    topics, ks = {}, []
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message) and topics[record.channel_id] == keys.state(FLEET, "auv1"):
+                    ks.append(json.loads(record.data)["k"])
+        except (McapError, EOFError):
+            pass  # the unfinished last chunk
+    # 500 states and their /tf are about 150 KB: all but the last 4 KiB chunk or so are on disk
+    assert len(ks) > 400 and ks == list(range(len(ks)))
