@@ -60,6 +60,8 @@ def software_version() -> str:
         return "unknown"
 
 
+FLUSH_EVERY_S = 1.0  # s of wall time between the writer's flushes (each ends a chunk): the writer reports a failed
+# write (a full disk) only when asked, so a run learns of it within this time
 MAX_LOG_TIME_S = 1e9  # s (32 years): MCAP times are unsigned 64-bit nanoseconds, which end at 1.8e10 s
 
 
@@ -127,14 +129,21 @@ class McapLogger:
     took 14, and the supervisor writes some 200 records a tick of a 48-follower fleet. It numbers each channel's
     messages itself (``sequence`` from 1). Reading back uses the ``mcap`` package.
 
+    The SDK's writer does not raise when a write fails (it logs a warning per message), so the log flushes every
+    ``flush_every_s`` of wall time and asks: from a failure on, ``log`` and ``close`` raise OSError. ``counts``
+    may then include the messages of the last interval that did not reach the disk.
+
     ``log`` may be called from several Zenoh callback threads: writes are serialised by a lock.
     """
 
     def __init__(self, path: str | Path, fleet: str, scenario_text: str | None, scenario_name: str, *,
-                 scene_period_s: float = 10.0, chunk_size: int = 256 * 1024) -> None:
+                 scene_period_s: float = 10.0, chunk_size: int = 256 * 1024,
+                 flush_every_s: float = FLUSH_EVERY_S) -> None:
         self.fleet = keys.check_id(fleet, "fleet id")
         self.path = Path(path)
         self.scene_period_ns = sim_ns(scene_period_s)
+        self.flush_every_s = flush_every_s
+        self.failed: str | None = None  # why the writer failed, once it has
         self.counts: dict[str, int] = {}
         self.reordered = 0
         self._lock = threading.Lock()
@@ -148,21 +157,30 @@ class McapLogger:
         self._context = foxglove.Context()  # this log's own channels, not the SDK's global ones
         options = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=chunk_size, profile="",
                                    compression_threads=0)  # compressed on the writing thread: no extra threads
-        try:
+        try:  # a path that cannot be created raises its OSError (FileNotFoundError, PermissionError) as it is
             self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
                                               writer_options=options)
-        except Exception as exc:  # the SDK raises its own error for a path it cannot create
+        except RuntimeError as exc:  # the SDK's own error
             raise OSError(f"{self.path}: cannot write the log ({exc})") from None
+        self._flushed = time.monotonic()
         created = time.time_ns()  # wall clock, for the attachment's create_time and the run record only
-        if scenario_text is not None:
-            self._writer.attach(log_time=0, create_time=created, name="scenario.toml",
-                                media_type="application/toml", data=scenario_text.encode())
         utc = datetime.datetime.fromtimestamp(created / 1e9, datetime.timezone.utc)
-        self._writer.write_metadata("run", {"fleet": fleet, "scenario": scenario_name,
-                                            "software_version": software_version(),
-                                            "library": f"auvfleet/{software_version()}",
-                                            "time_base": "simulation time since scenario start, ns",
-                                            "created_utc": utc.isoformat(timespec="seconds")})
+        try:
+            if scenario_text is not None:
+                self._writer.attach(log_time=0, create_time=created, name="scenario.toml",
+                                    media_type="application/toml", data=scenario_text.encode())
+            self._writer.write_metadata("run", {"fleet": fleet, "scenario": scenario_name,
+                                                "software_version": software_version(),
+                                                "library": f"auvfleet/{software_version()}",
+                                                "time_base": "simulation time since scenario start, ns",
+                                                "created_utc": utc.isoformat(timespec="seconds")})
+        except RuntimeError as exc:
+            self._closed = True
+            try:
+                self._writer.close()
+            except RuntimeError:
+                pass
+            raise OSError(f"{self.path}: cannot write the log ({exc})") from None
 
     # --- writing -----------------------------------------------------------------------------------------------
     def _channel(self, topic: str, name: str) -> foxglove.Channel:
@@ -184,6 +202,22 @@ class McapLogger:
         self._last_ns[topic] = ns  # only once written: a message that failed leaves the channel as it was
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
+    def _failure(self, exc: Exception) -> OSError:
+        if self.failed is None:
+            self.failed = f"{self.path}: cannot write the log ({exc})"
+        return OSError(self.failed)
+
+    def _check_writes(self) -> None:
+        """Flush when due: the writer's only way to say that a write failed."""
+        now = time.monotonic()
+        if now - self._flushed < self.flush_every_s:
+            return
+        self._flushed = now
+        try:
+            self._writer.flush()
+        except RuntimeError as exc:
+            raise self._failure(exc) from None
+
     def _kind_of(self, key: str) -> str:
         if key not in self._kinds:
             fleet, kind, _ = keys.parse(key)
@@ -197,18 +231,22 @@ class McapLogger:
     def log(self, key: str, msg: Mapping[str, Any], sim_time_s: float) -> None:
         """Write a decoded message on its key's channel at simulation time sim_time_s (plus /tf, /scene for states).
 
-        The message was checked on decode; only its kind is compared with the key's.
+        The message was checked on decode; only its kind is compared with the key's. ValueError for a message the
+        log cannot hold (the log goes on); OSError once the file cannot be written (class docstring).
         """
         ns = sim_ns(sim_time_s)
         with self._lock:
             if self._closed:
                 raise ValueError(f"{self.path}: the log is closed")
+            if self.failed is not None:
+                raise OSError(self.failed)
             kind = self._kind_of(key)
             if msg.get("kind") != kind:
                 raise ValueError(f"a {msg.get('kind')!r} message cannot be logged on {key!r} (a {kind!r} key)")
             self._write(key, schema_name(kind), msg, ns)
             if kind == "state":
                 self._log_frames(msg, ns)
+            self._check_writes()
 
     def _log_frames(self, msg: Mapping[str, Any], ns: int) -> None:
         vid = msg["id"]
@@ -227,18 +265,23 @@ class McapLogger:
         return self._closed
 
     def close(self, summary: Mapping[str, Any] | None = None) -> None:
-        """Write the ``summary`` metadata (strings; other values JSON-encoded) and finish the file. Idempotent."""
+        """Write the ``summary`` metadata (strings; other values JSON-encoded) and finish the file. Idempotent;
+        OSError if the file could not be written (the file is released all the same)."""
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-            try:
-                record = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in (summary or {}).items()}
-                record.setdefault("logged_messages", json.dumps(self.counts, sort_keys=True))
-                record.setdefault("reordered", str(self.reordered))
-                self._writer.write_metadata("summary", record)
-            finally:
-                self._writer.close()
+            record = {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in (summary or {}).items()}
+            record.setdefault("logged_messages", json.dumps(self.counts, sort_keys=True))
+            record.setdefault("reordered", str(self.reordered))
+            error = None
+            for finish in (lambda: self._writer.write_metadata("summary", record), self._writer.close):
+                try:
+                    finish()
+                except RuntimeError as exc:
+                    error = error or exc
+            if error is not None or self.failed is not None:
+                raise self._failure(error) from None
 
     def __enter__(self) -> "McapLogger":
         return self

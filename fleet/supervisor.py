@@ -253,10 +253,14 @@ class Supervisor:
         t = msg.get("t", arrived_t)
         if not (math.isfinite(t) and 0 <= t <= arrived_t + LOG_LEAD_S):  # a time of its own that makes no sense
             t = arrived_t
+        if self.logger.failed is not None:  # the run is ending (below); what still arrives is not written
+            return
         try:
             self.logger.log(key, msg, t)
         except ValueError as exc:  # a message the log cannot hold is refused and counted; the log goes on
             self.rejects.add(MessageError("value", f"not logged: {exc}", kind))
+        except OSError as exc:  # the file cannot be written (a full disk): a run without its log is failed
+            raise FleetError(f"the log cannot be written: {exc}") from None
 
     def _check(self, poll: ChildPoll | None) -> None:
         if self.stop_requested.is_set():
@@ -339,7 +343,10 @@ class Supervisor:
         run_wall = time.monotonic() - run_start if run_start is not None else 0.0
         self._finish()
         summary = self._summary(outcome, error, done, wall, startup, run_wall)
-        self.logger.close(summary)
+        try:
+            self.logger.close(summary)
+        except OSError as exc:  # the summary still goes out, saying so
+            summary.update(outcome="failed", error=summary["error"] or f"the log cannot be written: {exc}")
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
 
@@ -404,11 +411,13 @@ class Supervisor:
 
     def close(self) -> None:
         """Close the log (with whatever is still in the backlog, if ``run`` did not end normally) and the
-        subscriptions."""
+        subscriptions, these even if the log fails (its error is raised after)."""
         try:
             if not self.logger.closed:
                 self._work_off_backlog()
         finally:
-            self.logger.close()
-        for entity in (self._sub, self._presence, self._token):
-            entity.undeclare()
+            try:
+                self.logger.close()
+            finally:
+                for entity in (self._sub, self._presence, self._token):
+                    entity.undeclare()

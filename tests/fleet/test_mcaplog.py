@@ -195,24 +195,12 @@ time.sleep(120)
 """
 
 
-def test_a_killed_writer_leaves_its_completed_chunks_readable(tmp_path):
-    """SIGKILL mid-run (no close, no footer): every chunk written so far reads back, in order, up to the unfinished
-    one; `fleet report --partial` reads such a log this way."""
-    import signal
-    import subprocess
-    import sys
-
+def _stream_states(path):
+    """The ticks of auv1's states that a stream reader gets back from a log without its footer."""
     from mcap.exceptions import McapError
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
 
-    path = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "written"
-    finally:
-        child.send_signal(signal.SIGKILL)
-        child.wait(timeout=30)
     topics, ks = {}, []
     with open(path, "rb") as f:
         try:
@@ -223,5 +211,70 @@ def test_a_killed_writer_leaves_its_completed_chunks_readable(tmp_path):
                     ks.append(json.loads(record.data)["k"])
         except (McapError, EOFError):
             pass  # the unfinished last chunk
-    # 500 states and their /tf are about 150 KB: all but the last 4 KiB chunk or so are on disk
+    return ks
+
+
+def test_a_killed_writer_leaves_its_completed_chunks_readable(tmp_path):
+    """SIGKILL mid-run (no close, no footer): the chunks written so far read back, in order, up to the unfinished
+    one (500 states and their /tf are about 37 chunks of 4 KiB)."""
+    import selectors
+    import signal
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    with subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path)], stdout=subprocess.PIPE,
+                          text=True) as child:
+        try:
+            with selectors.DefaultSelector() as sel:
+                sel.register(child.stdout, selectors.EVENT_READ)
+                assert sel.select(timeout=120), "the writer said nothing within 120 s"
+            assert child.stdout.readline().strip() == "written"
+        finally:
+            child.send_signal(signal.SIGKILL)
+            child.wait(timeout=30)
+    ks = _stream_states(path)
     assert len(ks) > 400 and ks == list(range(len(ks)))
+
+
+FULL_DISK = """
+import resource, signal, sys
+import numpy as np
+from fleet import keys, messages as m
+from fleet.mcaplog import McapLogger
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write beyond the limit fails with EFBIG, as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+log = McapLogger(sys.argv[1], "f1", None, "full", chunk_size=4096, flush_every_s=0.0)
+k = 0
+try:
+    for k in range(2000):
+        log.log(keys.state("f1", "auv1"), m.decode(m.encode_state("auv1", k, k * 0.1, np.zeros(15))), k * 0.1)
+    print("no error")
+except OSError as exc:
+    print("failed at", k, "|", exc)
+for what, call in (("again", lambda: log.log(keys.state("f1", "auv1"), m.decode(m.encode_state("auv1", 0, 0.0,
+                   np.zeros(15))), 500.0)), ("close", log.close)):
+    try:
+        call()
+        print(what, "no error")
+    except OSError as exc:
+        print(what, "|", exc)
+"""
+
+
+def test_a_log_that_cannot_be_written_says_so():
+    """The SDK's writer only warns when a write fails; the log asks it at each flush and raises OSError from then on,
+    for every later message and at close (the supervisor then fails the run, test_supervisor)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = f"{tmp}/full.mcap"
+        out = subprocess.run([sys.executable, "-c", FULL_DISK, path], capture_output=True, text=True, timeout=120)
+        lines = out.stdout.splitlines()
+        assert out.returncode == 0, out.stderr
+        assert lines[0].startswith("failed at") and "cannot write the log" in lines[0], lines
+        assert int(lines[0].split()[2]) < 100  # at about 20 kB, not 2000 messages later
+        assert lines[1].startswith("again |") and lines[2].startswith("close |"), lines
+        assert len(_stream_states(path)) > 10  # what was written before stays readable

@@ -52,6 +52,26 @@ def test_a_message_dated_absurdly_far_ahead_is_logged_when_it_came_and_the_log_s
     assert [m["k"] for m in logged] == [5, 6] and supervisor.rejects.total == 0
 
 
+def test_a_log_that_cannot_be_written_fails_the_run_once_and_is_not_written_to_again(tmp_path):
+    from fleet import keys
+    from fleet.messages import decode, encode
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    key = keys.cmd(scenario.fleet, "auv1")
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        supervisor = Supervisor(scenario, None, tmp_path, session)
+        supervisor.logger.flush_every_s = 0.0  # ask the writer at every message
+        supervisor.logger._writer.close()  # the SDK's writer now fails every write, as on a full disk
+        msg = decode(encode("cmd", id="auv1", k=1, t=1.0, u=[500.0, 0.0, 0.0]), "cmd")
+        with pytest.raises(FleetError, match="the log cannot be written.*cannot write the log"):
+            supervisor._account_and_log(key, msg, 1.0)
+        supervisor._account_and_log(key, msg, 2.0)  # the run is failing: nothing more is tried, nothing raised
+        assert supervisor.rejects.total == 0
+        with pytest.raises(OSError, match="cannot write the log"):
+            supervisor.close()
+        assert supervisor.logger.closed
+
+
 def test_oversized_payloads_are_refused_before_they_are_held(tmp_path):
     from fleet import keys
     from fleet.messages import MAX_PAYLOAD
