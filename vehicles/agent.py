@@ -106,6 +106,14 @@ class VehicleAgent:
             self.pursuit.current = np.asarray(last.current_estimate, dtype=float)
         return self.pursuit.reference(t, x, detection, self.schedule)
 
+    def prepare(self) -> None:
+        """After the tick's command and messages are out: the controller's preparation for the next tick, if it
+        has any (MpcFollower.prepare). The runtime and the in-process simulation both call it; the numbers do not
+        depend on it, only the time between a measurement and its command."""
+        prepare = getattr(self.controller, "prepare", None)
+        if prepare is not None:
+            prepare()
+
     def plan_to_send(self, t: float, x: np.ndarray) -> Plan | None:
         """The plan for time t and state x if it is to be sent now, else None (the last one sent stands): the
         leader's always, a follower's by the scenario's plan policy (vehicles/plan_policy.py)."""

@@ -83,6 +83,7 @@ class Simulation:
             vlog.slack.append(dict(out.slack))
             vlog.breakdown.append(dict(out.breakdown))
             vlog.current_estimate.append(np.zeros(3) if out.current_estimate is None else out.current_estimate)
+            self.agents[vid].prepare()  # as a vehicle process does after sending its tick
         self.k += 1
         self.t = t_next
 

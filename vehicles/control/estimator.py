@@ -66,26 +66,47 @@ class CurrentEstimator:
         self.updates = 0
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._step_matrix: np.ndarray | None = None
+        self._prepared: tuple[np.ndarray, np.ndarray] | None = None  # (predicted rows, step matrix): prepare()
 
     def reset(self) -> None:
         self.estimate = np.zeros(3)
         self.updates = 0
         self._previous = None
         self._step_matrix = None
+        self._prepared = None
 
     def _predict(self, x: np.ndarray, u: np.ndarray, current: np.ndarray) -> np.ndarray:
         return advance(self.model.model_id, x, u, make_env(current), self.model.params, self.period, self.step)
 
+    def _predicted_and_step(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last period predicted with the current estimate (position and velocity rows), and the step matrix,
+        refreshed every ``refresh`` updates: all the next update needs that does not depend on its measurement."""
+        x_prev, u_prev = self._previous
+        base = self._predict(x_prev, u_prev, self.estimate)[_ROWS]
+        if self._step_matrix is None or self.updates % self.refresh == 0:
+            sens = _sensitivity(self.model.model_id, x_prev, u_prev, self.estimate, base, self.model.params,
+                                self.period, self.step)
+            self._step_matrix = _pinv(sens, 1e-6)  # the least-squares step, for reuse
+        return base, self._step_matrix
+
+    def prepare(self) -> None:
+        """Work out now what the next update needs from the last period alone: after the command has gone out,
+        between two ticks, instead of between the next measurement and the next command (the preparation phase
+        of real-time MPC schemes). Optional: an update computes what was not prepared, the same numbers either
+        way. A numerical failure here is left for the update, inside the controller's own error handling."""
+        if self._previous is None or self._prepared is not None:
+            return
+        try:
+            self._prepared = self._predicted_and_step()
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            self._prepared = None
+
     def update(self, x: np.ndarray) -> np.ndarray:
         """Take the newly measured state; returns the current estimate (NED, m/s)."""
         if self._previous is not None:
-            x_prev, u_prev = self._previous
-            base = self._predict(x_prev, u_prev, self.estimate)[_ROWS]
-            if self._step_matrix is None or self.updates % self.refresh == 0:
-                sens = _sensitivity(self.model.model_id, x_prev, u_prev, self.estimate, base, self.model.params,
-                                    self.period, self.step)
-                self._step_matrix = _pinv(sens, 1e-6)  # the least-squares step, for reuse
-            delta = self._step_matrix @ (x[_ROWS] - base)
+            prepared, self._prepared = self._prepared, None  # used once: the estimate moves below
+            base, step_matrix = prepared if prepared is not None else self._predicted_and_step()
+            delta = step_matrix @ (x[_ROWS] - base)
             if all_finite(delta):
                 change = self.gain * delta
                 size = math.sqrt(float(change @ change))  # np.linalg.norm's own formula, without its overhead
@@ -102,7 +123,9 @@ class CurrentEstimator:
         """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
         period whose measurement was stale or whose command was not applied (a bridge holding neutral)."""
         self._previous = None
+        self._prepared = None
 
     def commit(self, x: np.ndarray, u: np.ndarray) -> None:
         """Remember the state and the command applied from it, for the next update."""
         self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))
+        self._prepared = None

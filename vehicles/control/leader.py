@@ -74,6 +74,11 @@ class LeaderController:
         self.u_prev = u
         return ControlOutput(u, "solved", "program", current_estimate=current)
 
+    def prepare(self) -> None:
+        """Between two ticks: the current estimator's work for the next step (CurrentEstimator.prepare)."""
+        if self.estimator:
+            self.estimator.prepare()
+
     def plan(self, t: float, x: np.ndarray) -> Plan:
         """The predicted trajectory from state x at time t over the horizon, under the programmed inputs.
 

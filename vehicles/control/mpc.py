@@ -217,6 +217,12 @@ class MpcFollower:
         self.estimator.reset()
         self.loop = None
 
+    def prepare(self) -> None:
+        """Between two ticks, after the command has gone out: what the next step needs from this period alone
+        (the current estimator's prediction of it, CurrentEstimator.prepare). Optional; same numbers either way."""
+        if self.config.estimate_current:
+            self.estimator.prepare()
+
     # ------------------------------------------------------------------------------------------------------------
     def step(self, t: float, x: np.ndarray, leader: Plan, neighbours: Sequence[Plan] = ()) -> ControlOutput:
         """One control period: the command to apply from time t, given the measured state x.
