@@ -366,7 +366,7 @@ def warm_up_agent(spec: VehicleSpec, scenario: Scenario) -> None:
     ts = scenario.ts
     lead = None if spare.is_leader else Plan.from_state(0.0, x[0:6], x[6:12], 40 * ts, ts)
     out = spare.tick(0.0, x, lead, [lead] if lead is not None else [])
-    spare.prepare()  # the current estimator's refresh (compiled), which the first real tick would load otherwise
+    spare.prepare()  # the current estimator's preparation (and its first pinv) before the first real tick
     x_next = SimulatedPlant(spec.model, x, scenario.dt).apply(out.command, make_env(np.zeros(3)), ts)
     plan = spare.plan(ts, x_next)
     PlanPolicy(tolerance_m=1.0).due(plan, plan, 0.0)  # whether a plan has moved: compiled, from the second tick

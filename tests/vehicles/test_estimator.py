@@ -1,45 +1,10 @@
-"""The current estimator's compiled refresh against the numpy code it replaced, to the bit; and its convergence."""
+"""The current estimator: convergence, and its preparation between ticks changing no number."""
 
 import numpy as np
 
-from vehicles.control.estimator import _ROWS, PROBE, CurrentEstimator, _pinv, _sensitivity
+from vehicles.control.estimator import CurrentEstimator
 from vehicles.models import make_env, remus100
 from vehicles.models.dynamics import advance
-
-
-def test_pinv_is_numpys_to_the_bit_rank_deficient_and_scaled_included():
-    rng = np.random.default_rng(7)
-    for i in range(3000):
-        a = rng.normal(size=(6, 3)) * 10.0 ** rng.uniform(-8, 3)
-        if i % 5 == 0:
-            a[:, 2] = a[:, 0] * rng.normal()  # rank 2: one singular value under the cutoff
-        if i % 7 == 0:
-            a[:, 1] = 0.0
-        assert np.array_equal(_pinv(a.copy(), 1e-6), np.linalg.pinv(a, rcond=1e-6)), i
-    assert np.array_equal(_pinv(np.zeros((6, 3)), 1e-6), np.linalg.pinv(np.zeros((6, 3)), rcond=1e-6))
-
-
-def test_sensitivity_is_the_three_numpy_predictions_to_the_bit():
-    model = remus100()
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        x = np.zeros(model.n_state)
-        x[6:9] = rng.uniform(-0.5, 1.8, 3)
-        x[3:6] = rng.uniform(-0.3, 0.3, 3)
-        x[model.actuator_slice] = [rng.uniform(300, 1500), *rng.uniform(-0.2, 0.2, 2)]
-        u = np.array([rng.uniform(300, 1500), *rng.uniform(-0.2, 0.2, 2)])
-        estimate = rng.uniform(-0.5, 0.5, 3)
-
-        def predicted(current):
-            return advance(model.model_id, x, u, make_env(current), model.params, 1.0, 0.1)[_ROWS]
-        base = predicted(estimate)
-        expected = np.empty((6, 3))
-        for i in range(3):
-            probe = estimate.copy()
-            probe[i] += PROBE
-            expected[:, i] = (predicted(probe) - base) / PROBE
-        got = _sensitivity(model.model_id, x, u, estimate, base, model.params, 1.0, 0.1)
-        assert np.array_equal(got, expected)
 
 
 def test_the_estimate_converges_on_a_constant_current():

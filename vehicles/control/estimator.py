@@ -11,45 +11,14 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
 import numpy as np
 
 from vehicles.arrays import all_finite
 from vehicles.models import VehicleModel, make_env
-from vehicles.models.base import ENV_SIZE
 from vehicles.models.dynamics import advance
 
 _ROWS = np.r_[0:3, 6:9]  # position and linear velocity
 PROBE = 0.01  # m/s added to one component of the current at a time, for the prediction's sensitivity to it
-
-
-@nb.njit(cache=True, nogil=True)
-def _sensitivity(model_id: int, x: np.ndarray, u: np.ndarray, estimate: np.ndarray, base: np.ndarray,
-                 p: np.ndarray, period: float, step: float) -> np.ndarray:
-    """d(predicted position and linear velocity)/d(current), (6, 3), by forward differences of PROBE from ``base``
-    (the prediction with ``estimate``): three predictions in one compiled call, the same operations as three
-    calls of ``CurrentEstimator._predict`` and numpy's subtraction and division."""
-    sens = np.empty((6, 3))
-    for i in range(3):
-        env = np.zeros(ENV_SIZE)  # make_env(estimate with PROBE added to component i)
-        for j in range(3):
-            env[j] = estimate[j]
-        env[i] += PROBE
-        predicted = advance(model_id, x, u, env, p, period, step)
-        for r in range(6):
-            sens[r, i] = (predicted[r if r < 3 else r + 3] - base[r]) / PROBE
-    return sens
-
-
-def _pinv(a: np.ndarray, rcond: float) -> np.ndarray:
-    """``np.linalg.pinv(a, rcond)`` of a real 2-D array by the same operations (its SVD, the cutoff, the
-    reciprocals and the product), without the generality around them: 30 us instead of 85. The refresh of the
-    estimator's step, on every tenth tick, set the controller step's p99 in a 48-follower fleet."""
-    u, s, vt = np.linalg.svd(a, full_matrices=False)
-    large = s > rcond * np.max(s)
-    s = np.divide(1, s, where=large, out=s)
-    s[~large] = 0
-    return np.matmul(vt.T, s[:, np.newaxis] * u.T)
 
 
 class CurrentEstimator:
@@ -84,9 +53,12 @@ class CurrentEstimator:
         x_prev, u_prev = self._previous
         base = self._predict(x_prev, u_prev, self.estimate)[_ROWS]
         if self._step_matrix is None or self.updates % self.refresh == 0:
-            sens = _sensitivity(self.model.model_id, x_prev, u_prev, self.estimate, base, self.model.params,
-                                self.period, self.step)
-            self._step_matrix = _pinv(sens, 1e-6)  # the least-squares step, for reuse
+            sens = np.empty((len(_ROWS), 3))
+            for i in range(3):
+                probe = self.estimate.copy()
+                probe[i] += PROBE
+                sens[:, i] = (self._predict(x_prev, u_prev, probe)[_ROWS] - base) / PROBE
+            self._step_matrix = np.linalg.pinv(sens, rcond=1e-6)  # the least-squares step, for reuse
         return base, self._step_matrix
 
     def prepare(self) -> None:
