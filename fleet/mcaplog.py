@@ -161,7 +161,7 @@ class McapLogger:
             self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context,
                                               writer_options=options)
         except RuntimeError as exc:  # the SDK's own error
-            raise OSError(f"{self.path}: cannot write the log ({exc})") from None
+            raise self._failure(exc) from None
         self._flushed = time.monotonic()
         created = time.time_ns()  # wall clock, for the attachment's create_time and the run record only
         utc = datetime.datetime.fromtimestamp(created / 1e9, datetime.timezone.utc)
@@ -180,7 +180,7 @@ class McapLogger:
                 self._writer.close()
             except RuntimeError:
                 pass
-            raise OSError(f"{self.path}: cannot write the log ({exc})") from None
+            raise self._failure(exc) from None
 
     # --- writing -----------------------------------------------------------------------------------------------
     def _channel(self, topic: str, name: str) -> foxglove.Channel:
