@@ -48,6 +48,7 @@ import numpy as np
 from bridge import ardusub, convert
 from bridge.ardusub import NEUTRAL, Sticks
 from bridge.link import Address, Link, mavlink
+from vehicles.frames import wrap_angle
 from vehicles.models import get_model, make_env
 from vehicles.models.dynamics import advance
 
@@ -327,7 +328,8 @@ class TestVehicle:
         v_ned = convert.ned_from_body(x[6:9], roll, pitch, yaw)
         depth = float(x[2])
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            return mav.attitude_encode(ms, roll, pitch, yaw, *(float(v) for v in x[9:12]))
+            # ArduSub reports yaw in [-pi, pi]; the simulated one grows with every turn (a bridge refuses beyond 2 pi)
+            return mav.attitude_encode(ms, roll, pitch, wrap_angle(yaw), *(float(v) for v in x[9:12]))
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             if not self.position_ready:
                 return None
