@@ -251,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--floor", action="store_true",
                         help="only the messaging floor: the fleet's messages without controllers (fleet/floor.py); "
                              "--duration ticks, --clock and --plan-every do not apply")
+    parser.add_argument("--floor-plans", type=float, metavar="P",
+                        help="with --floor: plans a tick in all, the leader's included, as a fleet run reports them "
+                             "(default: every vehicle's, N + 1)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
     sizes = [int(v) for v in args.followers.split(",") if v]
@@ -259,7 +262,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.floor:  # one tick a simulated second, as in the bench's fleets (ts = 1 s)
         if args.duration < 1:
             parser.error("--floor needs --duration of at least 1 (one tick a second)")
-        return _floor(sizes, int(round(args.duration)), args.json)
+        plans = args.floor_plans
+        if plans is not None and not (math.isfinite(plans) and 1 <= plans <= min(sizes, default=0) + 1):
+            parser.error("--floor-plans must be from 1 (the leader's) to N + 1 (every vehicle's) for every N")
+        return _floor(sizes, int(round(args.duration)), args.json, plans)
+    if args.floor_plans is not None:
+        parser.error("--floor-plans needs --floor")
     runs = []
     speed_before = machine_speed()
     print(f"machine speed before: one follower's MPC step p50 {speed_before:.3f} ms in a single process", flush=True)
@@ -291,16 +299,16 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _floor(sizes: list[int], ticks: int, json_path: Path | None) -> int:
+def _floor(sizes: list[int], ticks: int, json_path: Path | None, plans_per_tick: float | None) -> int:
     from fleet.floor import run_floor
 
     rows = []
     for n in sizes:
-        r = run_floor(n, ticks)
+        r = run_floor(n, ticks, plans_per_tick)
         rows.append(r)
         print(f"floor N={n:3d}: {r['ticks_per_s']} ticks/s, CPU {r['cpu_ms_per_tick']} ms a tick "
-              f"({r['cpu_ms_per_process_tick']} ms per process), {r['processes']} processes, {ticks} ticks",
-              flush=True)
+              f"({r['cpu_ms_per_process_tick']} ms per process), {r['processes']} processes, {ticks} ticks, "
+              f"{r['plans_per_tick']} plans a tick", flush=True)
     if json_path:
         json_path.write_text(json.dumps({"floor": rows}, indent=2) + "\n")
     return 0

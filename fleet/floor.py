@@ -7,13 +7,16 @@ decoding them, and publishes a plan and a tick (command, status and state) of th
 process takes in everything, as the supervisor does, without decoding it either.
 What the real fleet costs beyond this floor is our own work (checking, decoding, the controller, the log), not
 Zenoh's. Figures: ticks per second and CPU per tick of the whole process tree. Every vehicle sends its plan every
-tick here, as with the scenarios' default plan policy; with plans sent only when they change (the scenario's
-``[plans]``, which ``fleet bench`` flies with) the real fleet sends fewer, so this floor is an upper bound.
+tick by default, as with the scenarios' default plan policy. With plans sent only when they change (the scenario's
+``[plans]``, which ``fleet bench`` flies with) the real fleet sends fewer: ``plans_per_tick`` sets how many the
+floor sends (the leader's every tick, the followers' spread evenly over the ticks), so that the floor and a fleet
+run compare at the same traffic.
 """
 
 from __future__ import annotations
 
 import ctypes
+import math
 import multiprocessing
 import signal
 import sys
@@ -51,6 +54,17 @@ def heard_by(index: int, n_followers: int) -> list[int]:
     return [0] + sorted({o for o in others if o != index})[:NEIGHBOURS]
 
 
+def sends_plan(index: int, tick: int, n_followers: int, plans_per_tick: float | None) -> bool:
+    """Whether vehicle ``index`` sends its plan on its ``tick``-th tick: always with ``plans_per_tick`` None and
+    for the leader (0); a follower at the rate that makes the fleet's plans a tick average ``plans_per_tick``,
+    each follower starting at its own phase, so that the same number go out every tick, give or take one."""
+    if plans_per_tick is None or index == 0:
+        return True
+    share = (plans_per_tick - 1.0) / n_followers  # of a follower's ticks
+    phase = (index - 1) / n_followers
+    return math.floor((tick + 1) * share + phase) > math.floor(tick * share + phase)
+
+
 def payloads(vid: str) -> dict[str, bytes]:
     """A vehicle's two messages of a tick, encoded as the fleet encodes them (a 41-point plan)."""
     n = 41
@@ -65,8 +79,9 @@ def payloads(vid: str) -> dict[str, bytes]:
     }
 
 
-def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
-    """One process: hear the clock and the plans, publish two messages a tick, until the clock says stop."""
+def _vehicle(index: int, n_followers: int, endpoint: str, plans_per_tick: float | None) -> None:
+    """One process: hear the clock and the plans, publish its tick (and its plan when ``sends_plan`` says so),
+    until the clock says stop."""
     _die_with_parent()
     names = ids(n_followers)
     vid = names[index]
@@ -77,9 +92,10 @@ def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
         publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind),
                                                 congestion_control=zenoh.CongestionControl.BLOCK,
                                                 reliability=zenoh.Reliability.RELIABLE) for kind in KINDS]
+        plan_publisher, tick_publisher = publishers
         messages = payloads(vid)
-        bodies = [messages[kind] for kind in KINDS]
         token = session.liveliness().declare_token(keys.alive(FLEET, vid))
+        tick = 0
         while True:
             sample = clock.handler.recv()
             if sample.payload.to_bytes() == STOP:
@@ -87,8 +103,10 @@ def _vehicle(index: int, n_followers: int, endpoint: str) -> None:
             for plan in plans:
                 while plan.handler.try_recv() is not None:
                     pass
-            for publisher, body in zip(publishers, bodies):
-                publisher.put(body)
+            if sends_plan(index, tick, n_followers, plans_per_tick):
+                plan_publisher.put(messages["plan"])
+            tick_publisher.put(messages["tick"])
+            tick += 1
         token.undeclare()
 
 
@@ -98,10 +116,14 @@ def _die_with_parent() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
-def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
-    """Lockstep ticks of n_followers + 1 message-only vehicles; ticks per second and CPU per tick."""
+def run_floor(n_followers: int, ticks: int, plans_per_tick: float | None = None) -> dict[str, Any]:
+    """Lockstep ticks of n_followers + 1 message-only vehicles, sending ``plans_per_tick`` plans a tick in all
+    (None: every vehicle's); ticks per second and CPU per tick."""
     if n_followers < 1 or ticks < 1:
         raise ValueError(f"messaging floor: need at least one follower and one tick, got {n_followers} and {ticks}")
+    if plans_per_tick is not None and not (math.isfinite(plans_per_tick) and 1 <= plans_per_tick <= n_followers + 1):
+        raise ValueError(f"messaging floor: plans a tick must be from 1 (the leader's) to {n_followers + 1} (every "
+                         f"vehicle's), got {plans_per_tick!r}")
     endpoint = free_loopback_endpoint()
     names = ids(n_followers)
     with open_session(router_config(endpoint), "floor router") as hub:
@@ -111,7 +133,7 @@ def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
         clock = hub.declare_publisher(keys.clock(FLEET), congestion_control=zenoh.CongestionControl.BLOCK,
                                       reliability=zenoh.Reliability.RELIABLE)
         spawn = multiprocessing.get_context("spawn")  # a fork would copy the router's running threads
-        procs = [spawn.Process(target=_vehicle, args=(i, n_followers, endpoint), daemon=True)
+        procs = [spawn.Process(target=_vehicle, args=(i, n_followers, endpoint, plans_per_tick), daemon=True)
                  for i in range(len(names))]
         for proc in procs:
             proc.start()
@@ -131,7 +153,8 @@ def run_floor(n_followers: int, ticks: int) -> dict[str, Any]:
                 proc.join(10)
                 if proc.is_alive():
                     proc.terminate()
-    return {"followers": n_followers, "processes": len(names), "ticks": ticks,
+    plans = sum(sends_plan(i, j, n_followers, plans_per_tick) for i in range(len(names)) for j in range(1, ticks + 1))
+    return {"followers": n_followers, "processes": len(names), "ticks": ticks, "plans_per_tick": round(plans / ticks, 2),
             "ticks_per_s": round(ticks / wall, 1), "cpu_ms_per_tick": round(1e3 * cpu / ticks, 2),
             "cpu_ms_per_process_tick": round(1e3 * cpu / ticks / len(names), 3)}
 

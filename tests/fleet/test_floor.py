@@ -1,6 +1,11 @@
 """The messaging floor: the fleet's message pattern, run for real with no controllers."""
 
-from fleet.floor import heard_by, payloads, run_floor
+import math
+
+import pytest
+
+from fleet.bench import main as bench_main
+from fleet.floor import heard_by, payloads, run_floor, sends_plan
 from fleet.messages import decode
 
 
@@ -18,9 +23,31 @@ def test_the_floor_sends_real_messages_of_every_kind():
         assert decode(payload, kind)["id"] == "auv3"
 
 
+def test_the_floor_sends_plans_at_the_rate_asked_for_spread_over_the_ticks():
+    n, ticks = 48, 400
+    for plans in (1.0, 2.0, 26.45, 30.0, 49.0):
+        sent = [sum(sends_plan(i, j, n, plans) for i in range(n + 1)) for j in range(ticks)]
+        assert abs(sum(sent) / ticks - plans) <= 1.0 / ticks * n
+        assert all(math.floor(plans) - 1 <= s <= math.ceil(plans) + 1 for s in sent)  # evenly, not in bursts
+        assert all(sends_plan(0, j, n, plans) for j in range(ticks))  # the leader's: every tick
+    assert all(sends_plan(i, j, n, None) for i in range(n + 1) for j in range(10))
+
+
+def test_a_floor_at_a_plan_rate_runs_and_says_it_and_refuses_an_impossible_rate():
+    result = run_floor(2, 200, plans_per_tick=2.0)
+    assert result["plans_per_tick"] == 2.0 and result["cpu_ms_per_tick"] > 0
+    for bad in (0.5, 4.0, math.nan):
+        with pytest.raises(ValueError, match="plans a tick"):
+            run_floor(2, 10, plans_per_tick=bad)
+    for argv in (["--floor-plans", "2"], ["--floor", "--followers", "2,6", "--floor-plans", "4"]):
+        with pytest.raises(SystemExit) as exc:
+            bench_main(argv)
+        assert exc.value.code == 2
+
+
 def test_a_small_floor_runs_and_reports_its_figures():
     result = run_floor(2, 200)  # enough ticks for the CPU clock (10 ms ticks) to see them
-    assert result["processes"] == 3 and result["ticks"] == 200
+    assert result["processes"] == 3 and result["ticks"] == 200 and result["plans_per_tick"] == 3.0
     assert result["ticks_per_s"] > 0 and result["cpu_ms_per_tick"] > 0 and result["cpu_ms_per_process_tick"] > 0
 
 
