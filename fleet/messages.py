@@ -39,13 +39,13 @@ from fleet import keys
 from vehicles.arrays import first_beyond, first_non_finite, read_only_array, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
+from vehicles.limits import MAX_OFFSETS, MAX_PHASES, MAX_PLAN_POINTS, MAX_VEHICLES
 
 VERSION = 5  # 2: a plan's arrays packed float64 (bin); 3: the clock carries every vehicle's environment;
 # 4: a vehicle sends its command, status and state of a tick as one ``tick`` message; 5: plans are sent when they
 # change, and the clock says which plan of each vehicle is the one to use (tick.plan_k, clock.plans)
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are rejected before unpacking
 MAX_TEXT = 64
-MAX_VEHICLES = 1025  # ids (and environment rows) one clock may carry: a formation's 1024 followers and the leader
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
            "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
 
@@ -373,8 +373,6 @@ def float_map(max_entries: int) -> Field:
                                 msgspec.Meta(max_length=max_entries)])
 
 
-MAX_PHASES = 64
-MAX_OFFSETS = 1024
 _OFFSET = vector(3)
 _ID = ident()
 _START = number()
@@ -449,7 +447,8 @@ _SCHEDULE = {"transition": choice("instant", "smooth"), "blend_time": number(0.0
 
 KINDS: dict[str, dict[str, Field]] = {
     "state": {**_VEHICLE, "eta": vector(6), "nu": vector(6), "act": vector(0, 16)},
-    "plan": {**_VEHICLE, "times": packed(1, 2, 200), "eta": packed(6, 2, 200), "nu": packed(6, 2, 200)},
+    "plan": {**_VEHICLE, "times": packed(1, 2, MAX_PLAN_POINTS), "eta": packed(6, 2, MAX_PLAN_POINTS),
+             "nu": packed(6, 2, MAX_PLAN_POINTS)},
     "cmd": {**_VEHICLE, "u": vector(1, 16)},
     "status": {**_VEHICLE, "solve_ms": number(0.0), "cpu_ms": optional(number(0.0)), "qp_ms": number(0.0),
                "status": text(), "mode": text(),

@@ -24,6 +24,7 @@ from vehicles.control.pursuit import PursuitConfig
 from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import FormationSchedule, Phase, ScheduleError
+from vehicles.limits import MAX_PHASES, MAX_PLAN_POINTS, MAX_VEHICLES
 from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
 from vehicles.models.base import ENV_LIMITS
@@ -97,7 +98,7 @@ class Scenario:
     @property
     def fleet(self) -> str:
         """The fleet's name in the Zenoh key space: the ``fleet`` field, or one made from the scenario's name."""
-        name = self.raw.get("fleet") or re.sub(r"[^A-Za-z0-9_-]", "-", self.name)[:64]
+        name = self.raw["fleet"] if "fleet" in self.raw else re.sub(r"[^A-Za-z0-9_-]", "-", self.name)[:64]
         return str(name)
 
     def vehicle(self, vid: str) -> VehicleSpec:
@@ -230,7 +231,7 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     r = _Reader(source)
     top = r.table(data, "scenario", TOP_FIELDS)
     name = r.text(top, "name", "scenario", default="scenario")
-    if "fleet" in top and not re.fullmatch(ID_PATTERN, str(top["fleet"])):
+    if "fleet" in top and not (isinstance(top["fleet"], str) and re.fullmatch(ID_PATTERN, top["fleet"])):
         raise r.fail("scenario.fleet", "a fleet name of 1-64 letters, digits, '_' or '-'", top["fleet"])
     duration = r.number(top, "duration", "scenario", positive=True)
     ts = r.number(top, "ts", "scenario", default=1.0, positive=True)
@@ -247,7 +248,7 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     try:
         cur = r.table(env_data.get("current", {}), "environment.current",
                       {"speed", "direction_deg", "vertical", "profile"})
-        profile = tuple((float(d), float(f)) for d, f in cur.get("profile", []))
+        profile = _profile(r, cur.get("profile", []))
         current = Current(r.number(cur, "speed", "environment.current", 0.0, minimum=0.0),
                           r.number(cur, "direction_deg", "environment.current", 0.0),
                           r.number(cur, "vertical", "environment.current", 0.0), profile)
@@ -266,6 +267,9 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     phases_raw = form.get("phases")
     if not isinstance(phases_raw, list) or not phases_raw:
         raise r.fail("formation.phases", "a non-empty list of {t, offsets} tables", phases_raw)
+    if len(phases_raw) > MAX_PHASES:  # the leader could not send the schedule (fleet/messages.py)
+        raise r.fail("formation.phases", f"at most {MAX_PHASES} phases (what a formation message carries)",
+                     f"{len(phases_raw)} phases")
     phases = []
     for i, ph in enumerate(phases_raw):
         path = f"formation.phases[{i}]"
@@ -282,6 +286,9 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     vehicles_raw = top.get("vehicles")
     if not isinstance(vehicles_raw, list) or not vehicles_raw:
         raise r.fail("vehicles", "a non-empty list of vehicle tables", vehicles_raw)
+    if len(vehicles_raw) > MAX_VEHICLES:  # the supervisor's clock could not name them all
+        raise r.fail("vehicles", f"at most {MAX_VEHICLES} vehicles (what a clock message carries)",
+                     f"{len(vehicles_raw)} vehicles")
     vehicles = [_vehicle(r, v, f"vehicles[{i}]", ts) for i, v in enumerate(vehicles_raw)]
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
@@ -341,6 +348,10 @@ def _check_controllers(r: _Reader, vehicles: list[VehicleSpec], schedule: Format
     """Build each follower's controller once: its checks against the model (input counts, min_input within the
     bounds) fail here, with the vehicle named, rather than in the vehicle's own process once the fleet runs."""
     for i, v in enumerate(vehicles):
+        if v.mpc is not None and v.mpc.n_p + 1 > MAX_PLAN_POINTS:  # its plan is its prediction: one point a period
+            raise r.fail(f"vehicles[{i}].mpc.n_p", f"an integer <= {MAX_PLAN_POINTS - 1} (the follower's plan, one "
+                                                   f"point a period and its start, must fit a plan message)",
+                         v.mpc.n_p)
         try:
             if v.mpc is not None:
                 MpcFollower(v.model, v.id, schedule, v.mpc)
@@ -348,6 +359,19 @@ def _check_controllers(r: _Reader, vehicles: list[VehicleSpec], schedule: Format
                 PidFollower(v.model, v.id, schedule, v.pid)
         except (TypeError, ValueError) as exc:
             raise ScenarioError(f"{r.source}: vehicles[{i}] ({v.id}): {exc}") from None
+
+
+def _profile(r: _Reader, data: Any) -> tuple[tuple[float, float], ...]:
+    """The current's depth profile: [depth_m, factor] pairs of finite numbers."""
+    if not isinstance(data, (list, tuple)):
+        raise r.fail("environment.current.profile", "a list of [depth_m, factor] pairs", data)
+    pairs = []
+    for i, pair in enumerate(data):
+        if not (isinstance(pair, (list, tuple)) and len(pair) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pair)):
+            raise r.fail(f"environment.current.profile[{i}]", "a pair [depth_m, factor] of finite numbers", pair)
+        pairs.append((float(pair[0]), float(pair[1])))
+    return tuple(pairs)
 
 
 def _pool(r: _Reader, data: Any, vehicles: list[VehicleSpec]) -> PoolSpec:

@@ -84,6 +84,22 @@ FAILING_ONCE_RUNNING = [
     # a start the plant cannot integrate
     (lambda d: d["vehicles"][1].update(actuators=[1e9, 0.0, 0.0]), r"vehicles\[1\]\.actuators: expected actuator"),
     (lambda d: d["vehicles"][1].update(nu=[1e6, 0, 0, 0, 0, 0]), r"vehicles\[1\]\.nu: expected velocities within"),
+    # what the fleet's messages could not carry (vehicles/limits.py): a vehicle failed at its first message
+    (_mpc(n_p=220), r"vehicles\[1\]\.mpc\.n_p: expected an integer <= 199 \(the follower's plan"),
+    (lambda d: d["formation"].update(phases=[{"t": float(i), "offsets": d["formation"]["phases"][0]["offsets"]}
+                                             for i in range(65)]),
+     r"formation\.phases: expected at most 64 phases .*, got '65 phases'"),
+    (lambda d: d["vehicles"].extend([d["vehicles"][1]] * 1024), r"vehicles: expected at most 1025 vehicles"),
+    # values of the wrong type, named, not converted or failing deep inside
+    (lambda d: d.update(environment={"current": {"speed": 0.1, "profile": [[0, 1.0], ["10", "05"]]}}),
+     r"environment\.current\.profile\[1\]: expected a pair \[depth_m, factor\] of finite numbers"),
+    (lambda d: d.update(environment={"current": {"speed": 0.1, "profile": [[True, False]]}}),
+     r"environment\.current\.profile\[0\]: expected a pair"),
+    (lambda d: d.update(environment={"current": {"speed": 0.1, "profile": [[0, 1, 2]]}}),
+     r"environment\.current\.profile\[0\]: expected a pair"),
+    (lambda d: d.update(environment={"current": {"speed": 0.1, "profile": 5}}),
+     r"environment\.current\.profile: expected a list of \[depth_m, factor\] pairs"),
+    (lambda d: d.update(fleet=0), r"scenario\.fleet: expected a fleet name"),
     # when followers send their plans
     (lambda d: d.update(plans={"tolerance_m": -0.1}), r"plans\.tolerance_m: expected a number >= 0"),
     (lambda d: d.update(plans={"max_age_s": 0.0}), r"plans\.max_age_s: expected a number > 0"),
