@@ -84,6 +84,11 @@ class Inbox:
             recent = self._recent.get(key)
             return recent[-1] if recent else None
 
+    def recent(self, key: str) -> list[dict[str, Any]]:
+        """The last few messages of a key (LATEST), oldest first."""
+        with self._cond:
+            return list(self._recent.get(key, ()))
+
     def at_tick(self, key: str, k: int) -> dict[str, Any] | None:
         """The newest message of a key whose tick is at most k (in lockstep, the plan the clock names)."""
         with self._cond:

@@ -41,6 +41,7 @@ from vehicles.arrays import all_finite
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.mpc import warm_up as mpc_warm_up
 from vehicles.control.reference import Plan
+from vehicles.formation import FormationSchedule
 from vehicles.models import make_env
 from vehicles.plan_policy import PlanPolicy
 from vehicles.plant import SimulatedPlant
@@ -49,6 +50,7 @@ from vehicles.scenario import Scenario, VehicleSpec
 log = logging.getLogger("fleet.vehicle")
 
 CLOCKS = ("lockstep", "realtime")
+FUTURE_SLACK = 2  # periods: real time, how far a clock may seem ahead of the wall time since the last one
 SLOW_INPUT_S = 5.0  # s of waiting in lockstep for a tick's plans before the vehicle says which ones it waits for
 SUPERVISOR_ID = "supervisor"
 
@@ -84,8 +86,9 @@ class VehicleProcess:
         self.plan_k: int | None = None  # the tick of the newest plan sent (None: none yet)
         self._plans_built: dict[str, tuple[dict[str, Any], Plan]] = {}  # by key: the last message built, and its plan
         self._last_k = -1  # the last tick served
+        self._last_clock_at = time.monotonic()  # when the last clock was taken (before the first: when ready)
         self._clocks_refused = 0
-        self._refused_formation: int | None = None  # the last formation seq refused as out of sequence
+        self._refused_formations: list[dict[str, Any]] = []  # the held formation messages refused
         self._started = False
         self._declare()
 
@@ -216,10 +219,7 @@ class VehicleProcess:
         if self.agent.is_leader:
             while (item := self.inbox.next_queued_of(self.formation_request_key)) is not None:
                 try:
-                    schedule = decode_schedule(item)
-                    if schedule.followers != self.agent.schedule.followers:
-                        raise MessageError("value", f"formation request names followers {schedule.followers}, "
-                                                    f"the fleet has {self.agent.schedule.followers}", "formation")
+                    schedule = self._fitting(decode_schedule(item), "formation request")
                 except MessageError as exc:
                     self.rejects.add(exc)
                     log.warning("%s: formation request refused: %s", self.id, exc)
@@ -229,22 +229,37 @@ class VehicleProcess:
                 self._publish_formation()
                 log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
             return
-        msg = self.inbox.latest(self.formation_key)
-        if msg is None or msg["seq"] <= self.formation_seq:
-            return
-        if msg["seq"] != self.formation_seq + 1:  # the leader counts its schedules one by one, and none is lost
-            # on a reliable link: a jump is a stray or hostile message, which must not lock the leader out by
-            # taking a sequence number it will never reach (counted once)
-            if msg["seq"] != self._refused_formation:
-                self._refused_formation = msg["seq"]
-                self.rejects.add(MessageError("value", f"formation seq {msg['seq']} after {self.formation_seq}: "
-                                                       f"not the next", "formation"))
-            return
-        self.formation_seq = msg["seq"]
+        # every schedule held, in sequence: the leader may have sent two within one tick
+        held = sorted(self.inbox.recent(self.formation_key), key=lambda m: m["seq"])
+        # the messages refused, kept while held (so bounded, however long the run), each counted once
+        self._refused_formations = [r for r in self._refused_formations if any(r is m for m in held)]
+        for msg in held:
+            if msg["seq"] > self.formation_seq and not any(msg is r for r in self._refused_formations):
+                self._take_formation(msg)
+
+    def _take_formation(self, msg: dict[str, Any]) -> None:
+        """A follower takes the leader's next schedule. The leader counts its schedules one by one, and none is
+        lost on a reliable link: a jump, or a schedule for other followers, is a stray or hostile message. It is
+        refused and counted once, and it takes no sequence number, which would lock the leader out."""
+        seq = msg["seq"]
         try:
-            self.agent.set_schedule(decode_schedule(msg))
-        except (MessageError, ValueError) as exc:
-            self.rejects.add(exc if isinstance(exc, MessageError) else MessageError("value", str(exc)))
+            if seq != self.formation_seq + 1:
+                raise MessageError("value", f"formation seq {seq} after {self.formation_seq}: not the next",
+                                   "formation")
+            schedule = self._fitting(decode_schedule(msg), "formation")
+        except MessageError as exc:
+            self._refused_formations.append(msg)
+            self.rejects.add(exc)
+            return
+        self.formation_seq = seq
+        self.agent.set_schedule(schedule)
+
+    def _fitting(self, schedule: FormationSchedule, what: str) -> FormationSchedule:
+        """A schedule for this fleet's followers, or MessageError: a slot for every follower, and for no other."""
+        if schedule.followers != self.agent.schedule.followers:
+            raise MessageError("value", f"{what} names followers {schedule.followers}, the fleet has "
+                                        f"{self.agent.schedule.followers}", "formation")
+        return schedule
 
     def _checked(self, command: np.ndarray) -> np.ndarray:
         """Only a finite command within the actuator bounds goes to the backend."""
@@ -299,6 +314,7 @@ class VehicleProcess:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
         self.warm_up()
         self._publish_ready(self.backend.state())
+        self._last_clock_at = time.monotonic()  # the clock starts after this vehicle is ready
         last_tick = time.monotonic()
         try:
             while not self.stop_requested.is_set():
@@ -324,18 +340,23 @@ class VehicleProcess:
         return 0
 
     def _in_sequence(self, clock: dict[str, Any]) -> bool:
-        """A clock is this vehicle's next tick: in lockstep tick k + 1 after tick k (0 first), in real time any later
-        tick; and its time is k * ts. Anything else (a stray or hostile clock: a tick from far ahead would have
-        stepped the plant and left the vehicle waiting for plans that never come) is refused and counted."""
+        """A clock is this vehicle's next tick: in lockstep tick k + 1 after tick k (0 first); in real time a later
+        tick, but not one from the future: at most as many periods after the last one taken as have passed since
+        (FUTURE_SLACK more for the network's delays); and its time is k * ts. Anything else (a stray or hostile
+        clock: a tick from far ahead would have stepped the plant and left the vehicle waiting for plans that never
+        come, or in real time made every true tick after it look old) is refused and counted."""
         k, t = clock["k"], clock["t"]
         ts = self.scenario.ts
         expected = self._last_k + 1
-        ok = k == expected if self.options.clock == "lockstep" else k >= expected
+        if self.options.clock == "lockstep":
+            ok = k == expected
+        else:  # as many periods ahead as have passed since the last one, give or take the network's delays
+            ok = k >= expected and (k - self._last_k) * ts <= time.monotonic() - self._last_clock_at + FUTURE_SLACK * ts
         ok = ok and abs(t - k * ts) <= 1e-6 * max(1.0, abs(k * ts))
         if ok:
-            self._last_k = k
+            self._last_k, self._last_clock_at = k, time.monotonic()
         else:
-            later = " or later" if self.options.clock != "lockstep" else ""
+            later = " or later, up to now" if self.options.clock != "lockstep" else ""
             self.rejects.add(MessageError("value", f"clock of tick {k} at {t!r} s is out of sequence (expected tick "
                                                    f"{expected}{later} at {expected * ts:g} s)", "clock"))
             self._clocks_refused += 1

@@ -13,12 +13,12 @@ from vehicles.scenario import load_scenario_file
 
 
 @contextlib.contextmanager
-def case1_vehicle(vid, backend=None):
+def case1_vehicle(vid, backend=None, options=None):
     """Case 1's vehicle ``vid`` on a real session through a loopback router: (process, session, scenario)."""
     scenario, _ = load_scenario_file(CASE1)
     endpoint = free_loopback_endpoint()
     with open_session(router_config(endpoint), "router"), open_session(client_config(endpoint), vid) as session:
-        process = VehicleProcess(scenario, vid, session, backend=backend)
+        process = VehicleProcess(scenario, vid, session, options, backend=backend)
         try:
             yield process, session, scenario
         finally:
@@ -89,25 +89,76 @@ def test_a_clock_out_of_sequence_is_refused_and_counted():
         assert process.rejects.as_dict() == {"clock": {"value": 3}}
 
 
-def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one_taken():
+def test_in_real_time_a_later_clock_is_taken_but_not_one_from_the_future():
+    from fleet.vehicle import FUTURE_SLACK, VehicleOptions
+
+    def clock(k):
+        return decode(encode_clock(k, float(k), {"auv0": np.zeros(12)}), "clock")
+
+    with case1_vehicle("auv0", options=VehicleOptions(clock="realtime")) as (process, _, _):
+        assert process._in_sequence(clock(0))
+        assert not process._in_sequence(clock(2**40))  # taken, it would have made every true tick look old
+        assert not process._in_sequence(clock(FUTURE_SLACK + 1))  # ahead of the wall time since tick 0
+        assert process._in_sequence(clock(FUTURE_SLACK))  # within the network's delays
+        process._last_clock_at -= 10.0  # ten periods (ts = 1 s) pass without a clock: a slow vehicle's backlog
+        assert not process._in_sequence(clock(FUTURE_SLACK + 10 + FUTURE_SLACK + 1))
+        assert process._in_sequence(clock(FUTURE_SLACK + 10 + FUTURE_SLACK))
+        assert process.rejects.as_dict() == {"clock": {"value": 3}}
+
+
+def _formations(process, scenario):
+    """(offer, all_at): offer(schedule, seq) puts a formation in the follower's inbox and lets it look;
+    all_at(offset) is a one-phase schedule with offset(vid) for each of the scenario's followers."""
     from fleet import keys
     from fleet.messages import encode_formation
     from vehicles.formation import FormationSchedule
 
-    with case1_vehicle("auv1") as (process, _, scenario):
-        def offered(schedule, seq):
-            process.inbox.put(keys.formation(scenario.fleet), decode(encode_formation(schedule, seq), "formation"))
+    def offer(schedule, seq, looks=1):
+        process.inbox.put(keys.formation(scenario.fleet), decode(encode_formation(schedule, seq), "formation"))
+        for _ in range(looks):  # one look a tick
             process._apply_formation_updates()
 
-        def all_at(offset):
-            return FormationSchedule.from_dict({**scenario.schedule.to_dict(), "phases": [
-                {"t": 0.0, "offsets": {vid: offset(vid) for vid in scenario.schedule.followers}}]})
+    def all_at(offset, followers=scenario.schedule.followers):
+        return FormationSchedule.from_dict({**scenario.schedule.to_dict(), "phases": [
+            {"t": 0.0, "offsets": {vid: offset(vid) for vid in followers}}]})
+    return offer, all_at
 
-        for _ in range(3):  # seen on every tick while it is the newest: counted once
-            offered(all_at(lambda vid: [0.0, 40.0, 0.0]), 2**62)
+
+def test_a_formation_for_other_followers_is_refused_once_and_the_follower_flies_on():
+    with case1_vehicle("auv1") as (process, _, scenario):
+        offer, all_at = _formations(process, scenario)
+        offer(all_at(lambda vid: [0.0, 5.0, 0.0], followers=["zz"]), 1, looks=3)  # would have crashed its step
+        assert process.agent.schedule is scenario.schedule and process.formation_seq == 0
+        assert process.rejects.as_dict() == {"formation": {"value": 1}}
+        from vehicles.control.reference import Plan
+        x = scenario.vehicle("auv1").x0
+        lead = Plan.from_state(0.0, scenario.leader.x0[0:6], scenario.leader.x0[6:12], 40.0, 1.0)
+        assert np.all(np.isfinite(process.agent.tick(0.0, x, lead, []).command))  # its controller steps on
+        good = all_at(lambda vid: [-5.0, 12.0, 0.0])
+        offer(good, 1)  # the leader's own, with the same seq: taken
+        assert process.formation_seq == 1 and process.agent.schedule.to_dict() == good.to_dict()
+
+
+def test_two_formations_sent_within_one_tick_are_both_taken_in_order():
+    with case1_vehicle("auv1") as (process, _, scenario):
+        offer, all_at = _formations(process, scenario)
+        first, second = all_at(lambda vid: [-5.0, 12.0, 0.0]), all_at(lambda vid: [-8.0, 15.0, 0.0])
+        offer(first, 1, looks=0)  # both arrive before the follower looks
+        offer(second, 2, looks=0)
+        process._apply_formation_updates()
+        assert process.formation_seq == 2 and process.agent.schedule.to_dict() == second.to_dict()
+        assert process.rejects.total == 0
+        offer(all_at(lambda vid: [-9.0, 16.0, 0.0]), 3)  # and the next one after them
+        assert process.formation_seq == 3
+
+
+def test_a_formation_that_jumps_its_sequence_is_refused_and_the_leaders_next_one_taken():
+    with case1_vehicle("auv1") as (process, _, scenario):
+        offer, all_at = _formations(process, scenario)
+        offer(all_at(lambda vid: [0.0, 40.0, 0.0]), 2**62, looks=3)  # seen on every tick while held: counted once
         assert process.agent.schedule is scenario.schedule and process.formation_seq == 0
         wider = all_at(lambda vid: [-5.0, 12.0 if vid == "auv1" else -12.0, 0.0])
-        offered(wider, 1)  # the leader's next
+        offer(wider, 1)  # the leader's next
         assert process.formation_seq == 1 and process.agent.schedule.to_dict() == wider.to_dict()
         assert process.rejects.as_dict() == {"formation": {"value": 1}}
 
