@@ -84,6 +84,7 @@ class Supervisor:
         self.stop_requested = threading.Event()
         self.states: dict[str, dict[str, Any]] = {}
         self.plan_k: dict[str, int] = {}  # by vehicle: the tick of the plan the others are to use (clock.plans)
+        self._naming: set[str] = set()  # the vehicles whose ticks name their plans (tick.plan_k)
         self._plans_taken: dict[str, int] = {}  # by vehicle: plans taken in so far (for the log's thinning)
         self.solve_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
         self.cpu_ms: dict[str, list[float]] = {vid: [] for vid in self.ids}
@@ -161,7 +162,7 @@ class Supervisor:
         if key.endswith("/tick") or key.endswith("/state"):  # decoded at once: the tick's barrier and the
             # environment wait for the states; a vehicle sends its state inside its tick, a script may send it alone
             msg = self._accept(key, payload)
-            if msg is not None and self._ahead(msg):
+            if msg is not None and (self._ahead(msg) or self._behind(msg)):
                 msg = None
             if msg is not None:
                 for part_key, part in self._logged_parts(key, msg):
@@ -185,6 +186,10 @@ class Supervisor:
         newer: a name that goes back (a replayed or stray tick) is refused and counted, and the last one stands,
         since a plan long gone would leave every vehicle that uses it waiting."""
         vid, named = state["id"], msg.get("plan_k", state["k"])
+        if "plan_k" in msg:
+            self._naming.add(vid)
+        elif vid in self._naming:  # a state alone (a script's) does not speak for a vehicle whose ticks name its
+            return  # plans: it would name a plan the vehicle may never have sent, and its neighbours wait for it
         if named < self.plan_k.get(vid, 0):
             self.rejects.add(MessageError("value", f"{msg['kind']} of {vid!r} names plan {named}, older than its plan "
                                                    f"{self.plan_k[vid]} already named", msg["kind"]))
@@ -200,6 +205,17 @@ class Supervisor:
         self.rejects.add(MessageError("value", f"{msg['kind']} of {msg['id']!r} with a state of tick {state['k']}, "
                                                f"ahead of tick {self._awaited}: the latest the fleet can be at",
                                       msg["kind"]))
+        return True
+
+    def _behind(self, msg: dict[str, Any]) -> bool:
+        """A state (alone or in a tick) older than the one held for its vehicle is refused and counted: a replayed
+        or stray one would put the vehicle back behind a barrier it has passed, and it sends each state once."""
+        state = msg if msg["kind"] == "state" else msg["parts"].get("state")
+        held = None if state is None else self.states.get(state["id"])
+        if held is None or state["k"] >= held["k"]:
+            return False
+        self.rejects.add(MessageError("value", f"{msg['kind']} of {msg['id']!r} with a state of tick {state['k']}, "
+                                               f"older than its state of tick {held['k']} already held", msg["kind"]))
         return True
 
     def _logged_parts(self, key: str, msg: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:

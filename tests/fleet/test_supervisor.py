@@ -178,3 +178,33 @@ def test_the_clock_names_each_vehicles_newest_plan_and_a_name_that_goes_back_is_
             sub.undeclare()
             supervisor.close()
     assert [msg["k"] for msg in read_topic(tmp_path / "run.mcap", keys.plan(f, "auv2"))] == [1, 17]
+
+
+def test_an_older_state_is_refused_and_a_state_alone_does_not_rename_a_vehicles_plan(tmp_path):
+    from fleet import keys
+    from fleet.messages import encode, encode_tick, state_fields
+
+    scenario = load_scenario(__import__("tomllib").loads(CASE1.read_text()), "case1")
+    f, x = scenario.fleet, scenario.vehicle("auv1").x0
+    with open_session(router_config(free_loopback_endpoint()), "router") as session:
+        supervisor = Supervisor(scenario, None, tmp_path, session)
+        try:
+            for v in scenario.vehicles:
+                supervisor._take(keys.tick(f, v.id), encode_tick(v.id, state={"k": 0, "t": 0.0,
+                                                                              **state_fields(v.x0)}))
+            supervisor._step_out(0)
+            for v in scenario.vehicles:  # tick 0 done by all; auv1 kept its plan of tick 0
+                supervisor._take(keys.tick(f, v.id), _tick(v.id, 0, x, plan_k=0 if v.id == "auv1" else 1))
+            assert supervisor._missing(1) == [] and supervisor.rejects.total == 0
+            replayed = encode_tick("auv1", state={"k": 0, "t": 0.0, **state_fields(x + 1.0)})  # its tick-0 state
+            supervisor._take(keys.tick(f, "auv1"), replayed)
+            supervisor._take(keys.state(f, "auv1"), encode("state", id="auv1", k=0, t=0.0, **state_fields(x)))
+            assert supervisor._missing(1) == []  # the barrier it passed stays passed
+            assert supervisor.states["auv1"]["k"] == 1 and np.array_equal(supervisor.states["auv1"]["eta"], x[0:6])
+            assert supervisor.rejects.as_dict() == {"tick": {"value": 1}, "state": {"value": 1}}
+            # a script's state of the same tick, alone, names no plan for a vehicle whose ticks name them: the
+            # plan of tick 1, which auv1 never sent, would leave its neighbours waiting
+            supervisor._take(keys.state(f, "auv1"), encode("state", id="auv1", k=1, t=1.0, **state_fields(x)))
+            assert supervisor.plan_k["auv1"] == 0 and supervisor.rejects.total == 2
+        finally:
+            supervisor.close()
