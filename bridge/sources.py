@@ -16,15 +16,24 @@ address they are one of:
   its own SYSID_THISMAV). Once a twin has been heard the bridge never follows the vehicle to a new address: it
   could not tell the two apart.
 
+A twin is told by its stream, not by one message: an address is a twin's once, within TWIN_WINDOW_S, at least
+TWIN_MIN of its messages went unmatched while the vehicle's own stream went on (the vehicle sent something after
+them), and they outnumber that address's copies. So a packet lost on the vehicle's own route, whose copy on the
+second route then has nothing to match, makes no twin; nor does the vehicle itself at its new port, whose messages
+come after its old address fell silent and which is followed at its next heartbeat.
+
 Pure bookkeeping, no I/O: the bridge's MAVLink thread calls it under the bridge's lock.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Hashable
 
 MATCH_S = 1.0  # s within which a copy on a second route arrives after (or before) the original
+TWIN_MIN = 3  # unmatched messages of one address, heard while the vehicle's own stream went on, that make a twin
+TWIN_WINDOW_S = 5.0  # s over which they, and that address's copies, are counted
 
 Address = tuple[str, int]
 OWN, COPY, OTHER = "own", "copy", "other"
@@ -39,7 +48,12 @@ class VehicleSources:
         self.twin_heard = False
         self._own: deque[tuple[float, Hashable]] = deque()  # (time, key) of the vehicle's recent messages
         self._own_keys: dict[Hashable, int] = {}
-        self._pending: dict[Hashable, tuple[float, Address]] = {}  # another address's messages not yet matched
+        self._pending: dict[Hashable, tuple[float, Address, int]] = {}  # another address's messages not yet
+        # matched: when the first came, from where, how many
+        self._own_last = -math.inf  # when the vehicle's own address was last heard
+        self._unmatched: dict[Address, deque[float]] = {}  # by address: times of its unmatched messages heard while
+        # the vehicle's stream went on, within TWIN_WINDOW_S
+        self._copied: dict[Address, deque[float]] = {}  # by address: times of its copies, within TWIN_WINDOW_S
 
     def classify(self, address: Address | None, key: Hashable, now: float, heartbeat: bool,
                  silent_for: float, timeout: float) -> str:
@@ -55,19 +69,24 @@ class VehicleSources:
             self.address = address
         if address == self.address:
             self._remember(now, key)
-            if self._pending.pop(key, None) is not None:  # its copy came first
+            self._own_last = now
+            if (pending := self._pending.pop(key, None)) is not None:  # its copy came first
                 self.copies += 1
                 self.twin_messages -= 1
+                self._copied.setdefault(pending[1], deque()).append(now)
             return OWN
         if key in self._own_keys:
             self.copies += 1
+            self._copied.setdefault(address, deque()).append(now)
             return COPY
         if heartbeat and silent_for > timeout and not self.twin_heard and address[0] == self.address[0]:
             self.address = address  # the vehicle moved
             self._pending.clear()
             self._remember(now, key)
+            self._own_last = now
             return OWN
-        self._pending.setdefault(key, (now, address))  # the first time counts: a repeated key must not stay young
+        when, _, repeats = self._pending.get(key, (now, address, 0))  # the first time counts: a repeated key must
+        self._pending[key] = (when, address, repeats + 1)  # not stay young, and each repeat is one more message
         self.twin_messages += 1
         return OTHER
 
@@ -88,9 +107,19 @@ class VehicleSources:
                 self._own_keys[key] = left
             else:
                 del self._own_keys[key]
-        for key, (when, address) in list(self._pending.items()):
+        for key, (when, address, repeats) in list(self._pending.items()):
             if now - when > MATCH_S:  # never matched: not a copy
                 del self._pending[key]
+                if self._own_last > when:  # and the vehicle's own stream went on meanwhile
+                    self._unmatched.setdefault(address, deque()).extend([when] * repeats)
+        for counts in (self._unmatched, self._copied):
+            for address, times in list(counts.items()):
+                while times and now - times[0] > TWIN_WINDOW_S:
+                    times.popleft()
+                if not times:
+                    del counts[address]
+        for address, times in self._unmatched.items():
+            if len(times) >= TWIN_MIN and len(times) > len(self._copied.get(address, ())):
                 self.twin_heard = True
-                if self.twin is None or when >= self.twin[1]:
-                    self.twin = (address, when)
+                if self.twin is None or times[-1] >= self.twin[1]:
+                    self.twin = (address, times[-1])

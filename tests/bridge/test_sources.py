@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from bridge.sources import COPY, MATCH_S, OTHER, OWN, VehicleSources
+from bridge.sources import COPY, MATCH_S, OTHER, OWN, TWIN_MIN, VehicleSources
 
 VEHICLE, ROUTE, MOVED, TWIN = ("10.0.0.2", 14550), ("10.0.0.2", 14777), ("10.0.0.2", 15000), ("10.0.0.9", 14550)
 TIMEOUT = 3.0
@@ -31,28 +31,74 @@ def test_a_second_route_of_the_same_stream_is_a_copy_in_either_order_and_no_twin
     assert s.twin_now(1.1 + 2 * MATCH_S, TIMEOUT) is None and not s.twin_heard
 
 
+def streaming(sources, start, end, seq0=1000, route=None, lost=(), heartbeat_every=10):
+    """The vehicle's own stream at 10 Hz from ``start`` to ``end`` (its heartbeat every ``heartbeat_every``-th), each
+    message also on ``route`` if given; ``lost``: sequence numbers that reach the bridge only by the route."""
+    n = round((end - start) / 0.1)
+    for i in range(n):
+        t, seq = start + 0.1 * i, seq0 + i
+        if seq not in lost:
+            assert heard(sources, VEHICLE, seq, t, heartbeat=i % heartbeat_every == 0) == OWN
+        if route is not None:
+            heard(sources, route, seq, t + 0.01)
+
+
 def test_a_twin_is_heard_after_match_s_and_forgotten_once_silent():
     s = VehicleSources()
     heard(s, VEHICLE, 1, 0.0, heartbeat=True)
-    for i in range(10):
+    for i in range(10):  # the twin's stream beside the vehicle's own
+        heard(s, VEHICLE, 2 + i, 0.1 * i + 0.05)
         assert heard(s, TWIN, 100 + i, 0.1 * i, heartbeat=i % 5 == 0) == OTHER
     assert s.twin_now(0.5, TIMEOUT) is None  # not yet: its messages could still be copies
+    heard(s, VEHICLE, 20, 1.2)
     assert s.twin_now(0.9 + MATCH_S + 0.01, TIMEOUT)[0] == TWIN
     assert s.twin_now(0.9 + TIMEOUT + MATCH_S + 0.01, TIMEOUT) is None and s.twin_heard
     assert s.twin_messages == 10 and s.address == VEHICLE
 
 
-def test_the_vehicle_is_followed_to_a_new_port_of_its_host_only_when_silent_and_never_after_a_twin():
+def test_a_packet_lost_on_the_vehicles_route_makes_no_twin_of_the_second_route():
+    s = VehicleSources()
+    streaming(s, 0.0, 6.0, route=ROUTE, lost={1010, 1030})  # two reach the bridge only by the second route
+    assert s.twin_now(6.0, TIMEOUT) is None and not s.twin_heard
+    assert s.copies == 60 - 2
+
+
+def test_fewer_than_twin_min_unmatched_messages_make_no_twin():
+    s = VehicleSources()
+    heard(s, VEHICLE, 1, 0.0, heartbeat=True)
+    for i in range(TWIN_MIN - 1):
+        heard(s, TWIN, 100 + i, 0.1 * i)
+    streaming(s, 0.1, 3.0)
+    assert not s.twin_heard
+
+
+def test_the_vehicle_is_followed_to_a_new_port_of_its_host_when_its_old_address_falls_silent():
+    s = VehicleSources()
+    streaming(s, 0.0, 10.0)  # until 9.9
+    for i in range(40):  # back on a new port 0.6 s later: telemetry at 10 Hz, a heartbeat each second
+        t = 10.5 + 0.1 * i
+        origin = heard(s, MOVED, 5000 + i, t, heartbeat=i % 10 == 5, silent_for=t - 9.0)
+        assert origin == (OWN if t > 9.0 + TIMEOUT and i % 10 == 5 else (OWN if s.address == MOVED else OTHER))
+        assert s.twin_now(t, TIMEOUT) is None
+    assert s.address == MOVED and not s.twin_heard
+    assert heard(s, VEHICLE, 9999, 14.6) == OTHER  # the old address is now someone else's
+
+
+def test_the_vehicle_is_never_followed_to_another_host_nor_after_a_twin():
     s = VehicleSources()
     heard(s, VEHICLE, 1, 0.0, heartbeat=True)
     assert heard(s, MOVED, 2, 1.0, heartbeat=True, silent_for=1.0) == OTHER  # not silent long enough
     assert heard(s, TWIN, 3, 5.0, heartbeat=True, silent_for=5.0) == OTHER  # another host: never
-    assert heard(s, MOVED, 4, 5.1, heartbeat=True, silent_for=5.1) == OTHER  # a twin was heard by now
     fresh = VehicleSources()
     heard(fresh, VEHICLE, 1, 0.0, heartbeat=True)
     assert heard(fresh, MOVED, 9, 5.0, heartbeat=False, silent_for=5.0) == OTHER  # only at a heartbeat
-    assert heard(fresh, MOVED, 10, 5.1, heartbeat=True, silent_for=5.1) == OWN and fresh.address == MOVED
-    assert heard(fresh, VEHICLE, 11, 5.2) == OTHER  # the old address is now someone else
+    twinned = VehicleSources()
+    for i in range(20):  # a twin on the vehicle's own host, beside its stream
+        heard(twinned, VEHICLE, 1 + i, 0.1 * i, heartbeat=i == 0)
+        heard(twinned, MOVED, 500 + i, 0.1 * i + 0.05)
+    heard(twinned, VEHICLE, 30, 3.0)
+    assert twinned.twin_heard
+    assert heard(twinned, MOVED, 600, 8.0, heartbeat=True, silent_for=5.0) == OTHER  # they cannot be told apart
 
 
 def test_a_twin_repeating_one_sequence_number_is_still_a_twin():
@@ -60,4 +106,5 @@ def test_a_twin_repeating_one_sequence_number_is_still_a_twin():
     heard(s, VEHICLE, 1, 0.0, heartbeat=True)
     for i in range(30):
         heard(s, TWIN, 0, 0.1 * i, heartbeat=True)
+        heard(s, VEHICLE, 2 + i, 0.1 * i + 0.05)
     assert s.twin_now(2.9, TIMEOUT) is not None
