@@ -66,8 +66,8 @@ from vehicles.models.bluerov2 import BlueROV2Params, allocate
 
 log = logging.getLogger("bridge.mavlink")
 
-TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE",
-                      "SCALED_PRESSURE2")
+TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "EKF_STATUS_REPORT", "VFR_HUD",
+                      "SCALED_PRESSURE", "SCALED_PRESSURE2")
 PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_THR_GAIN")
 DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
@@ -354,7 +354,11 @@ class MavlinkBackend:
                               f"this bridge is system {self.source_system}: set source_system={int(gcs)} or change "
                               f"SYSID_MYGCS")
         frame = params.get("FRAME_CONFIG")
-        if frame is not None and int(frame) != ardusub.FRAME_VECTORED_6DOF:
+        if frame is None:  # the force-to-stick mapping is the Heavy's: another frame would mix the forces wrongly
+            raise BridgeError(f"the vehicle did not report FRAME_CONFIG within 3 s; the force-to-stick mapping is "
+                              f"for the BlueROV2 Heavy (FRAME_CONFIG {ardusub.FRAME_VECTORED_6DOF}), and ArduSub's "
+                              f"default frame is another")
+        if int(frame) != ardusub.FRAME_VECTORED_6DOF:
             raise BridgeError(f"the vehicle's FRAME_CONFIG is {int(frame)}; the force-to-stick mapping is for the "
                               f"BlueROV2 Heavy (Vectored_6DOF, FRAME_CONFIG {ardusub.FRAME_VECTORED_6DOF})")
         throttle = params.get("JS_THR_GAIN")

@@ -8,13 +8,17 @@ any source (then the field is stale).
 | field | sources, in priority order |
 |---|---|
 | attitude (roll, pitch, yaw) and rates (p, q, r) | ATTITUDE |
-| position (north, east) | LOCAL_POSITION_NED, GLOBAL_POSITION_INT (only with a fix: lat, lon not both 0) |
+| position (north, east) | LOCAL_POSITION_NED, GLOBAL_POSITION_INT (only with a fix, below) |
 | velocity (NED, over ground) | LOCAL_POSITION_NED, GLOBAL_POSITION_INT (with a fix) |
 | depth | LOCAL_POSITION_NED.z, GLOBAL_POSITION_INT.relative_alt, VFR_HUD.alt, SCALED_PRESSURE2, SCALED_PRESSURE |
 
 SCALED_PRESSURE is used for depth only on a link that never sent SCALED_PRESSURE2: on a real BlueROV2 the first
 is the barometer inside the electronics enclosure and the second the external depth sensor (Bar30).
 GLOBAL_POSITION_INT positions are put in LOCAL_POSITION_NED's frame by the offset seen while both were fresh.
+A GLOBAL_POSITION_INT fix counts only while a fresh EKF_STATUS_REPORT says the EKF has a horizontal position (and
+lat, lon are not both 0): ArduPilot sends GLOBAL_POSITION_INT whether or not it has a position, its last one
+frozen once the EKF has lost it (a DVL without bottom lock, a GPS under water), while LOCAL_POSITION_NED stops.
+Without the report's word, a frozen position would pass for a fresh one and no watchdog would fire.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ SOURCES = {
     "depth": ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "SCALED_PRESSURE2", "SCALED_PRESSURE"),
 }
 MAX_DISTANCE = 1.0e6  # m: a local coordinate beyond this is not a vehicle's
+EKF_HORIZONTAL_POSITION = 8 | 16  # EKF_STATUS_REPORT.flags: EKF_POS_HORIZ_REL | EKF_POS_HORIZ_ABS
 
 
 class InvalidMessage(ValueError):
@@ -70,6 +75,7 @@ class Telemetry:
         self._readings: dict[str, dict[str, Reading]] = {name: {} for name in SOURCES}
         self._global_offset = (0.0, 0.0)
         self._pressure2_seen = False
+        self._ekf_position_at: float | None = None  # when an EKF_STATUS_REPORT last said it has a horizontal position
 
     # --- ingestion --------------------------------------------------------------------------------------------
     def ingest(self, msg: Any, now: float) -> bool:
@@ -102,8 +108,8 @@ class Telemetry:
             raise InvalidMessage(f"GLOBAL_POSITION_INT: lat {lat}, lon {lon} out of range")
         (relative_alt,) = _finite(msg, "relative_alt", limit=MAX_DISTANCE * 1000.0)
         self._put("depth", "GLOBAL_POSITION_INT", (convert.depth_from_relative_alt(int(relative_alt)),), now)
-        if lat == 0 and lon == 0:
-            return  # no horizontal fix
+        if (lat == 0 and lon == 0) or not self.ekf_has_position(now):
+            return  # no horizontal fix (or the last one, frozen: the module docstring)
         vx, vy, vz = _finite(msg, "vx", "vy", "vz", limit=10_000.0)
         if self.origin is None:
             self.origin = (lat, lon)
@@ -114,6 +120,15 @@ class Telemetry:
         position = (north + self._global_offset[0], east + self._global_offset[1])
         self._put("position", "GLOBAL_POSITION_INT", position, now)
         self._put("velocity", "GLOBAL_POSITION_INT", (vx / 100.0, vy / 100.0, vz / 100.0), now)
+
+    def _ekf_status_report(self, msg: Any, now: float) -> None:
+        has_position = bool(int(msg.flags) & EKF_HORIZONTAL_POSITION)
+        self._ekf_position_at = now if has_position else None
+
+    def ekf_has_position(self, now: float) -> bool:
+        """Whether the newest EKF_STATUS_REPORT, no older than ``stale_after``, says the EKF has a horizontal
+        position."""
+        return self._ekf_position_at is not None and now - self._ekf_position_at <= self.stale_after
 
     def _vfr_hud(self, msg: Any, now: float) -> None:
         (alt,) = _finite(msg, "alt", limit=MAX_DISTANCE)
@@ -134,7 +149,8 @@ class Telemetry:
             self._pressure(msg, now, "SCALED_PRESSURE")
 
     _HANDLERS = {"ATTITUDE": _attitude, "LOCAL_POSITION_NED": _local_position_ned,
-                 "GLOBAL_POSITION_INT": _global_position_int, "VFR_HUD": _vfr_hud,
+                 "GLOBAL_POSITION_INT": _global_position_int, "EKF_STATUS_REPORT": _ekf_status_report,
+                 "VFR_HUD": _vfr_hud,
                  "SCALED_PRESSURE2": _scaled_pressure2, "SCALED_PRESSURE": _scaled_pressure}
 
     # --- queries ----------------------------------------------------------------------------------------------

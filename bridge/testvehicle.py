@@ -14,8 +14,8 @@ ArduSub's rules it keeps (``shared/notes/mavlink-ardusub.md``, ArduSub's Paramet
   GCS failsafe acts (FS_GCS_ENABLE 2: disarm). Without MANUAL_CONTROL for FS_PILOT_TIMEOUT (3 s), the pilot-input
   failsafe sets neutral and disarms (FS_PILOT_INPUT 2).
 * LOCAL_POSITION_NED and a GLOBAL_POSITION_INT fix only after ``--position-delay`` s (the EKF's position
-  estimate); before that GLOBAL_POSITION_INT has lat = lon = 0 and only the depth. GUIDED is refused (UNSUPPORTED)
-  until then.
+  estimate, which EKF_STATUS_REPORT's flags then say); before that GLOBAL_POSITION_INT has lat = lon = 0 and only
+  the depth. GUIDED is refused (UNSUPPORTED) until then.
 * Only HEARTBEAT (1 Hz) and NAMED_VALUE_FLOAT "PilotGain" are sent unasked; other telemetry after
   MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM (``--no-message-interval``: the latter only).
 * Arming, disarming (MAV_CMD_COMPONENT_ARM_DISARM) and modes MANUAL, STABILIZE, ALT_HOLD (holds depth while the
@@ -55,7 +55,8 @@ from vehicles.models.dynamics import advance
 log = logging.getLogger("bridge.testvehicle")
 
 STREAMED = {mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+            mavlink.MAVLINK_MSG_ID_VFR_HUD,
             mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE2,
             mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}
 ACCEPTED_MODES = {"MANUAL", "STABILIZE", "ALT_HOLD", "GUIDED"}
@@ -342,6 +343,11 @@ class TestVehicle:
             heading = int(round(math.degrees(yaw) % 360.0 * 100.0)) % 36000
             return mav.global_position_int_encode(ms, lat, lon, int(round(-depth * 1000.0)),
                                                   int(round(-depth * 1000.0)), vx, vy, vz, heading)
+        if msg_id == mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT:  # attitude and velocity always; position when ready
+            flags = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
+            if self.position_ready:
+                flags |= mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS
+            return mav.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
             speed = float(np.hypot(v_ned[0], v_ned[1]))
             return mav.vfr_hud_encode(speed, speed, int(math.degrees(yaw) % 360.0),

@@ -323,3 +323,17 @@ def test_a_non_finite_parameter_is_dropped_and_counted():
         MavlinkBackend._on_param_value(stub, mavlink.MAVLink_param_value_message(name.encode(), value, 9, 4, 0),
                                        0.0)
     assert stub._params == {"FRAME_CONFIG": 2.0} and stub.counted == ["invalid", "invalid"]
+
+
+def test_a_vehicle_that_does_not_report_its_frame_is_refused():
+    """The force-to-stick mapping is the Heavy's; a vehicle of another frame (ArduSub's default is not the Heavy)
+    would mix the forces wrongly, so an unknown frame is refused rather than assumed."""
+    from bridge.mavlink import BridgeError
+
+    class Stub:
+        _vehicle, source_system = (1, 1), 255
+        _params = {"SYSID_MYGCS": 255.0, "JS_GAIN_DEFAULT": 0.5, "JS_THR_GAIN": 1.0}
+        link = type("L", (), {"mav": mavlink.MAVLink(None, 255, 190), "send": lambda self, m: None})()
+
+    with pytest.raises(BridgeError, match="did not report FRAME_CONFIG"):
+        MavlinkBackend._read_parameters(Stub())

@@ -63,19 +63,47 @@ def test_internal_barometer_is_ignored_once_the_external_depth_sensor_reported()
     assert r.source == "SCALED_PRESSURE2" and r.value[0] == pytest.approx(3.059, abs=1e-3)
 
 
+def ekf_status(position=True):
+    flags = 1 | 2 | 4 | ((8 | 16 | 32) if position else 0)  # attitude, velocity; horizontal position, vertical
+    return MAV.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
+
+
 def test_global_position_only_with_a_fix_and_in_the_local_frame():
     tel = Telemetry(stale_after=1.0, origin=ORIGIN)
+    tel.ingest(ekf_status(), now=0.0)
     tel.ingest(global_fix(depth=2.0, fix=False), now=0.0)
     assert tel.reading("position", 0.0) is None and tel.reading("depth", 0.0).value == (2.0,)
     # both fresh: LOCAL's frame is 10 m north of GLOBAL's origin here
     tel.ingest(local(x=15.0, y=5.0, z=2.0), now=1.0)
+    tel.ingest(ekf_status(), now=1.0)
     tel.ingest(global_fix(north=5.0, east=5.0, depth=2.0, v=(0.5, 0.0, 0.0)), now=1.0)
-    # LOCAL goes silent; GLOBAL carries on in LOCAL's frame
+    # LOCAL goes silent; GLOBAL carries on in LOCAL's frame while the EKF says it has a position
+    tel.ingest(ekf_status(), now=2.5)
     tel.ingest(global_fix(north=6.0, east=5.0, depth=2.0, v=(0.5, 0.0, 0.0)), now=3.0)
     r = tel.reading("position", 3.0)
     assert r.source == "GLOBAL_POSITION_INT"
     assert r.value == pytest.approx((16.0, 5.0), abs=0.02)
     assert tel.reading("velocity", 3.0).value == pytest.approx((0.5, 0.0, 0.0))
+
+
+def test_a_frozen_global_position_is_not_taken_for_a_fresh_one_once_the_ekf_has_no_position():
+    tel = Telemetry(stale_after=1.0, origin=ORIGIN)
+    tel.ingest(global_fix(north=5.0, east=5.0), now=0.0)  # no EKF report yet: ArduPilot may send its origin
+    assert tel.reading("position", 0.0) is None
+    tel.ingest(local(x=5.0, y=5.0), now=1.0)
+    tel.ingest(ekf_status(), now=1.0)
+    tel.ingest(global_fix(north=5.0, east=5.0), now=1.0)
+    # the DVL loses bottom lock: LOCAL stops, the EKF says so, GLOBAL goes on with its last fix, frozen
+    for now in (1.5, 2.0, 2.5, 3.0, 3.5):
+        tel.ingest(ekf_status(position=False), now=now)
+        tel.ingest(global_fix(north=5.0, east=5.0), now=now)
+    assert tel.not_fresh(("position",), 3.5) == ["position (2.5 s old)"]  # stale: the watchdog fires
+    tel.ingest(ekf_status(), now=4.0)  # position back
+    tel.ingest(global_fix(north=7.0, east=5.0), now=4.0)
+    assert tel.not_fresh(("position",), 4.0) == [] and tel.reading("position", 4.0).source == "GLOBAL_POSITION_INT"
+    # and an EKF report older than stale_after does not vouch for a fix
+    tel.ingest(global_fix(north=8.0, east=5.0), now=5.5)
+    assert tel.reading("position", 5.5).value == pytest.approx((7.0, 5.0), abs=0.02)
 
 
 def test_invalid_values_are_refused_and_leave_the_old_reading():
