@@ -90,7 +90,11 @@ class VehicleProcess:
         self._clocks_refused = 0
         self._refused_formations: list[dict[str, Any]] = []  # the held formation messages refused
         self._started = False
-        self._declare()
+        try:
+            self._declare()
+        except BaseException:  # a bridge has armed its vehicle by now: it must not be left so, with nobody to steer
+            self.backend.close()
+            raise
 
     # --- Zenoh wiring ------------------------------------------------------------------------------------------
     def _declare(self) -> None:

@@ -4,6 +4,7 @@ import contextlib
 import time
 
 import numpy as np
+import pytest
 
 from fleet.messages import decode, encode, encode_clock
 from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
@@ -74,6 +75,24 @@ def test_a_backend_that_raises_does_not_end_the_vehicle(caplog):
             assert last["k"] == 3 and np.array_equal(last["eta"], backend.x0[0:6])
         finally:
             sub.undeclare()
+
+
+def test_a_backend_is_closed_when_the_vehicle_cannot_start():
+    class _Armed(_FailingLink):
+        closed = False
+
+        def close(self):  # a bridge: neutral, then disarm
+            self.closed = True
+
+    scenario, _ = load_scenario_file(CASE1)
+    backend = _Armed(scenario.vehicle("auv1").x0)
+    endpoint = free_loopback_endpoint()
+    with open_session(router_config(endpoint), "router"):
+        session = open_session(client_config(endpoint), "auv1")
+        session.close()  # every declaration now fails
+        with pytest.raises(Exception):
+            VehicleProcess(scenario, "auv1", session, backend=backend)
+    assert backend.closed
 
 
 def test_a_clock_out_of_sequence_is_refused_and_counted():
