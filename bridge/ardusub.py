@@ -4,7 +4,8 @@ Source: ``shared/reference/bluerov2.md`` section 7 (ArduSub's joystick.cpp, mode
 ``shared/notes/mavlink-ardusub.md``. The chain, in MANUAL mode:
 
 1. sticks x (forward), y (lateral), r (yaw) in -1000..1000 and z (throttle) in 0..1000, 500 neutral;
-2. with the pilot gain g (JS_GAIN_DEFAULT at boot, 0.5 by default) and the throttle gain k (JS_THR_GAIN, 1.0):
+2. with the pilot gain g (at boot JS_GAIN_DEFAULT, 0.5 by default, as ``boot_gain`` takes it within JS_GAIN_MIN and
+   JS_GAIN_MAX) and the throttle gain k (JS_THR_GAIN, 1.0):
    forward = g x / 1000, lateral = g y / 1000, yaw = g r / 1000, throttle = 2 g k (z - 500) / 1000 (positive up),
    each clamped to [-1, 1];
 3. the Vectored_6DOF mix: each motor's command is the sum of the axes times its factors; the horizontal and the
@@ -110,6 +111,21 @@ def force_demand_from_axes(axes: Axes, tcm: np.ndarray, f_max: float, f_min: flo
     """
     w = np.asarray(tcm) @ thrust_from_commands(motor_commands(axes), f_max, f_min)
     return np.array([w[0], w[1], w[2], w[5]])
+
+
+GAIN_MIN, GAIN_MAX, GAIN_STEPS = 0.25, 1.0, 4  # JS_GAIN_MIN, JS_GAIN_MAX, JS_GAIN_STEPS: ArduSub's defaults
+
+
+def boot_gain(default: float, minimum: float = GAIN_MIN, maximum: float = GAIN_MAX, steps: int = GAIN_STEPS) -> float:
+    """The pilot gain ArduSub starts with (joystick.cpp, init_joystick): JS_GAIN_DEFAULT clamped to JS_GAIN_MIN..MAX
+    when it lies within them (0.01 either side) or there is one step; otherwise the step nearest the middle of the
+    range; then clamped to 0.1..1. A JS_GAIN_DEFAULT of 0.2 below a JS_GAIN_MIN of 0.25 starts at 0.5, not 0.2."""
+    steps = max(int(steps), 1)
+    if steps == 1 or minimum - 0.01 < default < maximum + 0.01:
+        gain = min(max(default, minimum), maximum)
+    else:
+        gain = minimum + (steps // 2 - 1) * (maximum - minimum) / (steps - 1)
+    return min(max(gain, 0.1), 1.0)
 
 
 def force_demand_from_sticks(sticks: Sticks, gain: float, throttle_gain: float, tcm: np.ndarray,

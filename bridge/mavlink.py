@@ -68,7 +68,8 @@ log = logging.getLogger("bridge.mavlink")
 
 TELEMETRY_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "EKF_STATUS_REPORT", "VFR_HUD",
                       "SCALED_PRESSURE", "SCALED_PRESSURE2")
-PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_THR_GAIN")
+PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_GAIN_MIN", "JS_GAIN_MAX", "JS_GAIN_STEPS",
+              "JS_THR_GAIN")
 DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 TELEMETRY_RENEW_S = 2.0  # s between renewed requests for telemetry while the vehicle is heard but streams nothing
@@ -365,7 +366,11 @@ class MavlinkBackend:
         if throttle is not None and not throttle > 0:
             log.warning("bridge: the vehicle reports JS_THR_GAIN %r; ignoring it", throttle)
             throttle = None
-        self._set_gains(params.get("JS_GAIN_DEFAULT"), throttle, "parameters")
+        default = params.get("JS_GAIN_DEFAULT")
+        gain = None if default is None else ardusub.boot_gain(  # what ArduSub made of it at boot
+            default, params.get("JS_GAIN_MIN", ardusub.GAIN_MIN), params.get("JS_GAIN_MAX", ardusub.GAIN_MAX),
+            params.get("JS_GAIN_STEPS", ardusub.GAIN_STEPS))
+        self._set_gains(gain, throttle, "parameters")
 
     def _set_gains(self, gain: float | None, throttle_gain: float | None, source: str) -> None:
         asked_gain, asked_throttle = self._requested_gains

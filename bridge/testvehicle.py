@@ -20,8 +20,9 @@ ArduSub's rules it keeps (``shared/notes/mavlink-ardusub.md``, ArduSub's Paramet
   MAV_CMD_SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM (``--no-message-interval``: the latter only).
 * Arming, disarming (MAV_CMD_COMPONENT_ARM_DISARM) and modes MANUAL, STABILIZE, ALT_HOLD (holds depth while the
   throttle is neutral), GUIDED (neutral thrust: no guidance here) by MAV_CMD_DO_SET_MODE or SET_MODE. Parameters
-  SYSID_MYGCS, SYSID_THISMAV, FRAME_CONFIG, JS_GAIN_DEFAULT, JS_THR_GAIN, FS_GCS_ENABLE, FS_PILOT_INPUT,
-  FS_PILOT_TIMEOUT answer PARAM_REQUEST_READ.
+  SYSID_MYGCS, SYSID_THISMAV, FRAME_CONFIG, JS_GAIN_DEFAULT, JS_GAIN_MIN, JS_GAIN_MAX, JS_GAIN_STEPS, JS_THR_GAIN,
+  FS_GCS_ENABLE, FS_PILOT_INPUT, FS_PILOT_TIMEOUT answer PARAM_REQUEST_READ; its pilot gain is ArduSub's at boot
+  (``ardusub.boot_gain``).
 
 Sticks become a force demand through ArduSub's MANUAL chain (``bridge.ardusub``), which drives the BlueROV2 model
 (``vehicles.models.dynamics.advance``, model id 1) in real time.
@@ -101,9 +102,13 @@ class TestVehicle:
         self.link = Link.open(config.link, config.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.origin_e7 = (round(config.origin[0] * 1e7), round(config.origin[1] * 1e7))
         self.params = {"SYSID_MYGCS": config.gcs_sysid, "SYSID_THISMAV": config.sysid, "FRAME_CONFIG": config.frame,
-                       "JS_GAIN_DEFAULT": config.gain, "JS_THR_GAIN": config.throttle_gain,
+                       "JS_GAIN_DEFAULT": config.gain, "JS_GAIN_MIN": ardusub.GAIN_MIN,
+                       "JS_GAIN_MAX": ardusub.GAIN_MAX, "JS_GAIN_STEPS": ardusub.GAIN_STEPS,
+                       "JS_THR_GAIN": config.throttle_gain,
                        "FS_GCS_ENABLE": config.fs_gcs, "FS_PILOT_INPUT": config.fs_pilot,
                        "FS_PILOT_TIMEOUT": config.pilot_timeout, **config.extra_params}
+        self.pilot_gain = ardusub.boot_gain(self.params["JS_GAIN_DEFAULT"], self.params["JS_GAIN_MIN"],
+                                            self.params["JS_GAIN_MAX"], int(self.params["JS_GAIN_STEPS"]))
         self.t0 = time.monotonic()
         self.armed = False
         self.mode = ardusub.MODES["MANUAL"]
@@ -167,7 +172,7 @@ class TestVehicle:
     def physics(self, step: float) -> None:
         demand = np.zeros(4)
         if self.armed and self.mode != ardusub.MODES["GUIDED"]:
-            demand = ardusub.force_demand_from_sticks(self.sticks, self.params["JS_GAIN_DEFAULT"],
+            demand = ardusub.force_demand_from_sticks(self.sticks, self.pilot_gain,
                                                       self.params["JS_THR_GAIN"], self.tcm, self.f_max, self.f_min)
             if self.mode == ardusub.MODES["ALT_HOLD"]:
                 demand[2] = self.depth_hold(demand[2])
@@ -305,8 +310,7 @@ class TestVehicle:
         status = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
         self.send(self.link.mav.heartbeat_encode(mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                  base, self.mode, status))
-        self.send(self.link.mav.named_value_float_encode(self.boot_ms(), b"PilotGain",
-                                                         float(self.params["JS_GAIN_DEFAULT"])))
+        self.send(self.link.mav.named_value_float_encode(self.boot_ms(), b"PilotGain", float(self.pilot_gain)))
 
     def boot_ms(self) -> int:
         return int(self.now() * 1000) & 0xFFFFFFFF

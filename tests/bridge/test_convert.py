@@ -158,3 +158,12 @@ def test_beyond_reach_is_cut_and_flagged():
 def test_stick_map_rejects_bad_gains():
     with pytest.raises(ValueError, match="pilot gain"):
         StickMap.for_vehicle(TCM, F_MAX, F_MIN, gain=1.5)
+
+
+def test_the_boot_gain_is_ardusubs_not_js_gain_default_alone():
+    assert ardusub.boot_gain(0.5) == 0.5  # the defaults: within 0.25..1
+    assert ardusub.boot_gain(0.2) == pytest.approx(0.5)  # below JS_GAIN_MIN: the step nearest the middle
+    assert ardusub.boot_gain(0.245) == 0.25  # within 0.01 of the range: clamped into it
+    assert ardusub.boot_gain(0.2, steps=1) == 0.25  # one step: clamped
+    assert ardusub.boot_gain(1.5, 0.25, 1.0, 10) == pytest.approx(0.25 + 4 * 0.75 / 9)
+    assert ardusub.boot_gain(0.05, 0.05, 0.08, 1) == 0.1  # never below 0.1
