@@ -50,7 +50,7 @@ from vehicles.scenario import Scenario, VehicleSpec
 log = logging.getLogger("fleet.vehicle")
 
 CLOCKS = ("lockstep", "realtime")
-FUTURE_SLACK = 2  # periods: real time, how far a clock may seem ahead of the wall time since the last one
+FUTURE_SLACK = 2  # periods: real time, how far a clock may seem ahead of the wall time since this vehicle was ready
 SLOW_INPUT_S = 5.0  # s of waiting in lockstep for a tick's plans before the vehicle says which ones it waits for
 SUPERVISOR_ID = "supervisor"
 
@@ -86,7 +86,7 @@ class VehicleProcess:
         self.plan_k: int | None = None  # the tick of the newest plan sent (None: none yet)
         self._plans_built: dict[str, tuple[dict[str, Any], Plan]] = {}  # by key: the last message built, and its plan
         self._last_k = -1  # the last tick served
-        self._last_clock_at = time.monotonic()  # when the last clock was taken (before the first: when ready)
+        self._ready_at = time.monotonic()  # when this vehicle said it was ready: the supervisor's tick 0 is later
         self._clocks_refused = 0
         self._refused_formations: list[dict[str, Any]] = []  # the held formation messages refused
         self._started = False
@@ -221,19 +221,22 @@ class VehicleProcess:
 
     def _apply_formation_updates(self) -> None:
         if self.agent.is_leader:
+            # every request queued, in order; the last good one is the schedule, announced once this tick (a
+            # follower holds only the last few formations, so a burst of them must not push one out)
+            chosen = None
             while (item := self.inbox.next_queued_of(self.formation_request_key)) is not None:
                 try:
-                    schedule = self._fitting(decode_schedule(item), "formation request")
+                    chosen = self._fitting(decode_schedule(item), "formation request")
                 except MessageError as exc:
                     self.rejects.add(exc)
                     log.warning("%s: formation request refused: %s", self.id, exc)
-                    continue
-                self.agent.set_schedule(schedule)
+            if chosen is not None:
+                self.agent.set_schedule(chosen)
                 self.formation_seq += 1
                 self._publish_formation()
                 log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
             return
-        # every schedule held, in sequence: the leader may have sent two within one tick
+        # every schedule held, in sequence: the leader announces one a tick, and this vehicle may have missed a look
         held = sorted(self.inbox.recent(self.formation_key), key=lambda m: m["seq"])
         # the messages refused, kept while held (so bounded, however long the run), each counted once
         self._refused_formations = [r for r in self._refused_formations if any(r is m for m in held)]
@@ -318,7 +321,7 @@ class VehicleProcess:
         """Serve ticks until the supervisor says stop (0), or it is gone or silent (3)."""
         self.warm_up()
         self._publish_ready(self.backend.state())
-        self._last_clock_at = time.monotonic()  # the clock starts after this vehicle is ready
+        self._ready_at = time.monotonic()
         last_tick = time.monotonic()
         try:
             while not self.stop_requested.is_set():
@@ -345,20 +348,22 @@ class VehicleProcess:
 
     def _in_sequence(self, clock: dict[str, Any]) -> bool:
         """A clock is this vehicle's next tick: in lockstep tick k + 1 after tick k (0 first); in real time a later
-        tick, but not one from the future: at most as many periods after the last one taken as have passed since
-        (FUTURE_SLACK more for the network's delays); and its time is k * ts. Anything else (a stray or hostile
-        clock: a tick from far ahead would have stepped the plant and left the vehicle waiting for plans that never
-        come, or in real time made every true tick after it look old) is refused and counted."""
+        tick, but not one from the future: tick k is due k periods after tick 0, and tick 0 comes after this vehicle
+        was ready, so k periods must have passed since then (FUTURE_SLACK more for clocks that run apart). A vehicle
+        that fell behind, or clocks that come in a burst after the supervisor stalled, still meet that, however long
+        the stall. Its time must be k * ts. Anything else (a stray or hostile clock: a tick from far ahead would have
+        stepped the plant and left the vehicle waiting for plans that never come, or in real time made every true
+        tick after it look old) is refused and counted."""
         k, t = clock["k"], clock["t"]
         ts = self.scenario.ts
         expected = self._last_k + 1
         if self.options.clock == "lockstep":
             ok = k == expected
-        else:  # as many periods ahead as have passed since the last one, give or take the network's delays
-            ok = k >= expected and (k - self._last_k) * ts <= time.monotonic() - self._last_clock_at + FUTURE_SLACK * ts
+        else:  # the supervisor sends tick k k periods after tick 0, which comes after this vehicle was ready
+            ok = k >= expected and k * ts <= time.monotonic() - self._ready_at + FUTURE_SLACK * ts
         ok = ok and abs(t - k * ts) <= 1e-6 * max(1.0, abs(k * ts))
         if ok:
-            self._last_k, self._last_clock_at = k, time.monotonic()
+            self._last_k = k
         else:
             later = " or later, up to now" if self.options.clock != "lockstep" else ""
             self.rejects.add(MessageError("value", f"clock of tick {k} at {t!r} s is out of sequence (expected tick "

@@ -117,12 +117,14 @@ def test_in_real_time_a_later_clock_is_taken_but_not_one_from_the_future():
     with case1_vehicle("auv0", options=VehicleOptions(clock="realtime")) as (process, _, _):
         assert process._in_sequence(clock(0))
         assert not process._in_sequence(clock(2**40))  # taken, it would have made every true tick look old
-        assert not process._in_sequence(clock(FUTURE_SLACK + 1))  # ahead of the wall time since tick 0
-        assert process._in_sequence(clock(FUTURE_SLACK))  # within the network's delays
-        process._last_clock_at -= 10.0  # ten periods (ts = 1 s) pass without a clock: a slow vehicle's backlog
-        assert not process._in_sequence(clock(FUTURE_SLACK + 10 + FUTURE_SLACK + 1))
-        assert process._in_sequence(clock(FUTURE_SLACK + 10 + FUTURE_SLACK))
-        assert process.rejects.as_dict() == {"clock": {"value": 3}}
+        assert not process._in_sequence(clock(FUTURE_SLACK + 1))  # more periods than have passed since it was ready
+        assert process._in_sequence(clock(FUTURE_SLACK))  # within the slack
+        process._ready_at -= 6.0  # six periods (ts = 1 s) later, the supervisor stalls; then a burst of clocks
+        assert process._in_sequence(clock(5))
+        assert process._in_sequence(clock(8))  # the newest of the burst, taken a moment after the first
+        process._ready_at -= 10.0
+        assert process._in_sequence(clock(17))  # and on: a stall never locks the vehicle out
+        assert process.rejects.as_dict() == {"clock": {"value": 2}}
 
 
 def _formations(process, scenario):
@@ -158,11 +160,36 @@ def test_a_formation_for_other_followers_is_refused_once_and_the_follower_flies_
         assert process.formation_seq == 1 and process.agent.schedule.to_dict() == good.to_dict()
 
 
-def test_two_formations_sent_within_one_tick_are_both_taken_in_order():
+def test_the_leader_announces_one_schedule_a_tick_however_many_requests_came():
+    from fleet import keys
+    from fleet.messages import encode_formation_request
+
+    with case1_vehicle("auv0") as (process, session, scenario):
+        _, all_at = _formations(process, scenario)
+        heard = []
+        sub = session.declare_subscriber(keys.formation(scenario.fleet), lambda s: heard.append(
+            decode(s.payload.to_bytes(), "formation")))
+        try:
+            requests = [all_at(lambda vid, i=i: [-5.0 - i, 12.0, 0.0]) for i in range(6)]
+            for schedule in requests:  # more than a follower holds
+                process.inbox.put(keys.formation_request(scenario.fleet),
+                                  decode(encode_formation_request(schedule), "formation_request"), ordered=True)
+            process._apply_formation_updates()
+            assert process.formation_seq == 1 and process.agent.schedule.to_dict() == requests[-1].to_dict()
+            end = time.monotonic() + 5.0
+            while not heard and time.monotonic() < end:
+                time.sleep(0.01)
+            time.sleep(0.2)
+            assert [m["seq"] for m in heard] == [1]
+        finally:
+            sub.undeclare()
+
+
+def test_formations_held_are_taken_in_order():
     with case1_vehicle("auv1") as (process, _, scenario):
         offer, all_at = _formations(process, scenario)
         first, second = all_at(lambda vid: [-5.0, 12.0, 0.0]), all_at(lambda vid: [-8.0, 15.0, 0.0])
-        offer(first, 1, looks=0)  # both arrive before the follower looks
+        offer(first, 1, looks=0)  # both arrive before the follower looks (a slow tick)
         offer(second, 2, looks=0)
         process._apply_formation_updates()
         assert process.formation_seq == 2 and process.agent.schedule.to_dict() == second.to_dict()
