@@ -344,7 +344,7 @@ class MavlinkBackend:
                                                                            name.encode(), -1))
             time.sleep(0.5)
         params = dict(self._params)
-        missing = [p for p in PARAMETERS if p not in params]
+        missing = [p for p in PARAMETERS if p not in params and p != "FRAME_CONFIG"]  # that one is refused below
         if missing:
             log.warning("bridge: the vehicle did not report %s; assuming ArduSub's defaults", ", ".join(missing))
         gcs = params.get("SYSID_MYGCS")
@@ -524,8 +524,9 @@ class MavlinkBackend:
             self._count("foreign")
             return
         with self._lock:  # the vehicle's own, a copy on a second route, or a second vehicle's (bridge/sources.py)
-            origin = self._sources.classify(address, (msg.get_seq(), msg.get_msgId()), now, kind == "HEARTBEAT",
-                                            now - self._vehicle_heartbeat, self.timeouts["heartbeat_timeout"])
+            key = (msg.get_seq(), msg.get_msgId(), msg.get_crc())  # a copy's are the original's, to the payload
+            origin = self._sources.classify(address, key, now, kind == "HEARTBEAT", now - self._vehicle_heartbeat,
+                                            self.timeouts["heartbeat_timeout"])
             vehicle_address = self._sources.address
         if origin != OWN:
             return

@@ -5,8 +5,10 @@ and component ids normally come from one address, the vehicle's (pinned at its f
 address they are one of:
 
 - a copy: the same stream reaching the bridge by a second route (BlueOS's "GCS Client Link" and a UDP client
-  endpoint both pointing at this computer), byte for byte, so with the same MAVLink sequence number and message
-  id as a message from the vehicle's address within MATCH_S (in either order);
+  endpoint both pointing at this computer), byte for byte, so with the same MAVLink sequence number, message id
+  and checksum (which covers the payload) as a message from the vehicle's address within MATCH_S (in either
+  order). A twin streaming the same messages in the same order can match the sequence number and id by chance,
+  never the payload's checksum as well;
 - the vehicle itself at a new port of the same host (its MAVLink router restarted, its TCP connection was made
   again): followed only at a heartbeat, when the old address has been silent for the heartbeat timeout, and
   never once a twin has been heard. A new host is never taken for the vehicle: each vehicle has its own computer
@@ -58,8 +60,8 @@ class VehicleSources:
     def classify(self, address: Address | None, key: Hashable, now: float, heartbeat: bool,
                  silent_for: float, timeout: float) -> str:
         """OWN (the vehicle's; a first heartbeat or a move pins ``address``), COPY or OTHER (see the module).
-        ``key``: the message's (sequence number, message id); ``silent_for``: seconds since the vehicle's last
-        heartbeat; ``timeout``: the heartbeat timeout."""
+        ``key``: the message's (sequence number, message id, checksum); ``silent_for``: seconds since the
+        vehicle's last heartbeat; ``timeout``: the heartbeat timeout."""
         self._prune(now)
         if address is None:  # a point-to-point link (serial, udpout, TCP client): only the vehicle is there
             return OWN

@@ -8,8 +8,8 @@ VEHICLE, ROUTE, MOVED, TWIN = ("10.0.0.2", 14550), ("10.0.0.2", 14777), ("10.0.0
 TIMEOUT = 3.0
 
 
-def heard(sources, address, seq, now, heartbeat=False, silent_for=0.0, msg_id=30):
-    return sources.classify(address, (seq, msg_id), now, heartbeat, silent_for, TIMEOUT)
+def heard(sources, address, seq, now, heartbeat=False, silent_for=0.0, msg_id=30, crc=0):
+    return sources.classify(address, (seq, msg_id, crc), now, heartbeat, silent_for, TIMEOUT)
 
 
 def test_the_first_heartbeat_says_where_the_vehicle_is():
@@ -31,7 +31,7 @@ def test_a_second_route_of_the_same_stream_is_a_copy_in_either_order_and_no_twin
     assert s.twin_now(1.1 + 2 * MATCH_S, TIMEOUT) is None and not s.twin_heard
 
 
-def streaming(sources, start, end, seq0=1000, route=None, lost=(), heartbeat_every=10):
+def streaming(sources, start, end, seq0=0, route=None, lost=(), heartbeat_every=10):
     """The vehicle's own stream at 10 Hz from ``start`` to ``end`` (its heartbeat every ``heartbeat_every``-th), each
     message also on ``route`` if given; ``lost``: sequence numbers that reach the bridge only by the route."""
     n = round((end - start) / 0.1)
@@ -56,11 +56,20 @@ def test_a_twin_is_heard_after_match_s_and_forgotten_once_silent():
     assert s.twin_messages == 10 and s.address == VEHICLE
 
 
-def test_a_packet_lost_on_the_vehicles_route_makes_no_twin_of_the_second_route():
+def test_packets_lost_on_the_vehicles_route_make_no_twin_of_the_second_route():
     s = VehicleSources()
-    streaming(s, 0.0, 6.0, route=ROUTE, lost={1010, 1030})  # two reach the bridge only by the second route
-    assert s.twin_now(6.0, TIMEOUT) is None and not s.twin_heard
-    assert s.copies == 60 - 2
+    lost = set(range(5, 60, 3))  # one in three reaches the bridge only by the second route
+    streaming(s, 0.0, 6.0, route=ROUTE, lost=lost)
+    assert len(lost) > TWIN_MIN and s.twin_now(6.0, TIMEOUT) is None and not s.twin_heard
+    assert s.copies == 60 - len(lost)
+
+
+def test_a_twin_in_step_with_the_vehicle_is_a_twin_for_its_payloads_differ():
+    s = VehicleSources()
+    for i in range(30):  # the same ids, sequence numbers and message order: only the checksums differ
+        heard(s, VEHICLE, i, 0.1 * i, heartbeat=i % 10 == 0, crc=1000 + i)
+        heard(s, TWIN, i, 0.1 * i + 0.02, heartbeat=i % 10 == 0, crc=5000 + i)
+    assert s.twin_now(3.0, TIMEOUT)[0] == TWIN and s.copies == 0
 
 
 def test_fewer_than_twin_min_unmatched_messages_make_no_twin():
