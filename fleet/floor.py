@@ -144,8 +144,7 @@ def run_floor(n_followers: int, ticks: int, plans_per_tick: float | None = None)
             _tick(clock, everything, tick, len(names))  # first messages on every route: not counted
             me = psutil.Process()
             cpu0, wall0 = _tree_cpu(me), time.monotonic()
-            for _ in range(ticks):
-                _tick(clock, everything, tick, len(names))
+            plans = sum(_tick(clock, everything, tick, len(names)) for _ in range(ticks))
             wall, cpu = time.monotonic() - wall0, _tree_cpu(me) - cpu0
         finally:
             clock.put(STOP)
@@ -153,7 +152,6 @@ def run_floor(n_followers: int, ticks: int, plans_per_tick: float | None = None)
                 proc.join(10)
                 if proc.is_alive():
                     proc.terminate()
-    plans = sum(sends_plan(i, j, n_followers, plans_per_tick) for i in range(len(names)) for j in range(1, ticks + 1))
     return {"followers": n_followers, "processes": len(names), "ticks": ticks, "plans_per_tick": round(plans / ticks, 2),
             "ticks_per_s": round(ticks / wall, 1), "cpu_ms_per_tick": round(1e3 * cpu / ticks, 2),
             "cpu_ms_per_process_tick": round(1e3 * cpu / ticks / len(names), 3)}
@@ -172,10 +170,11 @@ def _wait_for_all(alive: zenoh.Subscriber, n: int) -> None:
             seen.add(str(sample.key_expr))
 
 
-def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: int) -> None:
-    """Publish the clock; take in every sample until each vehicle's tick has come (the tick's end)."""
+def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: int) -> int:
+    """Publish the clock; take in every sample until each vehicle's tick has come (the tick's end); the plans
+    heard (a vehicle sends its plan before its tick)."""
     clock.put(tick)
-    done, pause, end = 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
+    done, plans, pause, end = 0, 0, POLL_S, time.monotonic() + TICK_TIMEOUT_S
     while done < n:
         sample = everything.handler.try_recv()
         if sample is None:  # polled as the supervisor does (fleet/supervisor.py)
@@ -183,8 +182,11 @@ def _tick(clock: zenoh.Publisher, everything: zenoh.Subscriber, tick: bytes, n: 
                 raise RuntimeError(f"messaging floor: {n - done} of {n} ticks missing after {TICK_TIMEOUT_S} s")
             time.sleep(pause)
             pause = min(2 * pause, MAX_POLL_S)
-        elif str(sample.key_expr).endswith("/tick"):
+        elif (key := str(sample.key_expr)).endswith("/tick"):
             done += 1
+        elif key.endswith("/plan"):
+            plans += 1
+    return plans
 
 
 def _tree_cpu(process: psutil.Process) -> float:
