@@ -152,7 +152,8 @@ def run_floor(n_followers: int, ticks: int, plans_per_tick: float | None = None)
                 proc.join(10)
                 if proc.is_alive():
                     proc.terminate()
-    return {"followers": n_followers, "processes": len(names), "ticks": ticks, "plans_per_tick": round(plans / ticks, 2),
+    return {"followers": n_followers, "processes": len(names), "ticks": ticks,
+            "plans_per_tick": round(plans / ticks, 2),
             "ticks_per_s": round(ticks / wall, 1), "cpu_ms_per_tick": round(1e3 * cpu / ticks, 2),
             "cpu_ms_per_process_tick": round(1e3 * cpu / ticks / len(names), 3)}
 
