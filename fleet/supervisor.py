@@ -162,7 +162,7 @@ class Supervisor:
         if key.endswith("/tick") or key.endswith("/state"):  # decoded at once: the tick's barrier and the
             # environment wait for the states; a vehicle sends its state inside its tick, a script may send it alone
             msg = self._accept(key, payload)
-            if msg is not None and (self._ahead(msg) or self._behind(msg)):
+            if msg is not None and self._out_of_time(msg):
                 msg = None
             if msg is not None:
                 for part_key, part in self._logged_parts(key, msg):
@@ -196,26 +196,23 @@ class Supervisor:
             return
         self.plan_k[vid] = named
 
-    def _ahead(self, msg: dict[str, Any]) -> bool:
-        """A state (alone or in a tick) of a tick no vehicle can have reached yet is refused and counted: taken, it
-        would stand for that vehicle at every barrier and deadline to come, whatever the vehicle really did."""
+    def _out_of_time(self, msg: dict[str, Any]) -> bool:
+        """A state (alone or in a tick) that its vehicle cannot be at is refused and counted: one of a tick no
+        vehicle can have reached yet would stand for that vehicle at every barrier and deadline to come, whatever
+        the vehicle really did; one older than the state held (a replay or a stray) would put the vehicle back
+        behind a barrier it has passed, and a vehicle sends each state once."""
         state = msg if msg["kind"] == "state" else msg["parts"].get("state")
-        if state is None or state["k"] <= self._awaited:
+        if state is None:
+            return False
+        held = self.states.get(state["id"])
+        if state["k"] > self._awaited:
+            why = f"ahead of tick {self._awaited}: the latest the fleet can be at"
+        elif held is not None and state["k"] < held["k"]:
+            why = f"older than its state of tick {held['k']} already held"
+        else:
             return False
         self.rejects.add(MessageError("value", f"{msg['kind']} of {msg['id']!r} with a state of tick {state['k']}, "
-                                               f"ahead of tick {self._awaited}: the latest the fleet can be at",
-                                      msg["kind"]))
-        return True
-
-    def _behind(self, msg: dict[str, Any]) -> bool:
-        """A state (alone or in a tick) older than the one held for its vehicle is refused and counted: a replayed
-        or stray one would put the vehicle back behind a barrier it has passed, and it sends each state once."""
-        state = msg if msg["kind"] == "state" else msg["parts"].get("state")
-        held = None if state is None else self.states.get(state["id"])
-        if held is None or state["k"] >= held["k"]:
-            return False
-        self.rejects.add(MessageError("value", f"{msg['kind']} of {msg['id']!r} with a state of tick {state['k']}, "
-                                               f"older than its state of tick {held['k']} already held", msg["kind"]))
+                                               f"{why}", msg["kind"]))
         return True
 
     def _logged_parts(self, key: str, msg: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
