@@ -108,7 +108,7 @@ class TestVehicle:
                        "FS_GCS_ENABLE": config.fs_gcs, "FS_PILOT_INPUT": config.fs_pilot,
                        "FS_PILOT_TIMEOUT": config.pilot_timeout, **config.extra_params}
         self.pilot_gain = ardusub.boot_gain(self.params["JS_GAIN_DEFAULT"], self.params["JS_GAIN_MIN"],
-                                            self.params["JS_GAIN_MAX"], int(self.params["JS_GAIN_STEPS"]))
+                                            self.params["JS_GAIN_MAX"], self.params["JS_GAIN_STEPS"])
         self.t0 = time.monotonic()
         self.armed = False
         self.mode = ardusub.MODES["MANUAL"]

@@ -262,10 +262,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.floor:  # one tick a simulated second, as in the bench's fleets (ts = 1 s)
         if args.duration < 1:
             parser.error("--floor needs --duration of at least 1 (one tick a second)")
-        plans = args.floor_plans
-        if plans is not None and not (math.isfinite(plans) and 1 <= plans <= min(sizes, default=0) + 1):
-            parser.error("--floor-plans must be from 1 (the leader's) to N + 1 (every vehicle's) for every N")
-        return _floor(sizes, int(round(args.duration)), args.json, plans)
+        from fleet.floor import check_plan_rate
+
+        try:  # before any floor runs: the smallest fleet bounds the rate
+            check_plan_rate(min(sizes, default=0), args.floor_plans)
+        except ValueError as exc:
+            parser.error(f"--floor-plans: {exc}")
+        return _floor(sizes, int(round(args.duration)), args.json, args.floor_plans)
     if args.floor_plans is not None:
         parser.error("--floor-plans needs --floor")
     runs = []

@@ -65,6 +65,13 @@ def sends_plan(index: int, tick: int, n_followers: int, plans_per_tick: float | 
     return math.floor((tick + 1) * share + phase) > math.floor(tick * share + phase)
 
 
+def check_plan_rate(n_followers: int, plans_per_tick: float | None) -> None:
+    """ValueError unless ``plans_per_tick`` is None or from 1 (the leader's) to n_followers + 1 (every vehicle's)."""
+    if plans_per_tick is not None and not (math.isfinite(plans_per_tick) and 1 <= plans_per_tick <= n_followers + 1):
+        raise ValueError(f"messaging floor: plans a tick must be from 1 (the leader's) to {n_followers + 1} (every "
+                         f"vehicle's), got {plans_per_tick!r}")
+
+
 def payloads(vid: str) -> dict[str, bytes]:
     """A vehicle's two messages of a tick, encoded as the fleet encodes them (a 41-point plan)."""
     n = 41
@@ -121,9 +128,7 @@ def run_floor(n_followers: int, ticks: int, plans_per_tick: float | None = None)
     (None: every vehicle's); ticks per second and CPU per tick."""
     if n_followers < 1 or ticks < 1:
         raise ValueError(f"messaging floor: need at least one follower and one tick, got {n_followers} and {ticks}")
-    if plans_per_tick is not None and not (math.isfinite(plans_per_tick) and 1 <= plans_per_tick <= n_followers + 1):
-        raise ValueError(f"messaging floor: plans a tick must be from 1 (the leader's) to {n_followers + 1} (every "
-                         f"vehicle's), got {plans_per_tick!r}")
+    check_plan_rate(n_followers, plans_per_tick)
     endpoint = free_loopback_endpoint()
     names = ids(n_followers)
     with open_session(router_config(endpoint), "floor router") as hub:
