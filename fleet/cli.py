@@ -132,7 +132,7 @@ def _supervisor(args: argparse.Namespace) -> int:
     import signal
 
     from fleet.session import free_loopback_endpoint, open_session, router_config
-    from fleet.supervisor import Supervisor, SupervisorOptions
+    from fleet.supervisor import DEGRADED_EXIT, Supervisor, SupervisorOptions
     from vehicles.scenario import load_scenario_file
 
     scenario, text = load_scenario_file(args.scenario)
@@ -152,7 +152,7 @@ def _supervisor(args: argparse.Namespace) -> int:
         session.close()
     print(f"fleet supervisor: {summary['outcome']}" + (f": {summary['error']}" if summary["error"] else ""),
           file=sys.stderr)
-    return {"completed": 0, "interrupted": 130}.get(summary["outcome"], 1)
+    return {"completed": 0, "interrupted": 130, "degraded": DEGRADED_EXIT}.get(summary["outcome"], 1)
 
 
 def _formation(args: argparse.Namespace) -> int:

@@ -27,7 +27,7 @@ from typing import IO, Callable
 
 from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
     router_config
-from fleet.supervisor import Supervisor, SupervisorOptions
+from fleet.supervisor import DEGRADED_EXIT, Supervisor, SupervisorOptions
 from vehicles.process import limit_threads
 from vehicles.scenario import ScenarioError, load_scenario_file
 
@@ -310,7 +310,13 @@ def _report(summary: dict, children: Children, received: list[int], out_dir: Pat
               file=sys.stderr)
         return 128 + (received[0] if received else signal.SIGINT)
     rtf = summary["rtf"]
-    print(f"fleet run: completed {summary['sim_time_s']:.0f} s of simulation in {summary['wall_time_s']:.1f} s "
-          f"(real-time factor {rtf}); {summary['rejected_total']} messages rejected; {out_dir}/run.mcap, "
-          f"{out_dir}/summary.json", file=sys.stderr)
+    print(f"fleet run: {summary['outcome']} {summary['sim_time_s']:.0f} s of simulation in "
+          f"{summary['wall_time_s']:.1f} s (real-time factor {rtf}); {summary['rejected_total']} messages rejected; "
+          f"{out_dir}/run.mcap, {out_dir}/summary.json", file=sys.stderr)
+    if summary["outcome"] == "degraded":
+        held = {vid: v["health_s"] for vid, v in summary["vehicles"].items()
+                if "health_s" in v and (v["health_s"]["degraded"] or v["health_s"]["safe"])}
+        print("fleet run: DEGRADED: not every follower held its slot throughout (seconds per mode): "
+              + "; ".join(f"{vid} {modes}" for vid, modes in held.items()), file=sys.stderr)
+        return DEGRADED_EXIT
     return 0

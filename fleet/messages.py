@@ -40,6 +40,7 @@ from vehicles.arrays import first_beyond, first_non_finite, strictly_increasing
 from vehicles.formation import FormationSchedule, ScheduleError
 from vehicles.limits import MAX_OFFSETS, MAX_PHASES, MAX_PLAN_POINTS, MAX_VEHICLES
 from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
+from vehicles.monitor import CAUSES, Cause, Mode
 from vehicles.schema import plain
 
 VERSION = 5  # plans are sent packed, when they change, with the clock naming each vehicle's plan to use; a vehicle's
@@ -204,11 +205,24 @@ class Control(_Wire, kw_only=True):
     command: Literal["stop"]
 
 
+class Health(_Wire, kw_only=True):
+    """A monitored follower's own verdict of tick k (vehicles/monitor.py): its mode and the causes that stand."""
+
+    v: Literal[VERSION]
+    kind: Literal["health"]
+    id: Id
+    k: Count
+    t: Number
+    mode: Mode
+    causes: Annotated[list[Cause], Meta(max_length=len(CAUSES))]
+
+
 class TickParts(_Wire, kw_only=True):
     """A tick's parts, each a whole message of its kind (with its own v, kind and id)."""
 
     cmd: Cmd | UnsetType = UNSET
     status: Status | UnsetType = UNSET
+    health: Health | UnsetType = UNSET
     state: State | UnsetType = UNSET
 
 
@@ -226,9 +240,9 @@ class Tick(_Wire, kw_only=True):
     plan_k: Count | UnsetType = UNSET
 
 
-KINDS: dict[str, type[Struct]] = {"state": State, "plan": Plan, "cmd": Cmd, "status": Status, "formation": Formation,
-                                  "formation_request": FormationRequest, "clock": Clock, "control": Control,
-                                  "tick": Tick}
+KINDS: dict[str, type[Struct]] = {"state": State, "plan": Plan, "cmd": Cmd, "status": Status, "health": Health,
+                                  "formation": Formation, "formation_request": FormationRequest, "clock": Clock,
+                                  "control": Control, "tick": Tick}
 
 
 # --- the declarations, read once ------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ class VehicleLog:
     breakdown: list[dict[str, float]] = field(default_factory=list)
     current_estimate: list[np.ndarray] = field(default_factory=list)
     plan_ticks: list[int] = field(default_factory=list)  # the ticks of the plans it sent (the plan policy's choice)
+    health: list[str] = field(default_factory=list)  # a monitored follower's mode per tick (vehicles/monitor.py)
 
 
 @dataclass
@@ -130,6 +131,8 @@ class Simulation:
         vlog.slack.append(dict(out.slack))
         vlog.breakdown.append(dict(out.breakdown))
         vlog.current_estimate.append(np.zeros(3) if out.current_estimate is None else out.current_estimate)
+        if node.last_result.health is not None:
+            vlog.health.append(node.last_result.health.mode)
 
     def run(self, duration: float | None = None) -> SimulationLog:
         duration = self.scenario.duration if duration is None else duration

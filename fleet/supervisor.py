@@ -38,6 +38,8 @@ from vehicles.scenario import Scenario
 
 log = logging.getLogger("fleet.supervisor")
 
+DEGRADED_EXIT = 3  # the exit code of a run flown to the end in which a follower said it could not hold its slot
+
 
 class FleetError(RuntimeError):
     """The run cannot go on; the message names the vehicle and what happened."""
@@ -271,6 +273,8 @@ class Supervisor:
         wall = time.monotonic() - started
         run_wall = time.monotonic() - run_start if run_start is not None else 0.0
         self._finish()
+        if outcome == "completed" and self.node.unhealthy():  # flown to the end, but not all of it in formation
+            outcome = "degraded"
         summary = self._summary(outcome, error, done, wall, startup, run_wall)
         try:
             self.logger.close(summary)

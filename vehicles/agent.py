@@ -21,6 +21,7 @@ import numpy as np
 
 from vehicles.arrays import all_finite
 from vehicles.control.controller import Controller
+from vehicles.control.hold import Hold
 from vehicles.control.leader import LeaderController
 from vehicles.control.mpc import ControlOutput, MpcFollower
 from vehicles.control.pid import PidFollower
@@ -29,6 +30,7 @@ from vehicles.control.reference import Plan, horizon_steps
 from vehicles.control.target import TargetEstimator
 from vehicles.control.yaw_mpc import YawTrackingMpc
 from vehicles.formation import FormationSchedule, neighbours
+from vehicles.monitor import Health, Monitor, Observation
 from vehicles.plan_policy import PlanPolicy
 from vehicles.scenario import Scenario, VehicleSpec
 from vehicles.sensors import Camera
@@ -40,6 +42,7 @@ PLAN_HORIZON = 40
 class TickResult:
     command: np.ndarray
     output: ControlOutput
+    health: Health | None = None  # a monitored follower's (vehicles/monitor.py); None for the others
 
 
 class VehicleAgent:
@@ -68,6 +71,10 @@ class VehicleAgent:
         else:
             self.controller = PidFollower(spec.model, spec.id, scenario.schedule, spec.pid)
             self.controller.reset(x0_act)
+        # every follower that tracks its leader's plan judges whether it holds its slot (a camera-guided one has
+        # its own search mode instead, vehicles.control.pursuit)
+        self.monitor = Monitor(spec.monitor) if spec.role != "leader" and self.pursuit is None else None
+        self.hold = Hold(spec.id, scenario.ts, PLAN_HORIZON)  # the safe behaviour, while the monitor says so
         self._last_output: ControlOutput | None = None
         self.plan_policy: PlanPolicy = scenario.plans
         self.sent_plan: Plan | None = None  # the last plan sent (plan_to_send), and when
@@ -80,14 +87,17 @@ class VehicleAgent:
     def set_schedule(self, schedule: FormationSchedule) -> None:
         """A new formation schedule (validated by its constructor) takes effect from the next tick."""
         self.schedule = schedule
-        if not self.is_leader:
+        if not self.is_leader and not self.hold.active:  # holding, it takes the new one when it rejoins
             self.controller.schedule = schedule
 
     def tick(self, t: float, x: np.ndarray, leader_plan: Plan | None, neighbour_plans: Sequence[Plan],
-             measurement_fresh: bool = True) -> TickResult:
+             measurement_fresh: bool = True, leader_age: float = 0.0, position_sigma: float = 0.0) -> TickResult:
         """The command for state ``x`` at time ``t``. ``measurement_fresh`` False (a bridge reports stale
-        telemetry): an MPC's current estimate holds instead of learning from a state that did not move."""
+        telemetry): an MPC's current estimate holds instead of learning from a state that did not move.
+        ``leader_age``: seconds since the leader's newest information; ``position_sigma``: the horizontal 1-sigma
+        of the navigation estimate x (0: the truth); both for the monitor."""
         self.controller.measurement_fresh = measurement_fresh
+        health = None
         if self.is_leader:
             out = self.controller.step(t, x)
         elif self.pursuit is not None:
@@ -95,11 +105,35 @@ class VehicleAgent:
             self.controller.yaw_reference = self.pursuit.yaw_reference
             out = self.controller.step(t, x, pursued, neighbour_plans)
             out.mode = f"{out.mode}/{self.pursuit.mode}"
-        else:
-            plan = leader_plan
+        else:  # flown by the monitor's mode of the last tick; judged again on this tick's state and step
+            plan, neighbour_plans = self._guided(t, x, leader_plan, neighbour_plans)
             out = self.controller.step(t, x, plan, neighbour_plans)
+            health = self.monitor.observe(Observation(t, self._slot_error(t, x, leader_plan), position_sigma,
+                                                      leader_age, out.manoeuvre))
         self._last_output = out
-        return TickResult(out.u, out)
+        return TickResult(out.u, out, health)
+
+    def _slot_error(self, t: float, x: np.ndarray, leader_plan: Plan | None) -> float:
+        """The distance from the slot as this follower knows it (its state estimate, its leader's plan)."""
+        if leader_plan is None:
+            return math.inf
+        slot = self.schedule.desired_position(self.id, t, leader_plan.sample(np.array([t]))[0])
+        return math.sqrt(float(np.sum((np.asarray(x[0:3], dtype=float) - slot) ** 2)))
+
+    def _guided(self, t: float, x: np.ndarray, leader_plan: Plan | None,
+                neighbour_plans: Sequence[Plan]) -> tuple[Plan | None, Sequence[Plan]]:
+        """What the controller tracks: the leader's plan, or in mode ``safe`` the held line's virtual leader
+        (vehicles/control/hold.py), with the real leader's plan kept clear of as a neighbour's."""
+        if self.monitor.mode != "safe":
+            if self.hold.active:
+                self.hold.stop()
+                self.controller.schedule = self.schedule
+            return leader_plan, neighbour_plans
+        if not self.hold.active:
+            self.hold.start(t, x, self.schedule, self.monitor.config.safe_speed)
+            self.controller.schedule = self.hold.schedule
+        others = list(neighbour_plans) if leader_plan is None else [*neighbour_plans, leader_plan]
+        return self.hold.leader_plan(t), others
 
     def _pursued(self, t: float, x: np.ndarray, leader_plan: Plan | None) -> Plan:
         """What a camera-guided follower tracks: its camera looks at the target (the leader plan's sample at t,

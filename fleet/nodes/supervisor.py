@@ -18,6 +18,7 @@ import numpy as np
 
 from fleet.messages import MessageError, RejectCounter, encode, encode_clock
 from vehicles.metrics import percentiles
+from vehicles.monitor import MODES
 from vehicles.scenario import Scenario
 
 LOG_LEAD_S = 3600.0  # s: a message dated further ahead of the tick it arrived in is logged at that tick
@@ -44,6 +45,7 @@ class SupervisorNode:
         self.statuses: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.late_inputs: dict[str, int] = {vid: 0 for vid in self.ids}  # real time: each vehicle's own count
+        self.health_ticks: dict[str, dict[str, int]] = {}  # by monitored follower: ticks per mode
 
     # --- what comes in ------------------------------------------------------------------------------------------
     def accept(self, key: str, payload: bytes) -> dict[str, Any] | None:
@@ -81,6 +83,9 @@ class SupervisorNode:
             self._plans_taken[vid] = seen + 1
             if not self.log_plans or seen % self.plan_log_every:
                 return None
+        elif kind == "health":
+            modes = self.health_ticks.setdefault(vid, dict.fromkeys(MODES, 0))
+            modes[msg["mode"]] += 1
         elif kind == "status":
             self.solve_ms[vid].append(msg["solve_ms"])
             if "cpu_ms" in msg:
@@ -120,7 +125,14 @@ class SupervisorNode:
                "rejected_by_vehicle": self.vehicle_rejects[vid]}
         if realtime:
             out["late_inputs"] = self.late_inputs[vid]
+        if vid in self.health_ticks:
+            out["health_s"] = {mode: n * self.scenario.ts for mode, n in self.health_ticks[vid].items()}
         return out
+
+    def unhealthy(self) -> list[str]:
+        """The followers that spent any tick out of mode ``nominal`` (vehicles/monitor.py): a run with one did
+        not hold its formation throughout, whatever its solver said."""
+        return [vid for vid, modes in self.health_ticks.items() if modes["degraded"] or modes["safe"]]
 
     # --- inside ------------------------------------------------------------------------------------------------
     def _out_of_time(self, msg: Mapping[str, Any], state: Mapping[str, Any]) -> bool:

@@ -190,12 +190,14 @@ class VehicleNode:
         out = self._take_formations()
         x = self.backend.state()
         neighbours = [p for src in self.agent.neighbour_ids if (p := self._plan_of(src, k)) is not None]
-        leader_plan = None
+        leader_plan, leader_age = None, 0.0
         if not self.is_leader:
             leader_plan = self._plan_of(self.leader_id, k)
+            leader_age = self._age_of(self.leader_id, k, t)
             if leader_plan is None:  # real time, the leader's plan late: hold the own motion
                 leader_plan = self.agent.own_motion(t, x)
-        result = self.agent.tick(t, x, leader_plan, neighbours, measurement_fresh=not self.backend.faults)
+        result = self.agent.tick(t, x, leader_plan, neighbours, measurement_fresh=not self.backend.faults,
+                                 leader_age=leader_age)
         status = result.output.status
         command = np.asarray(result.command, dtype=float)
         if not self._usable(command):
@@ -238,6 +240,11 @@ class VehicleNode:
         plan = Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
         self._built[src] = (msg, plan)
         return plan
+
+    def _age_of(self, src: str, k: int, t: float) -> float:
+        """Seconds since the newest plan of ``src`` of tick k or before was sent (infinite: none held)."""
+        msg = next((m for m in reversed(self._plans[src]) if m["k"] <= k), None)
+        return float("inf") if msg is None else max(0.0, t - float(msg["t"]))
 
     def _count_passed(self, needed: Mapping[str, int], k: int) -> None:
         """Each plan the tick needs that is not held while a newer one is (pushed out by a flood, or never sent)
@@ -327,18 +334,20 @@ class VehicleNode:
 
     def _tick_message(self, k: int, t: float, command: np.ndarray, result: TickResult, status: str,
                       x_next: np.ndarray) -> Outgoing:
-        """cmd(k), status(k) and state(k+1) in one message (docs/messages.md); its state is the supervisor's sign
-        that this vehicle is done with tick k. ``status``: the controller's, or what went wrong with its command
+        """cmd(k), status(k), a monitored follower's health(k) and state(k+1) in one message (docs/messages.md); its
+        state is the supervisor's sign that this vehicle is done with tick k. ``status``: the controller's, or what went wrong with its command
         (``unusable_command``, ``backend_failed``); a bridge's fault comes first."""
         out = result.output
         extra = {"deadline_misses": self.deadline_misses, "late_inputs": self.late_inputs} if self.realtime else {}
         if self.backend.faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears
             status = f"bridge:{self.backend.status_text}"
         ts = self.scenario.ts
+        health = {} if result.health is None else {
+            "health": {"k": k, "t": t, "mode": result.health.mode, "causes": list(result.health.causes)}}
         return Outgoing("tick", encode_tick(
             self.id, plan_k=self.plan_k, cmd={"k": k, "t": t, "u": command},
             status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),
                     "qp_ms": float(out.qp_ms), "status": status[:64], "mode": out.mode[:64],
                     "iterations": int(out.iterations), "slack": {n: float(v) for n, v in out.slack.items()},
                     "rejected": self.rejects.total, **extra},
-            state={"k": k + 1, "t": (k + 1) * ts, **state_fields(x_next)}))
+            state={"k": k + 1, "t": (k + 1) * ts, **state_fields(x_next)}, **health))

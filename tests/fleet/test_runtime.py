@@ -139,3 +139,23 @@ def test_a_plant_that_cannot_step_stops_the_in_process_run_naming_it():
     sim.nodes["auv2"].backend = FailingLink(scenario.vehicle("auv2").x0)
     with pytest.raises(SimulationError, match="auv2: tick 0: its plant could not step"):
         sim.step()
+
+
+def test_a_run_in_which_a_follower_could_not_hold_its_slot_says_degraded(tmp_path):
+    strict = "[vehicles.monitor]\nerror_m = 0.5\nerror_s = 1.0\nstuck_s = 1.0\nclosing_mps = 100.0\n"
+    text = CASE1.read_text().replace("duration = 800.0", "duration = 20.0")
+    text = text.replace('actuators = [896.0, 0.0, 0.0]\n[vehicles.mpc.limits]',
+                        'actuators = [896.0, 0.0, 0.0]\n' + strict + '[vehicles.mpc.limits]')  # auv2: from 20 m
+    scenario_file = tmp_path / "strict.toml"
+    scenario_file.write_text(text)
+    done = run_fleet(tmp_path / "run", scenario=scenario_file)
+    assert done.returncode == 3, done.stderr
+    assert "DEGRADED" in done.stderr and "auv2" in done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["outcome"] == "degraded"
+    health = summary["vehicles"]["auv2"]["health_s"]
+    assert health["degraded"] > 10 and sum(health.values()) == 20.0
+    assert summary["vehicles"]["auv1"]["health_s"] == {"nominal": 20.0, "degraded": 0.0, "safe": 0.0}
+    logged = read_topic(tmp_path / "run" / "run.mcap", f"fleet/{load_scenario_file(scenario_file)[0].fleet}"
+                                                       "/auv/auv2/health")
+    assert {m["mode"] for m in logged} == {"nominal", "degraded"} and ["off_slot"] in [m["causes"] for m in logged]

@@ -117,6 +117,7 @@ class ControlOutput:
     plan: np.ndarray | None = None  # own predicted eta (n_p + 1, 6)
     breakdown: dict[str, float] = field(default_factory=dict)
     current_estimate: np.ndarray | None = None
+    manoeuvre: bool = False  # flying a planned manoeuvre away from the slot (a drop-back loop, dropback.py)
 
 
 @dataclass
@@ -311,7 +312,8 @@ class MpcFollower:
                              iterations=result.iterations,
                              slack={"dynamic": float(z[n_dec]), "cone": float(z[n_dec + 1]),
                                     "separation": float(z[n_dec + 2])},
-                             plan=plan, breakdown=breakdown, current_estimate=problem.current)
+                             plan=plan, breakdown=breakdown, current_estimate=problem.current,
+                             manoeuvre=self.loop is not None)
 
     def _update_loop(self, t: float, x: np.ndarray, leader: Plan) -> None:
         """End a drop-back loop that is done, or whose slot has moved (a new phase, or a new schedule; a smooth

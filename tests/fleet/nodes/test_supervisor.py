@@ -133,3 +133,16 @@ def test_an_environment_beyond_what_a_clock_may_carry_is_refused_naming_it():
         take(node, v.id, encode_tick(v.id, state={"k": 0, "t": 0.0, **state_fields(v.x0)}))
     with pytest.raises(MessageError, match="beyond the physical limit"):
         node.clock(0)
+
+
+def test_the_books_count_seconds_per_health_mode_and_name_a_follower_that_left_nominal():
+    node = SupervisorNode(SCENARIO)
+    for k, (vid, mode) in enumerate([("auv1", "nominal"), ("auv2", "nominal"), ("auv1", "degraded")]):
+        health = {"k": k, "t": float(k), "mode": mode, "causes": [] if mode == "nominal" else ["off_slot"]}
+        node.account(decode(encode_tick(vid, health=health))["parts"]["health"], float(k))
+    assert node.vehicle_summary("auv1", realtime=False)["health_s"] == {"nominal": 1.0, "degraded": 1.0, "safe": 0.0}
+    assert "health_s" not in node.vehicle_summary("auv0", realtime=False)  # the leader has no monitor
+    assert node.unhealthy() == ["auv1"]
+    for bad in ({"mode": "fine"}, {"mode": "degraded", "causes": ["tired"]}):
+        with pytest.raises(MessageError, match="health"):
+            encode_tick("auv1", health={"k": 0, "t": 0.0, "mode": "degraded", "causes": [], **bad})
