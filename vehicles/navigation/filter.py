@@ -1,0 +1,224 @@
+"""The navigation filter's numerics: an extended Kalman filter on five states, compiled with numba.
+
+State ``xs`` = [north, east, down, b, s]: the position (m, NED), the AHRS heading bias b (rad: the AHRS reads
+heading + b) and the DVL scale error s (the DVL reads (1 + s) times the velocity); ``P`` its 5 x 5 covariance.
+Attitude and velocity are not states: the AHRS and the DVL measure them at every tick, and the filter corrects
+them by b and s. docs/navigation.md gives the equations in words.
+
+Every function changes ``xs`` and ``P`` in place, and only when the result is finite (otherwise it leaves both as
+they were and says so). Small matrices in numpy are dominated by call overhead; these loops cost microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from vehicles.frames import rzyx_into
+
+N_STATE = 5
+NORTH, EAST, DOWN, BIAS, SCALE = range(N_STATE)
+USED, GATED, UNUSABLE = 0, 1, 2  # what an update did: fused, refused by the gate, not computable (geometry, S)
+
+
+@nb.njit(cache=True, nogil=True)
+def _ned_velocity(reading: np.ndarray, bias: float, rot: np.ndarray, out: np.ndarray) -> None:
+    """R(roll, pitch, heading - bias) [u, v, w] from a reading [u, v, w, roll, pitch, heading]."""
+    rzyx_into(reading[3], reading[4], reading[5] - bias, rot)
+    for i in range(3):
+        out[i] = rot[i, 0] * reading[0] + rot[i, 1] * reading[1] + rot[i, 2] * reading[2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]x: [v]x a = v x a."""
+    s = np.zeros((3, 3))
+    s[0, 1], s[0, 2], s[1, 2] = -v[2], v[1], -v[0]
+    s[1, 0], s[2, 0], s[2, 1] = v[2], -v[1], v[0]
+    return s
+
+
+@nb.njit(cache=True, nogil=True)
+def _all_finite(a: np.ndarray) -> bool:
+    for v in a.flat:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, dt: float,
+              noise: np.ndarray) -> bool:
+    """Dead reckoning over dt from the reading ``prev`` (at the last tick) to ``now`` (this tick), each
+    [u, v, w, roll, pitch, heading]: the trapezoid of the two NED velocities, corrected by b and s.
+
+    ``noise`` = [DVL variance per axis (m^2/s^2), roll and pitch variance, heading variance (rad^2), heading-bias
+    walk (rad^2/s), position walk (m^2/s)]. Each reading's white noise enters two trapezoid steps; over many
+    steps the position's error then grows by dt^2 times the reading's variance a step, which is what Q holds."""
+    rot = np.empty((3, 3))
+    u0 = np.empty(3)
+    u1 = np.empty(3)
+    _ned_velocity(prev, xs[BIAS], rot, u0)
+    _ned_velocity(now, xs[BIAS], rot, u1)
+    k = 1.0 / (1.0 + xs[SCALE])
+    ubar = 0.5 * (u0 + u1) * k  # the NED velocity over the period
+    f = np.eye(N_STATE)
+    f[NORTH, BIAS] = dt * ubar[1]  # d(R(psi - b) u)/db = (u_east, -u_north, 0)
+    f[EAST, BIAS] = -dt * ubar[0]
+    for i in range(3):
+        f[i, SCALE] = -dt * ubar[i] * k  # d(u / (1 + s))/ds = -u / (1 + s)^2
+    q = np.zeros((N_STATE, N_STATE))
+    c = _skew(ubar)  # an attitude error da (NED axes) turns the velocity by da x u = -[u]x da
+    var_att = (noise[1], noise[1], noise[2])
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += c[i, m] * var_att[m] * c[j, m]
+            q[i, j] = dt * dt * acc
+        q[i, i] += dt * dt * noise[0] * k * k + noise[4] * dt
+    q[BIAS, BIAS] = noise[3] * dt
+    p_new = f @ p @ f.T + q
+    p_new = 0.5 * (p_new + p_new.T)
+    if not (_all_finite(p_new) and _all_finite(ubar)):
+        return False
+    p[:, :] = p_new
+    for i in range(3):
+        xs[i] += dt * ubar[i]
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _inverse_spd(s: np.ndarray, out: np.ndarray) -> bool:
+    """out = inverse of the symmetric positive definite s (Cholesky); False if s is not (or not finite)."""
+    m = s.shape[0]
+    low = np.zeros((m, m))
+    for j in range(m):
+        d = s[j, j]
+        for k in range(j):
+            d -= low[j, k] * low[j, k]
+        if not d > 1e-300:  # also false for NaN
+            return False
+        low[j, j] = math.sqrt(d)
+        for i in range(j + 1, m):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= low[i, k] * low[j, k]
+            low[i, j] = acc / low[j, j]
+    inv_low = np.zeros((m, m))
+    for i in range(m):
+        inv_low[i, i] = 1.0 / low[i, i]
+        for j in range(i):
+            acc = 0.0
+            for k in range(j, i):
+                acc -= low[i, k] * inv_low[k, j]
+            inv_low[i, j] = acc / low[i, i]
+    out[:, :] = inv_low.T @ inv_low
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def kalman_update(xs: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r: np.ndarray,
+                  gate: float) -> tuple[int, float]:
+    """Fuse the innovation ``nu`` (m components) with Jacobian ``h`` (m x 5) and noise ``r`` (m x m) unless its
+    normalised squared innovation nu' S^-1 nu (S = H P H' + R) exceeds ``gate``. Joseph form for P. Returns the
+    status and the normalised innovation."""
+    m = nu.shape[0]
+    pht = p @ h.T
+    s = h @ pht + r
+    s_inv = np.empty((m, m))
+    if not _inverse_spd(s, s_inv):
+        return UNUSABLE, math.nan
+    nis = 0.0
+    for i in range(m):
+        for j in range(m):
+            nis += nu[i] * s_inv[i, j] * nu[j]
+    if not nis <= gate:  # also refuses a NaN
+        return GATED, nis
+    gain = pht @ s_inv
+    ikh = np.eye(N_STATE) - gain @ h
+    p_new = ikh @ p @ ikh.T + gain @ r @ gain.T
+    p_new = 0.5 * (p_new + p_new.T)
+    dx = gain @ nu
+    if not (_all_finite(p_new) and _all_finite(dx)):
+        return UNUSABLE, nis
+    p[:, :] = p_new
+    for i in range(N_STATE):
+        xs[i] += dx[i]
+    return USED, nis
+
+
+@nb.njit(cache=True, nogil=True)
+def update_depth(xs: np.ndarray, p: np.ndarray, depth: float, variance: float, gate: float,
+                 disagreement: np.ndarray) -> tuple[int, float]:
+    """The depth sensor: z = down + noise. ``disagreement`` gets (0, 0, z - down)."""
+    h = np.zeros((1, N_STATE))
+    h[0, DOWN] = 1.0
+    nu = np.array([depth - xs[DOWN]])
+    disagreement[0], disagreement[1], disagreement[2] = 0.0, 0.0, nu[0]
+    return kalman_update(xs, p, nu, h, np.array([[variance]]), gate)
+
+
+@nb.njit(cache=True, nogil=True)
+def update_absolute(xs: np.ndarray, p: np.ndarray, north: float, east: float, variance: float, gate: float,
+                    disagreement: np.ndarray) -> tuple[int, float]:
+    """An absolute fix: z = (north, east) + noise. ``disagreement`` gets (z - estimate, 0)."""
+    h = np.zeros((2, N_STATE))
+    h[0, NORTH] = h[1, EAST] = 1.0
+    nu = np.array([north - xs[NORTH], east - xs[EAST]])
+    disagreement[0], disagreement[1], disagreement[2] = nu[0], nu[1], 0.0
+    return kalman_update(xs, p, nu, h, variance * np.eye(2), gate)
+
+
+@nb.njit(cache=True, nogil=True)
+def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.ndarray, z: np.ndarray,
+                    sigma: np.ndarray, var_att: np.ndarray, gate: float, min_horizontal: float,
+                    disagreement: np.ndarray) -> tuple[int, float]:
+    """A relative fix z = (range, bearing, elevation) of the leader in the body frame, predicted from the leader's
+    BELIEVED position ``leader`` (NED) and the own estimate: d = leader - position, d_body = R(roll, pitch,
+    heading - b)' d, h = polar(d_body). ``ahrs`` = [roll, pitch, heading] read at this tick; ``sigma`` the fix's
+    1-sigma; ``var_att`` the AHRS white-noise variances (roll, pitch, heading), which enter the prediction through
+    R and are added to the fix's noise. ``disagreement`` gets the own position the fix implies minus the estimate.
+    UNUSABLE when the leader is predicted nearer than ``min_horizontal`` horizontally (the bearing is singular)."""
+    rot = np.empty((3, 3))
+    rzyx_into(ahrs[0], ahrs[1], ahrs[2] - xs[BIAS], rot)
+    d = np.empty(3)
+    for i in range(3):
+        d[i] = leader[i] - xs[i]
+    db = rot.T @ d
+    hor2 = db[0] * db[0] + db[1] * db[1]
+    hor = math.sqrt(hor2)
+    r2 = hor2 + db[2] * db[2]
+    rng = math.sqrt(r2)
+    if not hor >= min_horizontal:
+        return UNUSABLE, math.nan
+    nu = np.empty(3)
+    nu[0] = z[0] - rng
+    nu[1] = (z[1] - math.atan2(db[1], db[0]) + math.pi) % (2.0 * math.pi) - math.pi
+    nu[2] = (z[2] - math.atan2(db[2], hor) + math.pi) % (2.0 * math.pi) - math.pi
+    hd = np.empty((3, 3))  # d(range, bearing, elevation)/d(d_body)
+    hd[0, 0], hd[0, 1], hd[0, 2] = db[0] / rng, db[1] / rng, db[2] / rng
+    hd[1, 0], hd[1, 1], hd[1, 2] = -db[1] / hor2, db[0] / hor2, 0.0
+    hd[2, 0], hd[2, 1], hd[2, 2] = -db[0] * db[2] / (r2 * hor), -db[1] * db[2] / (r2 * hor), hor / r2
+    a = hd @ rot.T  # d h / d d (NED)
+    ez_d = np.array([-d[1], d[0], 0.0])  # e_z x d: d(d_body)/db = R' (e_z x d)
+    h = np.zeros((3, N_STATE))
+    h[:, 0:3] = -a
+    h[:, BIAS] = a @ ez_d
+    j = a @ _skew(d)  # d h / d(attitude error, NED axes), up to its sign
+    r = np.zeros((3, 3))
+    for i in range(3):
+        r[i, i] = sigma[i] * sigma[i]
+        for k in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += j[i, m] * var_att[m] * j[k, m]
+            r[i, k] += acc
+    ce = math.cos(z[2])
+    measured_body = np.array([z[0] * ce * math.cos(z[1]), z[0] * ce * math.sin(z[1]), z[0] * math.sin(z[2])])
+    implied = rot @ measured_body
+    for i in range(3):
+        disagreement[i] = leader[i] - implied[i] - xs[i]
+    return kalman_update(xs, p, nu, h, r, gate)

@@ -1,0 +1,290 @@
+"""A follower's navigation: its sensors and the filter, called once a tick.
+
+::
+
+    nav = Navigator(config, model, x0)                  # at the start, from the start state
+    est = nav.update(t, x_true, leader_true, leader_believed)   # every tick: the sensors, then the filter
+    est.x                                               # the model's state layout, as estimated
+    est.plain()                                         # plain numbers for a log message
+
+:meth:`Navigator.update` draws the readings from the true state (the simulation); :meth:`Navigator.fuse` takes
+readings from anywhere (a real vehicle's instruments). Nothing non-finite gets into the estimate: a reading, a
+leader position or a tick time that is not finite is refused and counted, and the estimate carries on by dead
+reckoning on the last good readings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Callable
+
+import numpy as np
+
+from vehicles.models.base import VehicleModel
+from vehicles.navigation import filter as kf
+from vehicles.navigation.config import NavigationConfig, bias_walk_rad_per_sqrt_s, chi2_quantile
+from vehicles.navigation.sensors import Readings, SensorSuite
+
+
+@dataclass(frozen=True, slots=True)
+class NavCounts:
+    """What the navigator did since the start. A fix "used" was fused; "rejected", refused by the chi-square gate
+    (an outlier); a relative fix "dropped" was due and lost by the modem, "out of range" was due with the leader
+    outside the modem's range band or too near for a bearing. "refused": inputs that were not finite (a reading, a
+    leader position, a tick's time: each counts once). "reacquisitions": a fix used after ``reacquire_after``
+    gated ones of its kind in a row widened the position covariance."""
+
+    ticks: int = 0
+    refused: int = 0
+    depth_used: int = 0
+    depth_rejected: int = 0
+    absolute_used: int = 0
+    absolute_rejected: int = 0
+    relative_used: int = 0
+    relative_rejected: int = 0
+    relative_dropped: int = 0
+    relative_out_of_range: int = 0
+    reacquisitions: int = 0
+
+    @property
+    def fixes_used(self) -> int:
+        """Absolute and relative fixes fused (the depth sensor's readings are not fixes)."""
+        return self.absolute_used + self.relative_used
+
+    @property
+    def fixes_rejected(self) -> int:
+        return self.absolute_rejected + self.relative_rejected
+
+
+COUNT_NAMES = tuple(f.name for f in fields(NavCounts))
+
+
+@dataclass(frozen=True, slots=True)
+class NavEstimate:
+    """The navigation estimate at time ``t``.
+
+    ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] as the AHRS
+    reads them and the heading as it reads it less the estimated bias; nu = the DVL's [u, v, w] less the estimated
+    scale error, the AHRS's [p, q, r]; the actuator states as the vehicle measures them (passed through).
+    ``state``: the filter's states [north, east, down, heading bias, DVL scale error] (m, rad, -); ``covariance``:
+    their 5 x 5 covariance, whose top-left 3 x 3 is the position's. ``attitude_std``: 1-sigma of roll, pitch and heading as estimated (the
+    AHRS's white noise, and for the heading the bias's uncertainty)."""
+
+    t: float
+    x: np.ndarray
+    state: np.ndarray
+    covariance: np.ndarray
+    attitude_std: tuple[float, float, float]
+    counts: NavCounts
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.x[0:3]
+
+    @property
+    def position_covariance(self) -> np.ndarray:
+        return self.covariance[0:3, 0:3]
+
+    @property
+    def heading_bias(self) -> float:
+        """rad: the AHRS reads the heading plus this."""
+        return float(self.state[kf.BIAS])
+
+    @property
+    def heading_bias_variance(self) -> float:
+        return float(self.covariance[kf.BIAS, kf.BIAS])
+
+    @property
+    def dvl_scale(self) -> float:
+        """The DVL reads (1 + this) times the velocity."""
+        return float(self.state[kf.SCALE])
+
+    def plain(self) -> dict[str, Any]:
+        """Python floats, ints and lists of floats, for a log message: ``t``, ``eta``, ``nu``, ``act``,
+        ``position_cov`` (the position covariance's upper triangle: nn, ne, nd, ee, ed, dd; m^2),
+        ``heading_bias`` and ``heading_bias_std`` (rad), ``dvl_scale`` and ``dvl_scale_std``, ``attitude_std``
+        (rad), and every count of :class:`NavCounts` by its name."""
+        c = self.covariance
+        out: dict[str, Any] = {
+            "t": float(self.t), "eta": self.x[0:6].tolist(), "nu": self.x[6:12].tolist(), "act": self.x[12:].tolist(),
+            "position_cov": [float(c[0, 0]), float(c[0, 1]), float(c[0, 2]), float(c[1, 1]), float(c[1, 2]),
+                             float(c[2, 2])],
+            "heading_bias": self.heading_bias, "heading_bias_std": math.sqrt(max(c[kf.BIAS, kf.BIAS], 0.0)),
+            "dvl_scale": self.dvl_scale, "dvl_scale_std": math.sqrt(max(c[kf.SCALE, kf.SCALE], 0.0)),
+            "attitude_std": [float(v) for v in self.attitude_std],
+        }
+        for name in COUNT_NAMES:
+            out[name] = getattr(self.counts, name)
+        return out
+
+
+def _finite(a: np.ndarray) -> bool:
+    return bool(np.isfinite(a).all())
+
+
+class Navigator:
+    """One vehicle's sensors and navigation filter. ``x0``: the start state in the model's layout (the launch
+    position, known to ``filter.initial_position_sigma_m``); ``t0``: its time."""
+
+    def __init__(self, config: NavigationConfig, model: VehicleModel, x0: Any, t0: float = 0.0) -> None:
+        x0 = np.array(x0, dtype=float)
+        if x0.shape != (model.n_state,) or not _finite(x0) or not math.isfinite(t0):
+            raise ValueError(f"Navigator: x0 must be {model.n_state} finite numbers ({model.name}) and t0 finite")
+        self.config, self.model = config, model
+        self.sensors = SensorSuite(config, t0)
+        f, ahrs = config.filter, config.ahrs
+        self._n = dict.fromkeys(COUNT_NAMES, 0)
+        self._streak = {"depth": 0, "absolute": 0, "relative": 0}
+        self._gate = {m: chi2_quantile(f.gate_probability, m) for m in (1, 2, 3)}
+        roll_pitch, heading = math.radians(ahrs.roll_pitch_sigma_deg), math.radians(ahrs.heading_sigma_deg)
+        self._var_att = np.array([roll_pitch**2, roll_pitch**2, heading**2])
+        self._noise = np.array([config.dvl.velocity_sigma**2, roll_pitch**2, heading**2,
+                                bias_walk_rad_per_sqrt_s(ahrs)**2, f.position_walk_m_per_sqrt_s**2])
+        sigma0 = f.initial_position_sigma_m
+        self._xs = np.zeros(kf.N_STATE)
+        self._xs[0:3] = x0[0:3] + sigma0 * self.sensors.start_rng.standard_normal(3)
+        self._p = np.diag([sigma0**2] * 3 + [math.radians(ahrs.heading_bias_initial_deg)**2,
+                                             config.dvl.scale_error**2])
+        self._last = np.concatenate([x0[6:9], x0[3:6]])  # the last good [u, v, w, roll, pitch, heading] ...
+        self._rates = x0[9:12].copy()  # ... and [p, q, r]
+        self._prev = self._last.copy()  # the reading dead reckoning starts from
+        self._actuators = x0[model.actuator_slice].copy()
+        self._t = float(t0)
+        self._started = False
+        self._disagreement = np.zeros(3)
+        self._z3, self._sigma3, self._leader = np.zeros(3), np.zeros(3), np.zeros(3)
+        rel = config.relative_fix
+        self._min_horizontal = 0.5 * rel.min_range_m if rel is not None else 0.0
+        self._estimate = self._make_estimate()
+
+    @property
+    def estimate(self) -> NavEstimate:
+        """The newest estimate (before the first tick: the start)."""
+        return self._estimate
+
+    def update(self, t: float, x_true: Any, leader_true_position: Any = None,
+               leader_believed_position: Any = None) -> NavEstimate:
+        """One tick: the sensors read the true state ``x_true`` (model layout) and, for the relative fix, the
+        leader's true position (NED; None: none this tick); the filter fuses them, the relative fix against
+        ``leader_believed_position`` (NED: where the follower believes the leader is, from its published plan)."""
+        x_true = np.asarray(x_true, dtype=float)
+        if x_true.shape != (self.model.n_state,):
+            raise ValueError(f"Navigator.update: x_true must have shape ({self.model.n_state},), got {x_true.shape}")
+        leader = None if leader_true_position is None else np.asarray(leader_true_position, dtype=float)
+        readings = self.sensors.measure(t, x_true, leader)
+        return self.fuse(readings, leader_believed_position, x_true[self.model.actuator_slice])
+
+    def fuse(self, readings: Readings, leader_believed_position: Any = None, actuators: Any = None) -> NavEstimate:
+        """One tick from readings: dead reckoning from the last tick to ``readings.t``, then the depth, the
+        absolute fix and the relative fix. ``actuators``: the vehicle's own measured actuator states (None: the
+        last ones)."""
+        n = self._n
+        n["ticks"] += 1
+        t = readings.t
+        if not math.isfinite(t) or t < self._t or (self._started and t == self._t):
+            n["refused"] += 1
+            return self._refresh_counts()
+        now = self._last
+        if readings.dvl.shape == (3,) and _finite(readings.dvl):
+            now[0:3] = readings.dvl
+        else:
+            n["refused"] += 1
+        if readings.ahrs.shape == (6,) and _finite(readings.ahrs):
+            now[3:6] = readings.ahrs[0:3]
+            self._rates[:] = readings.ahrs[3:6]
+        else:
+            n["refused"] += 1
+        if not self._started:
+            self._prev[:] = now
+        if t > self._t and not kf.propagate(self._xs, self._p, self._prev, now, t - self._t, self._noise):
+            n["refused"] += 1  # a reading so large that the covariance overflowed: the estimate stays
+        self._prev[:] = now
+        self._t, self._started = t, True
+
+        if math.isfinite(readings.depth):
+            self._fix("depth", kf.update_depth, self._xs, self._p, readings.depth,
+                      self.config.depth.sigma_m**2, self._gate[1], self._disagreement)
+        else:
+            n["refused"] += 1
+        if readings.absolute is not None and self.config.absolute_fix is not None:
+            z = np.asarray(readings.absolute, dtype=float)
+            if z.shape == (2,) and _finite(z):
+                self._fix("absolute", kf.update_absolute, self._xs, self._p, float(z[0]), float(z[1]),
+                          self.config.absolute_fix.sigma_m**2, self._gate[2], self._disagreement)
+            else:
+                n["refused"] += 1
+        self._relative(readings, leader_believed_position)
+        if actuators is not None:
+            a = np.asarray(actuators, dtype=float)
+            if a.shape == self._actuators.shape and _finite(a):
+                self._actuators[:] = a
+            else:
+                n["refused"] += 1
+        self._estimate = self._make_estimate()
+        return self._estimate
+
+    def _relative(self, readings: Readings, leader_believed: Any) -> None:
+        sensor = self.sensors.relative
+        if sensor is not None:  # the sensor's own counts of lost fixes
+            self._n["relative_dropped"] = sensor.dropouts
+            self._n["relative_out_of_range"] = sensor.out_of_range
+        fix = readings.relative
+        if fix is None:
+            return
+        if leader_believed is None:
+            self._n["refused"] += 1
+            return
+        leader = np.asarray(leader_believed, dtype=float)
+        if not fix.is_finite() or leader.shape != (3,) or not _finite(leader):
+            self._n["refused"] += 1
+            return
+        self._leader[:] = leader
+        self._z3[0], self._z3[1], self._z3[2] = fix.range, fix.bearing, fix.elevation
+        self._sigma3[0], self._sigma3[1], self._sigma3[2] = fix.range_std, fix.bearing_std, fix.elevation_std
+        self._fix("relative", kf.update_relative, self._xs, self._p, self._last[3:6], self._leader, self._z3,
+                  self._sigma3, self._var_att, self._gate[3], self._min_horizontal, self._disagreement)
+
+    def _fix(self, kind: str, update: Callable[..., tuple[int, float]], *args: Any) -> None:
+        """One fix through the gate. After ``reacquire_after`` gated fixes of this kind in a row, the position
+        covariance is widened by the outer product of the disagreement (the position this fix implies less the
+        estimate): the fix then passes the gate (its normalised innovation falls below 1) and moves the estimate
+        most of the way to it."""
+        n = self._n
+        status, _ = update(*args)
+        if status == kf.GATED:
+            self._streak[kind] += 1
+            after = self.config.filter.reacquire_after
+            if after and self._streak[kind] >= after:
+                e = self._disagreement
+                self._p[0:3, 0:3] += np.outer(e, e)
+                status, _ = update(*args)
+                if status == kf.USED:
+                    n["reacquisitions"] += 1
+        if status == kf.USED:
+            self._streak[kind] = 0
+            n[f"{kind}_used"] += 1
+        elif status == kf.GATED:
+            n[f"{kind}_rejected"] += 1
+        elif kind == "relative":  # the leader predicted right above or below: no bearing
+            n["relative_out_of_range"] += 1
+        else:
+            n["refused"] += 1
+
+    def _refresh_counts(self) -> NavEstimate:
+        e = self._estimate
+        self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, NavCounts(**self._n))
+        return self._estimate
+
+    def _make_estimate(self) -> NavEstimate:
+        xs, p = self._xs, self._p
+        x = np.empty(self.model.n_state)
+        x[0:3] = xs[0:3]
+        x[3:5] = self._last[3:5]
+        x[5] = (self._last[5] - xs[kf.BIAS] + math.pi) % (2.0 * math.pi) - math.pi
+        x[6:9] = self._last[0:3] / (1.0 + xs[kf.SCALE])
+        x[9:12] = self._rates
+        x[self.model.actuator_slice] = self._actuators
+        roll_pitch = math.sqrt(self._var_att[0])
+        heading = math.sqrt(self._var_att[2] + max(p[kf.BIAS, kf.BIAS], 0.0))
+        return NavEstimate(self._t, x, xs.copy(), p.copy(), (roll_pitch, roll_pitch, heading), NavCounts(**self._n))
