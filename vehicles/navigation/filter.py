@@ -41,11 +41,62 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(cache=True, nogil=True)
-def _all_finite(a: np.ndarray) -> bool:
+def all_finite(a: np.ndarray) -> bool:
+    """Every element finite (a tenth of numpy's isfinite(a).all() on a few numbers)."""
     for v in a.flat:
         if not math.isfinite(v):
             return False
     return True
+
+
+@nb.njit(cache=True, nogil=True)
+def fill_estimate(xs: np.ndarray, reading: np.ndarray, rates: np.ndarray, out: np.ndarray) -> None:
+    """out[0:12] = the estimated eta and nu: the filter's position; roll and pitch as read, the heading as read less
+    the bias (wrapped); the DVL's velocity less the scale error; the rates as read. ``reading`` = [u, v, w, roll,
+    pitch, heading]."""
+    out[0], out[1], out[2] = xs[NORTH], xs[EAST], xs[DOWN]
+    out[3], out[4] = reading[3], reading[4]
+    out[5] = (reading[5] - xs[BIAS] + math.pi) % (2.0 * math.pi) - math.pi
+    k = 1.0 / (1.0 + xs[SCALE])
+    out[6], out[7], out[8] = reading[0] * k, reading[1] * k, reading[2] * k
+    out[9], out[10], out[11] = rates[0], rates[1], rates[2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a b, by loops (numba's @ goes through BLAS, whose call costs more than these small products)."""
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for i in range(a.shape[0]):
+        for k in range(a.shape[1]):
+            aik = a[i, k]
+            if aik != 0.0:
+                for j in range(b.shape[1]):
+                    out[i, j] += aik * b[k, j]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _mul_bt(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a b'."""
+    out = np.zeros((a.shape[0], b.shape[0]))
+    for i in range(a.shape[0]):
+        for j in range(b.shape[0]):
+            acc = 0.0
+            for k in range(a.shape[1]):
+                acc += a[i, k] * b[j, k]
+            out[i, j] = acc
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def _sandwich(a: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """a p a', symmetrised."""
+    out = _mul_bt(_mul(a, p), a)
+    for i in range(out.shape[0]):
+        for j in range(i):
+            v = 0.5 * (out[i, j] + out[j, i])
+            out[i, j] = out[j, i] = v
+    return out
 
 
 @nb.njit(cache=True, nogil=True)
@@ -71,7 +122,7 @@ def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, 
         f[i, SCALE] = -dt * ubar[i] * k  # d(u / (1 + s))/ds = -u / (1 + s)^2
     q = np.zeros((N_STATE, N_STATE))
     c = _skew(ubar)  # an attitude error da (NED axes) turns the velocity by da x u = -[u]x da
-    var_att = (noise[1], noise[1], noise[2])
+    var_att = np.array([noise[1], noise[1], noise[2]])
     for i in range(3):
         for j in range(3):
             acc = 0.0
@@ -80,9 +131,8 @@ def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, 
             q[i, j] = dt * dt * acc
         q[i, i] += dt * dt * noise[0] * k * k + noise[4] * dt
     q[BIAS, BIAS] = noise[3] * dt
-    p_new = f @ p @ f.T + q
-    p_new = 0.5 * (p_new + p_new.T)
-    if not (_all_finite(p_new) and _all_finite(ubar)):
+    p_new = _sandwich(f, p) + q
+    if not (all_finite(p_new) and all_finite(ubar)):
         return False
     p[:, :] = p_new
     for i in range(3):
@@ -115,7 +165,12 @@ def _inverse_spd(s: np.ndarray, out: np.ndarray) -> bool:
             for k in range(j, i):
                 acc -= low[i, k] * inv_low[k, j]
             inv_low[i, j] = acc / low[i, i]
-    out[:, :] = inv_low.T @ inv_low
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for k in range(max(i, j), m):
+                acc += inv_low[k, i] * inv_low[k, j]
+            out[i, j] = acc
     return True
 
 
@@ -126,8 +181,8 @@ def kalman_update(xs: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, 
     normalised squared innovation nu' S^-1 nu (S = H P H' + R) exceeds ``gate``. Joseph form for P. Returns the
     status and the normalised innovation."""
     m = nu.shape[0]
-    pht = p @ h.T
-    s = h @ pht + r
+    pht = _mul_bt(p, h)
+    s = _mul(h, pht) + r
     s_inv = np.empty((m, m))
     if not _inverse_spd(s, s_inv):
         return UNUSABLE, math.nan
@@ -137,12 +192,14 @@ def kalman_update(xs: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, 
             nis += nu[i] * s_inv[i, j] * nu[j]
     if not nis <= gate:  # also refuses a NaN
         return GATED, nis
-    gain = pht @ s_inv
-    ikh = np.eye(N_STATE) - gain @ h
-    p_new = ikh @ p @ ikh.T + gain @ r @ gain.T
-    p_new = 0.5 * (p_new + p_new.T)
-    dx = gain @ nu
-    if not (_all_finite(p_new) and _all_finite(dx)):
+    gain = _mul(pht, s_inv)
+    ikh = np.eye(N_STATE) - _mul(gain, h)
+    p_new = _sandwich(ikh, p) + _sandwich(gain, r)
+    dx = np.zeros(N_STATE)
+    for i in range(N_STATE):
+        for j in range(m):
+            dx[i] += gain[i, j] * nu[j]
+    if not (all_finite(p_new) and all_finite(dx)):
         return UNUSABLE, nis
     p[:, :] = p_new
     for i in range(N_STATE):
@@ -187,7 +244,10 @@ def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.
     d = np.empty(3)
     for i in range(3):
         d[i] = leader[i] - xs[i]
-    db = rot.T @ d
+    db = np.zeros(3)
+    for i in range(3):
+        for k in range(3):
+            db[i] += rot[k, i] * d[k]
     hor2 = db[0] * db[0] + db[1] * db[1]
     hor = math.sqrt(hor2)
     r2 = hor2 + db[2] * db[2]
@@ -202,12 +262,13 @@ def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.
     hd[0, 0], hd[0, 1], hd[0, 2] = db[0] / rng, db[1] / rng, db[2] / rng
     hd[1, 0], hd[1, 1], hd[1, 2] = -db[1] / hor2, db[0] / hor2, 0.0
     hd[2, 0], hd[2, 1], hd[2, 2] = -db[0] * db[2] / (r2 * hor), -db[1] * db[2] / (r2 * hor), hor / r2
-    a = hd @ rot.T  # d h / d d (NED)
+    a = _mul_bt(hd, rot)  # d h / d d (NED)
     ez_d = np.array([-d[1], d[0], 0.0])  # e_z x d: d(d_body)/db = R' (e_z x d)
     h = np.zeros((3, N_STATE))
     h[:, 0:3] = -a
-    h[:, BIAS] = a @ ez_d
-    j = a @ _skew(d)  # d h / d(attitude error, NED axes), up to its sign
+    j = _mul(a, _skew(d))  # d h / d(attitude error, NED axes), up to its sign
+    for i in range(3):
+        h[i, BIAS] = a[i, 0] * ez_d[0] + a[i, 1] * ez_d[1]
     r = np.zeros((3, 3))
     for i in range(3):
         r[i, i] = sigma[i] * sigma[i]
@@ -218,7 +279,7 @@ def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.
             r[i, k] += acc
     ce = math.cos(z[2])
     measured_body = np.array([z[0] * ce * math.cos(z[1]), z[0] * ce * math.sin(z[1]), z[0] * math.sin(z[2])])
-    implied = rot @ measured_body
     for i in range(3):
-        disagreement[i] = leader[i] - implied[i] - xs[i]
+        implied = rot[i, 0] * measured_body[0] + rot[i, 1] * measured_body[1] + rot[i, 2] * measured_body[2]
+        disagreement[i] = leader[i] - implied - xs[i]
     return kalman_update(xs, p, nu, h, r, gate)

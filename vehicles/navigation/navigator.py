@@ -120,7 +120,7 @@ class NavEstimate:
 
 
 def _finite(a: np.ndarray) -> bool:
-    return bool(np.isfinite(a).all())
+    return a.dtype == np.float64 and kf.all_finite(a)
 
 
 class Navigator:
@@ -139,6 +139,8 @@ class Navigator:
         self._gate = {m: chi2_quantile(f.gate_probability, m) for m in (1, 2, 3)}
         roll_pitch, heading = math.radians(ahrs.roll_pitch_sigma_deg), math.radians(ahrs.heading_sigma_deg)
         self._var_att = np.array([roll_pitch**2, roll_pitch**2, heading**2])
+        self._roll_pitch_std = roll_pitch
+        self._act = model.actuator_slice
         self._noise = np.array([config.dvl.velocity_sigma**2, roll_pitch**2, heading**2,
                                 bias_walk_rad_per_sqrt_s(ahrs)**2, f.position_walk_m_per_sqrt_s**2])
         sigma0 = f.initial_position_sigma_m
@@ -186,13 +188,14 @@ class Navigator:
             n["refused"] += 1
             return self._refresh_counts()
         now = self._last
-        if readings.dvl.shape == (3,) and _finite(readings.dvl):
-            now[0:3] = readings.dvl
+        dvl, ahrs = np.asarray(readings.dvl, dtype=float), np.asarray(readings.ahrs, dtype=float)
+        if dvl.shape == (3,) and _finite(dvl):
+            now[0:3] = dvl
         else:
             n["refused"] += 1
-        if readings.ahrs.shape == (6,) and _finite(readings.ahrs):
-            now[3:6] = readings.ahrs[0:3]
-            self._rates[:] = readings.ahrs[3:6]
+        if ahrs.shape == (6,) and _finite(ahrs):
+            now[3:6] = ahrs[0:3]
+            self._rates[:] = ahrs[3:6]
         else:
             n["refused"] += 1
         if not self._started:
@@ -202,7 +205,7 @@ class Navigator:
         self._prev[:] = now
         self._t, self._started = t, True
 
-        if math.isfinite(readings.depth):
+        if isinstance(readings.depth, (int, float)) and math.isfinite(readings.depth):
             self._fix("depth", kf.update_depth, self._xs, self._p, readings.depth,
                       self.config.depth.sigma_m**2, self._gate[1], self._disagreement)
         else:
@@ -273,18 +276,14 @@ class Navigator:
 
     def _refresh_counts(self) -> NavEstimate:
         e = self._estimate
-        self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, NavCounts(**self._n))
+        self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, NavCounts(*self._n.values()))
         return self._estimate
 
     def _make_estimate(self) -> NavEstimate:
         xs, p = self._xs, self._p
         x = np.empty(self.model.n_state)
-        x[0:3] = xs[0:3]
-        x[3:5] = self._last[3:5]
-        x[5] = (self._last[5] - xs[kf.BIAS] + math.pi) % (2.0 * math.pi) - math.pi
-        x[6:9] = self._last[0:3] / (1.0 + xs[kf.SCALE])
-        x[9:12] = self._rates
-        x[self.model.actuator_slice] = self._actuators
-        roll_pitch = math.sqrt(self._var_att[0])
+        kf.fill_estimate(xs, self._last, self._rates, x)
+        x[self._act] = self._actuators
         heading = math.sqrt(self._var_att[2] + max(p[kf.BIAS, kf.BIAS], 0.0))
-        return NavEstimate(self._t, x, xs.copy(), p.copy(), (roll_pitch, roll_pitch, heading), NavCounts(**self._n))
+        return NavEstimate(self._t, x, xs.copy(), p.copy(), (self._roll_pitch_std, self._roll_pitch_std, heading),
+                           NavCounts(*self._n.values()))

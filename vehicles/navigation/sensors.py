@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 from statistics import NormalDist
 
 import numpy as np
 
 from vehicles.navigation.config import (AbsoluteFixConfig, AhrsConfig, DepthConfig, DvlConfig, NavigationConfig,
                                         RelativeFixConfig, bias_walk_rad_per_sqrt_s)
-from vehicles.sensors import body_polar
 
 STREAMS = ("dvl", "ahrs", "depth", "absolute_fix", "relative_fix", "start")  # the seed's children, in this order
 EPS_T = 1e-9  # s: a fix due at t counts as due at a tick within this of t
@@ -48,6 +48,20 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, float, float]:
+    """:func:`vehicles.sensors.body_polar` in scalar arithmetic (a tenth of its time): bearing, elevation (rad)
+    and range (m) of the NED point ``target`` in the body frame of pose ``eta``."""
+    dn, de, dd = target[0] - eta[0], target[1] - eta[1], target[2] - eta[2]
+    cf, sf = math.cos(eta[3]), math.sin(eta[3])
+    ct, st = math.cos(eta[4]), math.sin(eta[4])
+    cp, sp = math.cos(eta[5]), math.sin(eta[5])
+    # d_body = R(roll, pitch, yaw)' d, R = Rz Ry Rx (vehicles.frames.rzyx), written out
+    x = cp * ct * dn + sp * ct * de - st * dd
+    y = (-sp * cf + cp * st * sf) * dn + (cp * cf + sf * st * sp) * de + ct * sf * dd
+    z = (sp * sf + cp * cf * st) * dn + (-cp * sf + st * sp * cf) * de + ct * cf * dd
+    return math.atan2(y, x), math.atan2(z, math.hypot(x, y)), math.sqrt(x * x + y * y + z * z)
+
+
 class _Periodic:
     """Due at t0 + k * period, k = 1, 2, ...; a tick that passes several due times takes one fix."""
 
@@ -61,64 +75,86 @@ class _Periodic:
         return True
 
 
+class Normals:
+    """A generator's standard normals, ``width`` a call, as Python floats. Drawn ``block`` calls at a time (one
+    numpy call instead of one a tick); numpy's Generator fills an array element by element from its stream, so the
+    numbers are those that drawing ``width`` at each call would give."""
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
+        self.rng, self.width, self.block = rng, width, block
+        self.rows: list[list[float]] = []
+        self.i = 0
+
+    def next(self) -> list[float]:
+        if self.i == len(self.rows):
+            self.rows = self.rng.standard_normal((self.block, self.width)).tolist()
+            self.i = 0
+        self.i += 1
+        return self.rows[self.i - 1]
+
+
 class Dvl:
     """Body velocity over ground; ``scale`` is this run's true scale error."""
 
     def __init__(self, config: DvlConfig, rng: np.random.Generator) -> None:
-        self.config, self.rng = config, rng
+        self.config = config
         self.scale = config.scale_error * float(rng.standard_normal())
+        self.noise = Normals(rng, 3)
 
-    def measure(self, x: np.ndarray) -> np.ndarray:
+    def measure(self, x: Sequence[float]) -> np.ndarray:
         """[u, v, w] measured (non-finite where the state is)."""
-        noise = self.rng.standard_normal(3)
-        return (1.0 + self.scale) * np.asarray(x[6:9], dtype=float) + self.config.velocity_sigma * noise
+        n = self.noise.next()
+        k, sigma = 1.0 + self.scale, self.config.velocity_sigma
+        return np.array((k * x[6] + sigma * n[0], k * x[7] + sigma * n[1], k * x[8] + sigma * n[2]))
 
 
 class Ahrs:
     """Attitude and rates; ``bias`` is the heading's true bias now (rad)."""
 
     def __init__(self, config: AhrsConfig, rng: np.random.Generator, t0: float = 0.0) -> None:
-        self.config, self.rng = config, rng
+        self.config = config
         self.bias = math.radians(config.heading_bias_initial_deg) * float(rng.standard_normal())
         self.walk = bias_walk_rad_per_sqrt_s(config)
         self.t = t0
-        self.sigma = np.array([math.radians(config.roll_pitch_sigma_deg)] * 2 + [math.radians(config.heading_sigma_deg)]
-                              + [math.radians(config.rate_sigma_deg_s)] * 3)
+        self.noise = Normals(rng, 7)
+        self.s_rp, self.s_h = math.radians(config.roll_pitch_sigma_deg), math.radians(config.heading_sigma_deg)
+        self.s_rate = math.radians(config.rate_sigma_deg_s)
 
-    def measure(self, t: float, x: np.ndarray) -> np.ndarray:
-        """[roll, pitch, heading, p, q, r] measured at time t (heading in [-pi, pi)); the bias walks from the last
-        call's time to t (not backwards, not over a non-finite time)."""
-        noise = self.rng.standard_normal(7)
+    def measure(self, t: float, x: Sequence[float]) -> np.ndarray:
+        """[roll, pitch, heading, p, q, r] measured at time t (heading in [-pi, pi) when finite); the bias walks from
+        the last call's time to t (not backwards, not over a non-finite time)."""
+        n = self.noise.next()
         if math.isfinite(t) and t > self.t:
-            self.bias += self.walk * math.sqrt(t - self.t) * float(noise[6])
+            self.bias += self.walk * math.sqrt(t - self.t) * n[6]
             self.t = t
-        out = np.empty(6)
-        out[0:3] = x[3:6]
-        out[3:6] = x[9:12]
-        out += self.sigma * noise[0:6]
-        out[2] = _wrap(out[2] + self.bias) if math.isfinite(out[2]) else out[2]
-        return out
+        heading = x[5] + self.bias + self.s_h * n[2]
+        s_rp, s_rate = self.s_rp, self.s_rate
+        return np.array((x[3] + s_rp * n[0], x[4] + s_rp * n[1], _wrap(heading) if math.isfinite(heading) else heading,
+                         x[9] + s_rate * n[3], x[10] + s_rate * n[4], x[11] + s_rate * n[5]))
 
 
 class DepthSensor:
     def __init__(self, config: DepthConfig, rng: np.random.Generator) -> None:
-        self.config, self.rng = config, rng
+        self.config = config
+        self.noise = Normals(rng, 1)
 
-    def measure(self, x: np.ndarray) -> float:
-        return float(x[2]) + self.config.sigma_m * float(self.rng.standard_normal())
+    def measure(self, x: Sequence[float]) -> float:
+        return float(x[2]) + self.config.sigma_m * self.noise.next()[0]
 
 
 class AbsoluteFixSensor:
     def __init__(self, config: AbsoluteFixConfig, rng: np.random.Generator, t0: float = 0.0) -> None:
-        self.config, self.rng = config, rng
+        self.config = config
+        self.noise = Normals(rng, 2)
         self.schedule = _Periodic(config.period_s, t0)
 
-    def measure(self, t: float, x: np.ndarray) -> np.ndarray | None:
+    def measure(self, t: float, x: Sequence[float]) -> np.ndarray | None:
         """[north, east] when a fix is due at t, else None."""
-        noise = self.rng.standard_normal(2)
+        n = self.noise.next()
         if not self.schedule.due(t):
             return None
-        return np.asarray(x[0:2], dtype=float) + self.config.sigma_m * noise
+        sigma = self.config.sigma_m
+        return np.array((x[0] + sigma * n[0], x[1] + sigma * n[1]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,7 +179,8 @@ class RelativeFixSensor:
     range band (``out_of_range``)."""
 
     def __init__(self, config: RelativeFixConfig, rng: np.random.Generator, t0: float = 0.0) -> None:
-        self.config, self.rng = config, rng
+        self.config = config
+        self.noise = Normals(rng, 4)  # bearing, elevation, range, and the dropout's draw
         self.schedule = _Periodic(config.period_s, t0)
         # a dropout is a fourth normal draw below this quantile: one draw call per fix
         self.dropout_below = NormalDist().inv_cdf(config.dropout) if config.dropout > 0.0 else -math.inf
@@ -151,26 +188,24 @@ class RelativeFixSensor:
         self.dropouts = 0
         self.out_of_range = 0
 
-    def measure(self, t: float, x: np.ndarray, leader: np.ndarray | None) -> RelativeFix | None:
+    def measure(self, t: float, x: Sequence[float], leader: Sequence[float] | None) -> RelativeFix | None:
         """The fix at t, or None: not due, no leader, a non-finite input, out of the range band, or a dropout."""
-        noise = self.rng.standard_normal(4)
-        if not self.schedule.due(t) or leader is None:
+        n = self.noise.next()
+        if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
         c = self.config
-        leader = np.asarray(leader, dtype=float)
-        if leader.shape[0] < 3 or not (np.all(np.isfinite(leader[0:3])) and np.all(np.isfinite(x[0:6]))):
+        bearing, elevation, distance = body_polar(x, leader)
+        if not (math.isfinite(bearing) and math.isfinite(elevation) and math.isfinite(distance)):
             return None
-        bearing, elevation, distance = body_polar(x[0:6], leader[0:3])
         if distance * math.cos(elevation) < c.min_range_m or distance > c.max_range_m:  # horizontal: too near
             self.out_of_range += 1
             return None
-        if noise[3] < self.dropout_below:
+        if n[3] < self.dropout_below:
             self.dropouts += 1
             return None
         sr = c.range_sigma_m + c.range_sigma_fraction * distance
-        measured = max(distance + sr * float(noise[2]), 1e-3)
-        return RelativeFix(measured, _wrap(bearing + self.sb * float(noise[0])),
-                           elevation + self.se * float(noise[1]),
+        measured = max(distance + sr * n[2], 1e-3)
+        return RelativeFix(measured, _wrap(bearing + self.sb * n[0]), elevation + self.se * n[1],
                            c.range_sigma_m + c.range_sigma_fraction * measured, self.sb, self.se)
 
 
@@ -204,14 +239,19 @@ class SensorSuite:
     def measure(self, t: float, x: np.ndarray, leader: np.ndarray | None = None) -> Readings:
         """The readings at time t of the true state x (12 or more numbers: eta, nu, ...) and, for the relative
         fix, the leader's true position (NED, 3 numbers; None: no leader in the water)."""
-        x = np.asarray(x, dtype=float)
-        if x.ndim != 1 or x.shape[0] < 12:
-            raise ValueError(f"a state of at least 12 numbers (eta, nu), got shape {x.shape}")
-        absolute = None if self.absolute is None else self.absolute.measure(t, x)
-        relative = None if self.relative is None else self.relative.measure(t, x, leader)
-        return Readings(float(t), self.dvl.measure(x), self.ahrs.measure(t, x), self.depth.measure(x), absolute,
+        if len(x) < 12:
+            raise ValueError(f"a state of at least 12 numbers (eta, nu), got {len(x)}")
+        xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+        t = float(t)
+        absolute = None if self.absolute is None else self.absolute.measure(t, xl)
+        if self.relative is None:
+            relative = None
+        else:
+            lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
+            relative = self.relative.measure(t, xl, lead)
+        return Readings(t, self.dvl.measure(xl), self.ahrs.measure(t, xl), self.depth.measure(xl), absolute,
                         relative)
 
 
 __all__ = ["STREAMS", "Ahrs", "AbsoluteFixSensor", "DepthSensor", "Dvl", "Readings", "RelativeFix",
-           "RelativeFixSensor", "SensorSuite", "generators"]
+           "RelativeFixSensor", "SensorSuite", "body_polar", "generators"]
