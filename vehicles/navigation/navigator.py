@@ -174,6 +174,9 @@ class Navigator:
         if x_true.shape != (self.model.n_state,):
             raise ValueError(f"Navigator.update: x_true must have shape ({self.model.n_state},), got {x_true.shape}")
         leader = None if leader_true_position is None else np.asarray(leader_true_position, dtype=float)
+        if leader is not None and not (leader.shape == (3,) and _finite(leader)):
+            self._n["refused"] += 1  # the sensor sees no leader (and still draws its numbers)
+            leader = None
         readings = self.sensors.measure(t, x_true, leader)
         return self.fuse(readings, leader_believed_position, x_true[self.model.actuator_slice])
 

@@ -194,9 +194,9 @@ class RelativeFixSensor:
         if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
         c = self.config
-        bearing, elevation, distance = body_polar(x, leader)
-        if not (math.isfinite(bearing) and math.isfinite(elevation) and math.isfinite(distance)):
+        if not all(math.isfinite(v) for v in (x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
             return None
+        bearing, elevation, distance = body_polar(x, leader)
         if distance * math.cos(elevation) < c.min_range_m or distance > c.max_range_m:  # horizontal: too near
             self.out_of_range += 1
             return None
