@@ -16,7 +16,7 @@ from typing import Annotated
 import msgspec
 from msgspec import Meta
 
-from vehicles.schema import Config, Count, NonNegative, Positive
+from vehicles.schema import Config, Count
 
 AngleStd = Annotated[float, Meta(ge=0.0, le=30.0)]  # deg: beyond 30 degrees 1-sigma an angle says nothing
 PositiveAngleStd = Annotated[float, Meta(gt=0.0, le=30.0)]  # deg: a measurement the filter weighs (1 / sigma^2)

@@ -25,8 +25,8 @@ see the same readings, and adding or removing an absolute fix leaves the other s
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 from statistics import NormalDist
 
 import numpy as np
@@ -71,7 +71,7 @@ class _Periodic:
     def due(self, t: float) -> bool:
         if not math.isfinite(t) or t < self.t0 + self.k * self.period - EPS_T:
             return False
-        self.k = int(math.floor((t - self.t0) / self.period + EPS_T)) + 1
+        self.k = math.floor((t - self.t0) / self.period + EPS_T) + 1
         return True
 
 
@@ -253,5 +253,5 @@ class SensorSuite:
                         relative)
 
 
-__all__ = ["STREAMS", "Ahrs", "AbsoluteFixSensor", "DepthSensor", "Dvl", "Readings", "RelativeFix",
+__all__ = ["STREAMS", "AbsoluteFixSensor", "Ahrs", "DepthSensor", "Dvl", "Readings", "RelativeFix",
            "RelativeFixSensor", "SensorSuite", "body_polar", "generators"]

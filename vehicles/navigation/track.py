@@ -10,8 +10,8 @@ is constant while its bearing in the follower's body frame turns through every m
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -46,8 +46,8 @@ def kinematic_track(duration: float, start: Sequence[float] = (0.0, 0.0, 5.0, 0.
     """States [eta, nu] (12 numbers) at t = 0, ts, ..., duration: body velocity [speed, sway, heave], the yaw rate
     of the schedule's newest (t_start, rate) entry, roll and pitch swinging with the given amplitudes. Integrated
     with midpoint steps of h; the body rates are the Euler rates through the inverse of T(roll, pitch)."""
-    n_ticks = int(round(duration / ts))
-    steps = int(round(ts / h))
+    n_ticks = round(duration / ts)
+    steps = round(ts / h)
     eta = np.array(start, dtype=float)
     v_body = np.array([speed, sway, heave])
     ra, pa = math.radians(roll_amp_deg), math.radians(pitch_amp_deg)

@@ -87,7 +87,7 @@ def test_propagate_adds_the_process_noise():
     assert np.isfinite(p).all()
 
 
-def predicted_fix(xs, ahrs, leader, alpha=np.zeros(3)):
+def predicted_fix(xs, ahrs, leader, alpha=(0.0, 0.0, 0.0)):
     """range, bearing, elevation of the leader from the estimate, by vehicles.sensors.body_polar; alpha: a small
     rotation of the attitude about the NED axes."""
     rot = rzyx(ahrs[0], ahrs[1], ahrs[2] - xs[3])

@@ -129,7 +129,7 @@ def test_a_leader_believed_5_m_off_moves_the_estimate_so_the_geometry_is_right(t
 
 
 def test_absolute_fixes_bound_the_position(tracks):
-    leader, follower = tracks["turning"]
+    _, follower = tracks["turning"]
     cfg = NavigationConfig(absolute_fix=AbsoluteFixConfig(period_s=30.0, sigma_m=1.0), seed=3)
     f = fly(cfg, MODEL, None, follower)
     assert f.counts.absolute_used == 20 and f.counts.absolute_rejected == 0
@@ -230,7 +230,7 @@ def test_a_persistent_disagreement_is_reacquired_after_the_configured_count():
     cfg = replace(TARGET, relative_fix=RelativeFixConfig(period_s=1.0, dropout=0.0),
                   filter=FilterConfig(initial_position_sigma_m=0.0, reacquire_after=4))
     nav = Navigator(cfg, MODEL, X0)
-    shifted = lambda t: leader_at(t) + np.array([6.0, -3.0, 0.0])  # noqa: E731 - the leader's plan 6.7 m off
+    shifted = lambda t: leader_at(t) + np.array([6.0, -3.0, 0.0])  # the leader's plan 6.7 m off
     counts = [nav.update(float(k), state_at(k), leader_at(k), shifted(k)).counts for k in range(12)]
     assert [c.relative_rejected for c in counts[1:6]] == [1, 2, 3, 3, 3]  # the 4th is used, by reacquisition
     assert counts[-1].reacquisitions == 1
@@ -268,4 +268,4 @@ def test_the_package_imports_nothing_of_fleet_or_bridge():
     root = Path(__file__).resolve().parents[3] / "vehicles" / "navigation"
     for path in root.glob("*.py"):
         text = path.read_text()
-        assert not re.search(r"^\s*(from|import)\s+(fleet|bridge)\b", text, re.M), path
+        assert not re.search(r"^\s*(from|import)\s+(fleet|bridge)\b", text, re.MULTILINE), path
