@@ -32,8 +32,10 @@ from vehicles.navigation.sensors import Readings, SensorSuite
 class NavCounts:
     """What the navigator did since the start. A fix "used" was fused; "rejected", refused by the chi-square gate
     (an outlier); a relative fix "dropped" was due and lost by the modem, "out of range" was due with the leader
-    outside the modem's range band or too near for a bearing. "refused": inputs that were not finite (a reading, a
-    leader position, a tick's time: each counts once). "reacquisitions": a fix used after ``reacquire_after``
+    outside the modem's range band or too near for a bearing (both counted by the simulated sensor, so zero when
+    readings come from elsewhere through :meth:`Navigator.fuse`). "refused": inputs that were not finite (a
+    reading, a leader position, a tick's time: each counts once), and a relative fix without a leader's believed
+    position or without this tick's attitude. "ticks": calls, refused ones included. "reacquisitions": a fix used after ``reacquire_after``
     gated ones of its kind in a row widened the position covariance."""
 
     ticks: int = 0
@@ -156,6 +158,7 @@ class Navigator:
         self._t = float(t0)
         self._started = False
         self._disagreement = np.zeros(3)
+        self._no_bearing = 0
         self._z3, self._sigma3, self._leader = np.zeros(3), np.zeros(3), np.zeros(3)
         rel = config.relative_fix
         self._min_horizontal = 0.5 * rel.min_range_m if rel is not None else 0.0
@@ -197,7 +200,8 @@ class Navigator:
             now[0:3] = dvl
         else:
             n["refused"] += 1
-        if ahrs.shape == (6,) and _finite(ahrs):
+        ahrs_now = ahrs.shape == (6,) and _finite(ahrs)
+        if ahrs_now:
             now[3:6] = ahrs[0:3]
             self._rates[:] = ahrs[3:6]
         else:
@@ -209,8 +213,12 @@ class Navigator:
         self._prev[:] = now
         self._t, self._started = t, True
 
-        if isinstance(readings.depth, (int, float)) and math.isfinite(readings.depth):
-            self._fix("depth", kf.update_depth, self._xs, self._p, readings.depth,
+        try:
+            depth = float(readings.depth)
+        except (TypeError, ValueError):
+            depth = math.nan
+        if math.isfinite(depth):
+            self._fix("depth", kf.update_depth, self._xs, self._p, depth,
                       self.config.depth.sigma_m**2, self._gate[1], self._disagreement)
         else:
             n["refused"] += 1
@@ -221,7 +229,7 @@ class Navigator:
                           self.config.absolute_fix.sigma_m**2, self._gate[2], self._disagreement)
             else:
                 n["refused"] += 1
-        self._relative(readings, leader_believed_position)
+        self._relative(readings, leader_believed_position, ahrs_now)
         if actuators is not None:
             a = np.asarray(actuators, dtype=float)
             if a.shape == self._actuators.shape and _finite(a):
@@ -231,15 +239,15 @@ class Navigator:
         self._estimate = self._make_estimate()
         return self._estimate
 
-    def _relative(self, readings: Readings, leader_believed: Any) -> None:
+    def _relative(self, readings: Readings, leader_believed: Any, ahrs_now: bool) -> None:
         sensor = self.sensors.relative
-        if sensor is not None:  # the sensor's own counts of lost fixes
+        if sensor is not None:  # the (simulated) sensor's own counts of lost fixes, and the filter's
             self._n["relative_dropped"] = sensor.dropouts
-            self._n["relative_out_of_range"] = sensor.out_of_range
+            self._n["relative_out_of_range"] = sensor.out_of_range + self._no_bearing
         fix = readings.relative
         if fix is None:
             return
-        if leader_believed is None:
+        if leader_believed is None or not ahrs_now:  # no leader to range to, or no attitude of this tick
             self._n["refused"] += 1
             return
         leader = np.asarray(leader_believed, dtype=float)
@@ -274,6 +282,7 @@ class Navigator:
         elif status == kf.GATED:
             n[f"{kind}_rejected"] += 1
         elif kind == "relative":  # the leader predicted right above or below: no bearing
+            self._no_bearing += 1
             n["relative_out_of_range"] += 1
         else:
             n["refused"] += 1

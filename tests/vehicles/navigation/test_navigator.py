@@ -269,3 +269,17 @@ def test_the_package_imports_nothing_of_fleet_or_bridge():
     for path in root.glob("*.py"):
         text = path.read_text()
         assert not re.search(r"^\s*(from|import)\s+(fleet|bridge)\b", text, re.MULTILINE), path
+
+
+def test_a_fix_the_filter_cannot_predict_is_counted_not_used():
+    cfg = replace(TARGET, relative_fix=RelativeFixConfig(period_s=1.0, dropout=0.0))
+    nav = Navigator(cfg, MODEL, X0)
+    nav.update(0.0, X0, LEADER, LEADER)
+    overhead = state_at(1)[0:3] + np.array([0.1, 0.0, -8.0])  # believed right above the follower: no bearing
+    e = nav.update(1.0, state_at(1), leader_at(1), overhead)
+    assert e.counts.relative_out_of_range == 1 and e.counts.relative_used == 0
+    e = nav.update(2.0, state_at(2), leader_at(2), leader_at(2))
+    assert e.counts.relative_out_of_range == 1 and e.counts.relative_used == 1  # the count stays
+    r = nav.sensors.measure(3.0, state_at(3), leader_at(3))
+    e = nav.fuse(dc_replace(r, ahrs=np.full(6, np.nan)), leader_at(3))  # a fix without this tick's attitude
+    assert e.counts.refused == 2 and e.counts.relative_used == 1
