@@ -272,7 +272,8 @@ def test_the_package_imports_nothing_of_fleet_or_bridge():
 
 
 def test_a_fix_the_filter_cannot_predict_is_counted_not_used():
-    cfg = replace(TARGET, relative_fix=RelativeFixConfig(period_s=1.0, dropout=0.0))
+    cfg = replace(TARGET, relative_fix=RelativeFixConfig(period_s=1.0, dropout=0.0),
+                  filter=FilterConfig(initial_position_sigma_m=0.0))
     nav = Navigator(cfg, MODEL, X0)
     nav.update(0.0, X0, LEADER, LEADER)
     overhead = state_at(1)[0:3] + np.array([0.1, 0.0, -8.0])  # believed right above the follower: no bearing
