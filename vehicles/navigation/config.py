@@ -92,6 +92,12 @@ class FilterConfig(Config):
     # each axis: the estimate starts at the given start state plus an error drawn with it
     position_walk_m_per_sqrt_s: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.005  # a position random walk on top
     # of dead reckoning: what the filter allows the leader's believed position to wander by, unmodelled motion
+    # The frame drift, with a relative fix only: a leader's believed position (its plan, from its own navigation)
+    # that slides over the ground carries the follower's estimate along with it. A steady slide (a current the
+    # leader's navigation does not know) is estimated by two more states, north and east, when these are > 0; they
+    # cost accuracy when the leader's believed position does not slide (docs/navigation.md gives both figures).
+    leader_drift_sigma_m_s: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0  # 1-sigma at the start, each axis
+    leader_drift_walk_m_s_per_sqrt_s: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0  # its random walk
     gate_probability: Annotated[float, Meta(ge=0.5, le=0.999999)] = 0.999  # chi-square gate of every fix
     reacquire_after: Annotated[int, Meta(ge=0, le=10_000)] = 5  # this many gated fixes of one kind in a row: the
     # estimate, not the fix, is wrong; its covariance is widened along the disagreement and the fix used (0: never)

@@ -1,7 +1,9 @@
-"""The navigation filter's numerics: an extended Kalman filter on five states, compiled with numba.
+"""The navigation filter's numerics: an extended Kalman filter on seven states, compiled with numba.
 
-State ``xs`` = [north, east, down, b, s]: the position (m, NED), the AHRS heading bias b (rad: the AHRS reads
-heading + b) and the DVL scale error s (the DVL reads (1 + s) times the velocity); ``P`` its 5 x 5 covariance.
+State ``xs`` = [north, east, down, b, s, v_n, v_e]: the position (m, NED), the AHRS heading bias b (rad: the AHRS
+reads heading + b), the DVL scale error s (the DVL reads (1 + s) times the velocity) and the frame drift (m/s: how
+fast the leader's believed position slides over the ground, which the relative fixes carry the estimate along
+with); ``P`` its 7 x 7 covariance.
 Attitude and velocity are not states: the AHRS and the DVL measure them at every tick, and the filter corrects
 them by b and s. docs/navigation.md gives the equations in words.
 
@@ -18,8 +20,8 @@ import numpy as np
 
 from vehicles.frames import rzyx_into
 
-N_STATE = 5
-NORTH, EAST, DOWN, BIAS, SCALE = range(N_STATE)
+N_STATE = 7
+NORTH, EAST, DOWN, BIAS, SCALE, DRIFT_N, DRIFT_E = range(N_STATE)
 USED, GATED, UNUSABLE = 0, 1, 2  # what an update did: fused, refused by the gate, not computable (geometry, S)
 
 
@@ -105,9 +107,13 @@ def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, 
     """Dead reckoning over dt from the reading ``prev`` (at the last tick) to ``now`` (this tick), each
     [u, v, w, roll, pitch, heading]: the trapezoid of the two NED velocities, corrected by b and s.
 
+    The horizontal position moves by the frame drift [v_n, v_e] too (the states DRIFT_N, DRIFT_E): how fast the
+    frame the relative fixes put the follower in (the leader's believed position) slides over the ground.
+
     ``noise`` = [DVL variance per axis (m^2/s^2), roll and pitch variance, heading variance (rad^2), heading-bias
-    walk (rad^2/s), position walk (m^2/s)]. Each reading's white noise enters two trapezoid steps; over many
-    steps the position's error then grows by dt^2 times the reading's variance a step, which is what Q holds."""
+    walk (rad^2/s), position walk (m^2/s), frame-drift walk (m^2/s^3)]. Each reading's white noise enters two
+    trapezoid steps; over many steps the position's error then grows by dt^2 times the reading's variance a step,
+    which is what Q holds."""
     rot = np.empty((3, 3))
     u0 = np.empty(3)
     u1 = np.empty(3)
@@ -120,6 +126,7 @@ def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, 
     f[EAST, BIAS] = -dt * ubar[0]
     for i in range(3):
         f[i, SCALE] = -dt * ubar[i] * k  # d(u / (1 + s))/ds = -u / (1 + s)^2
+    f[NORTH, DRIFT_N] = f[EAST, DRIFT_E] = dt
     q = np.zeros((N_STATE, N_STATE))
     c = _skew(ubar)  # an attitude error da (NED axes) turns the velocity by da x u = -[u]x da
     var_att = np.array([noise[1], noise[1], noise[2]])
@@ -131,12 +138,18 @@ def propagate(xs: np.ndarray, p: np.ndarray, prev: np.ndarray, now: np.ndarray, 
             q[i, j] = dt * dt * acc
         q[i, i] += dt * dt * noise[0] * k * k + noise[4] * dt
     q[BIAS, BIAS] = noise[3] * dt
+    q[DRIFT_N, DRIFT_N] = q[DRIFT_E, DRIFT_E] = noise[5] * dt
+    q[NORTH, DRIFT_N] = q[DRIFT_N, NORTH] = q[EAST, DRIFT_E] = q[DRIFT_E, EAST] = 0.5 * noise[5] * dt * dt
+    q[NORTH, NORTH] += noise[5] * dt**3 / 3.0
+    q[EAST, EAST] += noise[5] * dt**3 / 3.0
     p_new = _sandwich(f, p) + q
     if not (all_finite(p_new) and all_finite(ubar)):
         return False
     p[:, :] = p_new
     for i in range(3):
         xs[i] += dt * ubar[i]
+    xs[NORTH] += dt * xs[DRIFT_N]
+    xs[EAST] += dt * xs[DRIFT_E]
     return True
 
 
@@ -177,7 +190,7 @@ def _inverse_spd(s: np.ndarray, out: np.ndarray) -> bool:
 @nb.njit(cache=True, nogil=True)
 def kalman_update(xs: np.ndarray, p: np.ndarray, nu: np.ndarray, h: np.ndarray, r: np.ndarray,
                   gate: float) -> tuple[int, float]:
-    """Fuse the innovation ``nu`` (m components) with Jacobian ``h`` (m x 5) and noise ``r`` (m x m) unless its
+    """Fuse the innovation ``nu`` (m components) with Jacobian ``h`` (m x N_STATE) and noise ``r`` (m x m) unless its
     normalised squared innovation nu' S^-1 nu (S = H P H' + R) exceeds ``gate``. Joseph form for P. Returns the
     status and the normalised innovation."""
     m = nu.shape[0]

@@ -70,8 +70,10 @@ class NavEstimate:
     ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] as the AHRS
     reads them and the heading as it reads it less the estimated bias; nu = the DVL's [u, v, w] less the estimated
     scale error, the AHRS's [p, q, r]; the actuator states as the vehicle measures them (passed through).
-    ``state``: the filter's states [north, east, down, heading bias, DVL scale error] (m, rad, -); ``covariance``:
-    their 5 x 5 covariance, whose top-left 3 x 3 is the position's. ``attitude_std``: 1-sigma of roll, pitch and heading as estimated (the
+    ``state``: the filter's states [north, east, down, heading bias, DVL scale error, frame drift north and east]
+    (m, rad, -, m/s); ``covariance``: their 7 x 7 covariance, whose top-left 3 x 3 is the position's. The frame
+    drift is the speed at which the leader's believed position slides over the ground (zero, with a zero variance,
+    unless a relative fix and ``filter.leader_drift_*`` say otherwise). ``attitude_std``: 1-sigma of roll, pitch and heading as estimated (the
     AHRS's white noise, and for the heading the bias's uncertainty)."""
 
     t: float
@@ -99,6 +101,11 @@ class NavEstimate:
         return float(self.covariance[kf.BIAS, kf.BIAS])
 
     @property
+    def leader_drift(self) -> np.ndarray:
+        """[north, east] m/s: how fast the leader's believed position slides over the ground, as estimated."""
+        return self.state[kf.DRIFT_N:kf.DRIFT_E + 1]
+
+    @property
     def dvl_scale(self) -> float:
         """The DVL reads (1 + this) times the velocity."""
         return float(self.state[kf.SCALE])
@@ -107,7 +114,7 @@ class NavEstimate:
         """Python floats, ints and lists of floats, for a log message: ``t``, ``eta``, ``nu``, ``act``,
         ``position_cov`` (the position covariance's upper triangle: nn, ne, nd, ee, ed, dd; m^2),
         ``heading_bias`` and ``heading_bias_std`` (rad), ``dvl_scale`` and ``dvl_scale_std``, ``attitude_std``
-        (rad), and every count of :class:`NavCounts` by its name."""
+        (rad), ``leader_drift`` (m/s, north and east), and every count of :class:`NavCounts` by its name."""
         c = self.covariance
         out: dict[str, Any] = {
             "t": float(self.t), "eta": self.x[0:6].tolist(), "nu": self.x[6:12].tolist(), "act": self.x[12:].tolist(),
@@ -116,6 +123,7 @@ class NavEstimate:
             "heading_bias": self.heading_bias, "heading_bias_std": math.sqrt(max(c[kf.BIAS, kf.BIAS], 0.0)),
             "dvl_scale": self.dvl_scale, "dvl_scale_std": math.sqrt(max(c[kf.SCALE, kf.SCALE], 0.0)),
             "attitude_std": [float(v) for v in self.attitude_std],
+            "leader_drift": self.leader_drift.tolist(),
         }
         for name in COUNT_NAMES:
             out[name] = getattr(self.counts, name)
@@ -144,13 +152,15 @@ class Navigator:
         self._var_att = np.array([roll_pitch**2, roll_pitch**2, heading**2])
         self._roll_pitch_std = roll_pitch
         self._act = model.actuator_slice
+        relative = config.relative_fix is not None  # the frame drift is a state only with a relative fix
+        drift0, drift_walk = (f.leader_drift_sigma_m_s, f.leader_drift_walk_m_s_per_sqrt_s) if relative else (0, 0)
         self._noise = np.array([config.dvl.velocity_sigma**2, roll_pitch**2, heading**2,
-                                bias_walk_rad_per_sqrt_s(ahrs)**2, f.position_walk_m_per_sqrt_s**2])
+                                bias_walk_rad_per_sqrt_s(ahrs)**2, f.position_walk_m_per_sqrt_s**2, drift_walk**2])
         sigma0 = f.initial_position_sigma_m
         self._xs = np.zeros(kf.N_STATE)
         self._xs[0:3] = x0[0:3] + sigma0 * self.sensors.start_rng.standard_normal(3)
         self._p = np.diag([sigma0**2] * 3 + [math.radians(ahrs.heading_bias_initial_deg)**2,
-                                             config.dvl.scale_error**2])
+                                             config.dvl.scale_error**2] + [drift0**2] * 2)
         self._last = np.concatenate([x0[6:9], x0[3:6]])  # the last good [u, v, w, roll, pitch, heading] ...
         self._rates = x0[9:12].copy()  # ... and [p, q, r]
         self._prev = self._last.copy()  # the reading dead reckoning starts from

@@ -18,6 +18,7 @@ import numpy as np
 from vehicles.frames import rzyx, tzyx
 from vehicles.models.base import VehicleModel
 from vehicles.navigation.config import NavigationConfig
+from vehicles.navigation.filter import N_STATE
 from vehicles.navigation.navigator import NavCounts, Navigator
 
 # straight, a 120 degree turn to starboard, straight, a 180 degree turn to port, straight (t_start s, yaw rate rad/s)
@@ -92,6 +93,21 @@ def formation_truth(duration: float, offset: Sequence[float] = (-15.0, 10.0, 0.0
     return leader, follower
 
 
+def leader_dead_reckoning(leader: np.ndarray, heading_bias_deg: float = 1.0, scale: float = 0.003,
+                          ts: float = 1.0) -> np.ndarray:
+    """(n, 3): where a leader believes it is that navigates by dead reckoning from its true start with a constant
+    heading bias and DVL scale error (its published plan, with its own navigation's error): the trapezoid of its
+    true NED velocity turned by the bias and scaled, tick to tick. Its error grows at about bias times speed and
+    turns with the leader."""
+    b = math.radians(heading_bias_deg)
+    vel = np.array([rzyx(x[3], x[4], x[5] + b) @ x[6:9] for x in leader]) * (1.0 + scale)
+    out = np.empty((leader.shape[0], 3))
+    out[0] = leader[0, 0:3]
+    for k in range(1, leader.shape[0]):
+        out[k] = out[k - 1] + 0.5 * ts * (vel[k - 1] + vel[k])
+    return out
+
+
 @dataclass(frozen=True)
 class Flight:
     """A navigator's run along a truth: per tick the true and estimated follower states, the filter's states and
@@ -99,8 +115,8 @@ class Flight:
 
     truth: np.ndarray  # (n, n_state)
     estimate: np.ndarray  # (n, n_state)
-    state: np.ndarray  # (n, 5)
-    covariance: np.ndarray  # (n, 5, 5)
+    state: np.ndarray  # (n, N_STATE)
+    covariance: np.ndarray  # (n, N_STATE, N_STATE)
     leader_true: np.ndarray  # (n, 3)
     leader_believed: np.ndarray  # (n, 3)
     true_bias: np.ndarray  # (n,): the AHRS's heading bias
@@ -124,16 +140,18 @@ class Flight:
 
 
 def fly(config: NavigationConfig, model: VehicleModel, leader: np.ndarray | None, follower: np.ndarray,
-        leader_offset: Sequence[float] = (0.0, 0.0, 0.0), ts: float = 1.0) -> Flight:
+        leader_offset: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0), ts: float = 1.0,
+        leader_believed: np.ndarray | None = None) -> Flight:
     """Run a navigator along ``follower`` (states with at least eta and nu; the actuators are zeros), seeing the
-    leader at ``leader`` (states; None: no leader) and believing it at its true position plus ``leader_offset``."""
+    leader at ``leader`` (states; None: no leader) and believing it at ``leader_believed`` ((n, 3); None: its true
+    position) plus ``leader_offset`` (3, or (n, 3))."""
     n = follower.shape[0]
     truth = np.zeros((n, model.n_state))
     truth[:, 0:12] = follower[:, 0:12]
     nav = Navigator(config, model, truth[0])
-    est, state, cov = np.empty_like(truth), np.empty((n, 5)), np.empty((n, 5, 5))
+    est, state, cov = np.empty_like(truth), np.empty((n, N_STATE)), np.empty((n, N_STATE, N_STATE))
     lt = np.full((n, 3), np.nan) if leader is None else leader[:, 0:3].copy()
-    lb = lt + np.asarray(leader_offset, dtype=float)
+    lb = (lt if leader_believed is None else leader_believed) + np.asarray(leader_offset, dtype=float)
     bias = np.empty(n)
     for k in range(n):
         e = nav.update(k * ts, truth[k], None if leader is None else lt[k], None if leader is None else lb[k])

@@ -256,7 +256,7 @@ def test_plain_is_plain_numbers_for_a_log():
 def test_the_estimate_is_the_models_state_layout():
     nav = Navigator(TARGET, MODEL, X0)
     e = nav.update(0.0, X0, LEADER, LEADER)
-    assert e.x.shape == (MODEL.n_state,) and e.covariance.shape == (5, 5) and e.state.shape == (5,)
+    assert e.x.shape == (MODEL.n_state,) and e.covariance.shape == (7, 7) and e.state.shape == (7,)
     assert np.array_equal(e.position_covariance, e.covariance[0:3, 0:3])
     assert abs(e.x[5] - (nav.sensors.ahrs.measure(0.0, X0)[2] - e.heading_bias)) < 0.1
     bluerov = get_model("bluerov2")
@@ -284,3 +284,20 @@ def test_a_fix_the_filter_cannot_predict_is_counted_not_used():
     r = nav.sensors.measure(3.0, state_at(3), leader_at(3))
     e = nav.fuse(dc_replace(r, ahrs=np.full(6, np.nan)), leader_at(3))  # a fix without this tick's attitude
     assert e.counts.refused == 2 and e.counts.relative_used == 1
+
+
+def test_a_leader_believed_sliding_steadily_is_followed_by_the_frame_drift_states(tracks):
+    leader, follower = tracks["turning"]
+    slide = np.array([0.016, -0.016, 0.0])  # 0.023 m/s: a current the leader's navigation does not know
+    believed = leader[:, 0:3] + np.outer(np.arange(leader.shape[0]), slide)
+    drift_on = replace(TARGET, filter=FilterConfig(leader_drift_sigma_m_s=0.03, leader_drift_walk_m_s_per_sqrt_s=1e-3))
+
+    def rms(config):
+        flights = [fly(replace(config, seed=s), MODEL, leader, follower, leader_believed=believed) for s in range(5)]
+        return math.sqrt(np.mean([np.sum(f.relative_error()[60:] ** 2, axis=1) for f in flights])), flights
+
+    off, _ = rms(TARGET)
+    on, flights = rms(drift_on)
+    assert on < 0.3 and on < 0.6 * off, (on, off)
+    assert all(np.linalg.norm(f.state[-1, 5:7] - slide[0:2]) < 0.01 for f in flights)
+    assert np.array_equal(fly(TARGET, MODEL, leader[:50], follower[:50]).covariance[:, 5:7, :], np.zeros((50, 2, 7)))
