@@ -7,8 +7,8 @@ with); ``P`` its 7 x 7 covariance.
 Attitude and velocity are not states: the AHRS and the DVL measure them at every tick, and the filter corrects
 them by b and s. docs/navigation.md gives the equations in words.
 
-Every function changes ``xs`` and ``P`` in place, and only when the result is finite (otherwise it leaves both as
-they were and says so). Small matrices in numpy are dominated by call overhead; these loops cost microseconds.
+Every function changes ``xs`` and ``P`` in place, and only when the result is finite (otherwise it leaves both
+unchanged and says so). Small matrices in numpy are dominated by call overhead; these loops cost microseconds.
 """
 
 from __future__ import annotations

@@ -30,10 +30,10 @@ from vehicles.navigation.sensors import Readings, SensorSuite
 
 @dataclass(frozen=True, slots=True)
 class NavCounts:
-    """What the navigator did since the start. A fix "used" was fused; "rejected", refused by the chi-square gate
-    (an outlier); a relative fix "dropped" was due and lost by the modem, "out of range" was due with the leader
+    """What the navigator did since the start. A fix "used" is fused; "rejected", refused by the chi-square gate
+    (an outlier); a relative fix "dropped" is one due and lost by the modem, "out of range" one due with the leader
     outside the modem's range band or too near for a bearing (both counted by the simulated sensor, so zero when
-    readings come from elsewhere through :meth:`Navigator.fuse`). "refused": inputs that were not finite (a
+    readings come from elsewhere through :meth:`Navigator.fuse`). "refused": inputs not finite (a
     reading, a leader position, a tick's time: each counts once), and a relative fix without a leader's believed
     position or without this tick's attitude. "ticks": calls, refused ones included. "reacquisitions": a fix used after ``reacquire_after``
     gated ones of its kind in a row widened the position covariance."""

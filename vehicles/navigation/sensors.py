@@ -18,8 +18,9 @@ independent from tick to tick.
 
 Determinism: each sensor has its own generator, spawned from the table's seed (``numpy.random.SeedSequence``), and
 each ``measure`` call draws the same count of numbers whatever the outcome (a fix not due, dropped, out of range,
-or a non-finite input still draws), as :meth:`vehicles.sensors.Camera.observe` does. Two runs with the same seed
-see the same readings, and adding or removing an absolute fix leaves the other sensors' noise as it was.
+or a non-finite input still draws), as :meth:`vehicles.sensors.Camera.observe` does; the numbers are drawn in blocks
+(:class:`Normals`), which gives the very numbers drawing them call by call would. Two runs with the same seed see
+the same readings, and adding or removing an absolute fix leaves the other sensors' noise unchanged.
 """
 
 from __future__ import annotations
