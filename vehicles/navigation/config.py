@@ -115,6 +115,12 @@ class NavigationConfig(Config):
     filter: FilterConfig = msgspec.field(default_factory=FilterConfig)
     seed: Count = 0  # of every sensor's noise and of the start error (give each vehicle its own)
 
+    def check(self) -> None:
+        f = self.filter
+        if self.relative_fix is None and (f.leader_drift_sigma_m_s > 0.0 or f.leader_drift_walk_m_s_per_sqrt_s > 0.0):
+            raise ValueError("filter: the leader_drift settings need a relative_fix table (the frame drift is that "
+                             "of the leader's believed position)")
+
 
 def chi2_quantile(probability: float, dof: int) -> float:
     """The ``probability`` point of the chi-square distribution with ``dof`` (1, 2 or 3) degrees of freedom: the

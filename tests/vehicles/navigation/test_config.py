@@ -47,6 +47,7 @@ def test_an_unknown_key_is_refused_by_its_path(table, message):
     ({"seed": 1.5}, "navigation.seed: expected 'int'"),
     ({"relative_fix": {"min_range_m": 50.0, "max_range_m": 20.0}},
      "navigation.relative_fix.max_range_m: expected > min_range_m"),
+    ({"filter": {"leader_drift_sigma_m_s": 0.03}}, "navigation.filter: the leader_drift settings need a relative_fix"),
 ])
 def test_a_bad_value_is_refused_naming_its_field(table, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.").replace("(", r"\(")):
