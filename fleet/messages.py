@@ -195,6 +195,8 @@ class Clock(_Wire, kw_only=True):
                                       extra_json_schema={"uniqueItems": True})] | UnsetType = UNSET
     env: packed(ENV_SIZE, 1, MAX_VEHICLES) | UnsetType = UNSET
     plans: Annotated[list[Count], Meta(max_length=MAX_VEHICLES)] | UnsetType = UNSET
+    leader: vector(3) | UnsetType = UNSET  # the leader's true NED position at t: the water between it and the
+    # followers, which their simulated relative-position sensors read (vehicles/navigation)
 
 
 class Control(_Wire, kw_only=True):
@@ -217,12 +219,31 @@ class Health(_Wire, kw_only=True):
     causes: Annotated[list[Cause], Meta(max_length=len(CAUSES))]
 
 
+class Nav(_Wire, kw_only=True):
+    """A follower's navigation estimate of tick k (vehicles/navigation), what its controller used: eta (6), nu (6);
+    position_cov: the position covariance's upper triangle nn, ne, nd, ee, ed, dd (m^2); heading_bias and its 1-sigma
+    (rad); counts: what the filter did so far (fixes used, rejected, dropped; inputs refused)."""
+
+    v: Literal[VERSION]
+    kind: Literal["nav"]
+    id: Id
+    k: Count
+    t: Number
+    eta: vector(6)
+    nu: vector(6)
+    position_cov: vector(6)
+    heading_bias: Number
+    heading_bias_std: NonNegative
+    counts: Annotated[dict[Text, Count], Meta(max_length=16)]
+
+
 class TickParts(_Wire, kw_only=True):
     """A tick's parts, each a whole message of its kind (with its own v, kind and id)."""
 
     cmd: Cmd | UnsetType = UNSET
     status: Status | UnsetType = UNSET
     health: Health | UnsetType = UNSET
+    nav: Nav | UnsetType = UNSET
     state: State | UnsetType = UNSET
 
 
@@ -241,7 +262,7 @@ class Tick(_Wire, kw_only=True):
 
 
 KINDS: dict[str, type[Struct]] = {"state": State, "plan": Plan, "cmd": Cmd, "status": Status, "health": Health,
-                                  "formation": Formation, "formation_request": FormationRequest, "clock": Clock,
+                                  "nav": Nav, "formation": Formation, "formation_request": FormationRequest, "clock": Clock,
                                   "control": Control, "tick": Tick}
 
 
@@ -306,7 +327,8 @@ class _Kind:
                 msg[wire] = msg.pop(name)
         if arrays:
             for name in self.vectors:
-                msg[name] = _read_only(msg[name])
+                if name in msg:  # an optional vector may be absent
+                    msg[name] = _read_only(msg[name])
         for name, columns, lo, hi, where in self.packed:
             if name in msg:
                 msg[name] = _unpack(msg[name], where, columns, lo, hi)
@@ -795,17 +817,21 @@ def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
     return np.concatenate([msg["eta"], msg["nu"], msg["act"]])
 
 
-def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray], plans: Mapping[str, int] | None = None) -> bytes:
+def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray], plans: Mapping[str, int] | None = None,
+                 leader: np.ndarray | None = None) -> bytes:
     """Tick k at simulation time t, with each vehicle's environment array for the tick (layout in
     vehicles.models.base): one message for the whole fleet, not one per vehicle, because every message on the
     tick's critical path costs the supervisor, the router and each vehicle a wake-up. ``plans``: the tick of the
-    plan of each vehicle (by id, for every id of ``envs``) that the others are to use at this tick."""
+    plan of each vehicle (by id, for every id of ``envs``) that the others are to use at this tick; ``leader``:
+    the leader's true NED position, for the followers' simulated relative fixes (none: no follower has one)."""
     rows = [np.asarray(env, dtype=float) for env in envs.values()]
     if any(row.shape != (ENV_SIZE,) for row in rows):
         shapes = sorted({row.shape for row in rows if row.shape != (ENV_SIZE,)})
         raise MessageError("size", f"clock: expected environment arrays of {ENV_SIZE} numbers, got {shapes}",
                            "clock")
     extra = {} if plans is None else {"plans": [plans[vid] for vid in envs]}
+    if leader is not None:
+        extra["leader"] = leader
     return encode("clock", k=k, t=t, ids=list(envs), env=np.stack(rows) if rows else np.empty((0, ENV_SIZE)),
                   **extra)
 

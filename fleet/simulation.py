@@ -33,6 +33,7 @@ class VehicleLog:
     current_estimate: list[np.ndarray] = field(default_factory=list)
     plan_ticks: list[int] = field(default_factory=list)  # the ticks of the plans it sent (the plan policy's choice)
     health: list[str] = field(default_factory=list)  # a monitored follower's mode per tick (vehicles/monitor.py)
+    nav: list[np.ndarray] = field(default_factory=list)  # a navigating vehicle's estimate per tick (model layout)
 
 
 @dataclass
@@ -133,6 +134,8 @@ class Simulation:
         vlog.current_estimate.append(np.zeros(3) if out.current_estimate is None else out.current_estimate)
         if node.last_result.health is not None:
             vlog.health.append(node.last_result.health.mode)
+        if node.last_nav is not None:
+            vlog.nav.append(node.last_nav.x.copy())
 
     def run(self, duration: float | None = None) -> SimulationLog:
         duration = self.scenario.duration if duration is None else duration

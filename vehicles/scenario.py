@@ -30,6 +30,7 @@ from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
 from vehicles.models.base import ENV_LIMITS
 from vehicles.monitor import MonitorConfig
+from vehicles.navigation import NavigationConfig
 from vehicles.plan_policy import PlanPolicy
 from vehicles.schema import BIG, BridgeTable, Config, Finite, Id, NonNegative, Positive, decode
 from vehicles.sensors import CameraConfig
@@ -106,6 +107,7 @@ class VehicleTable(Config):
     estimator: EstimatorConfig | None = None
     pursuit: PursuitConfig | None = None
     monitor: MonitorConfig | None = None  # a follower's: when it says it cannot hold its slot (vehicles/monitor.py)
+    navigation: NavigationConfig | None = None  # a simulated follower's sensors and filter (vehicles/navigation)
     backend: Literal["sim", "mavlink"] = "sim"
     connection: Annotated[str, Meta(min_length=1)] | None = None  # mavlink: the pymavlink connection string
     bridge: BridgeTable | None = None  # mavlink: the bridge's options
@@ -121,7 +123,9 @@ class VehicleTable(Config):
         only = {"program": ("a leader", leader), "announce_s": ("a leader", leader or self.announce_s == 0.0),
                 "mpc": ("an mpc follower", controller == "mpc"), "pid": ("a pid follower", controller == "pid"),
                 "camera": ("an mpc follower", controller == "mpc" and not leader),
-                "monitor": ("a follower that tracks its leader's plan", not leader and self.camera is None)}
+                "monitor": ("a follower that tracks its leader's plan", not leader and self.camera is None),
+                "navigation": ("a simulated follower that tracks its leader's plan",
+                               not leader and self.camera is None and self.backend == "sim")}
         for name, (where, allowed) in only.items():
             if not allowed and getattr(self, name) not in (None, 0.0):
                 raise ValueError(f"{name}: only on {where}")
@@ -192,6 +196,7 @@ class VehicleSpec:
     estimator: EstimatorConfig | None = None  # ... but its own estimate of the target from camera detections
     pursuit: PursuitConfig | None = None  # ... and its search until it has one
     monitor: MonitorConfig = field(default_factory=MonitorConfig)  # a follower's health rules (vehicles/monitor.py)
+    navigation: NavigationConfig | None = None  # its sensors and filter; None: the controller reads the truth
 
 
 @dataclass(frozen=True)
@@ -387,7 +392,7 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
     bridge = {k: getattr(v.bridge, k) for k in data.get("bridge", {})} if v.bridge is not None else {}
     return VehicleSpec(v.id, role, controller, model, model.initial_state(eta, nu, actuators), program, mpc, pid,
                        v.announce_s, v.backend, v.connection, bridge, camera, estimator, pursuit,
-                       v.monitor or MonitorConfig())
+                       v.monitor or MonitorConfig(), v.navigation)
 
 
 def _program(r: _Source, segments: list[dict[str, Any]], path: str, model: VehicleModel) -> LeaderProgram:

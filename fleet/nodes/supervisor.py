@@ -46,6 +46,9 @@ class SupervisorNode:
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.late_inputs: dict[str, int] = {vid: 0 for vid in self.ids}  # real time: each vehicle's own count
         self.health_ticks: dict[str, dict[str, int]] = {}  # by monitored follower: ticks per mode
+        # the water's geometry for simulated relative fixes: the clock carries the leader's position if any uses it
+        self._leader_for_fixes = any(v.navigation is not None and v.navigation.relative_fix is not None
+                                     for v in scenario.followers)
 
     # --- what comes in ------------------------------------------------------------------------------------------
     def accept(self, key: str, payload: bytes) -> dict[str, Any] | None:
@@ -105,13 +108,15 @@ class SupervisorNode:
         return [vid for vid in self.ids if vid not in self.states or self.states[vid]["k"] < k]
 
     def clock(self, k: int) -> bytes:
-        """Clock k, with every vehicle's environment for the tick (from all states of tick k, which must be held)
-        and each vehicle's plan to use; from now on the states of tick k + 1 may come. MessageError if the
-        environment cannot be sent (a current beyond what a clock may carry)."""
+        """Clock k, with every vehicle's environment for the tick (from all states of tick k, which must be held),
+        each vehicle's plan to use, and the leader's position when a follower's simulated relative fix reads it;
+        from now on the states of tick k + 1 may come. MessageError if the environment cannot be sent (a current
+        beyond what a clock may carry)."""
         t = k * self.scenario.ts
         etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
+        leader = np.asarray(self.states[self.scenario.leader.id]["eta"])[0:3] if self._leader_for_fixes else None
         clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))),
-                             {vid: min(self.plan_k.get(vid, 0), k) for vid in self.ids})
+                             {vid: min(self.plan_k.get(vid, 0), k) for vid in self.ids}, leader)
         self.t = t
         self.awaited = k + 1
         return clock

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -37,7 +38,10 @@ from vehicles.arrays import all_finite
 from vehicles.control.mpc import safe_command
 from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule
+from vehicles.frames import rzyx
 from vehicles.models import make_env
+from vehicles.navigation import NavEstimate, Navigator
+from vehicles.navigation.navigator import COUNT_NAMES
 from vehicles.scenario import Scenario
 
 log = logging.getLogger("fleet.vehicle")
@@ -46,6 +50,15 @@ PLAN_HISTORY = 4  # plans kept per sender: a fast neighbour may already have sen
 FORMATION_HISTORY = 4  # formations held between two ticks
 FUTURE_SLACK = 2  # periods: real time, how far a clock may seem ahead of the time since this vehicle was ready
 LOGGED_REFUSALS = 3  # clocks refused that are also logged; a flood shows only in the count
+NAV_FIELDS = ("eta", "nu", "position_cov", "heading_bias", "heading_bias_std")  # of a nav estimate, in its message
+
+
+def dead_reckoned(x: np.ndarray, period: float) -> np.ndarray:
+    """State x with its position moved on by its own body velocity over one period: a navigating vehicle's best
+    knowledge of where it will be at the next tick, which its plan for that tick starts from."""
+    ahead = np.array(x, dtype=float)
+    ahead[0:3] += period * (rzyx(float(x[3]), float(x[4]), float(x[5])) @ ahead[6:9])
+    return ahead
 
 
 @dataclass(frozen=True)
@@ -85,6 +98,9 @@ class VehicleNode:
         self.clocks_refused = 0
         self.backend_failures = 0  # ticks whose command the backend could not apply (the last state stands)
         self.unusable_commands = 0  # ticks whose controller's command was replaced by the safe command
+        self.navigator = None if self.spec.navigation is None else Navigator(self.spec.navigation, self.model,
+                                                                              self.spec.x0)
+        self.last_nav: NavEstimate | None = None  # the navigation estimate of the last tick, if it navigates
         self.last_result: TickResult | None = None  # the last tick's controller result and applied command
         self.last_command: np.ndarray | None = None
         self._started = False
@@ -188,16 +204,17 @@ class VehicleNode:
         needed = self.plans_needed(clock)
         self._count_passed(needed, k)
         out = self._take_formations()
-        x = self.backend.state()
+        x_true = self.backend.state()
         neighbours = [p for src in self.agent.neighbour_ids if (p := self._plan_of(src, k)) is not None]
         leader_plan, leader_age = None, 0.0
         if not self.is_leader:
             leader_plan = self._plan_of(self.leader_id, k)
             leader_age = self._age_of(self.leader_id, k, t)
-            if leader_plan is None:  # real time, the leader's plan late: hold the own motion
-                leader_plan = self.agent.own_motion(t, x)
+        x, sigma = self._navigate(t, clock, x_true, leader_plan)
+        if not self.is_leader and leader_plan is None:  # real time, the leader's plan late: hold the own motion
+            leader_plan = self.agent.own_motion(t, x)
         result = self.agent.tick(t, x, leader_plan, neighbours, measurement_fresh=not self.backend.faults,
-                                 leader_age=leader_age)
+                                 leader_age=leader_age, position_sigma=sigma)
         status = result.output.status
         command = np.asarray(result.command, dtype=float)
         if not self._usable(command):
@@ -215,8 +232,9 @@ class VehicleNode:
             self.backend_failures += 1
             status = "backend_failed"
         self.last_result, self.last_command = result, command
-        plan = self._plan_message(k + 1, (k + 1) * ts, x_next)  # k * ts, not a running sum: the same times
-        # in every run, to the bit
+        own = x_next if self.navigator is None else dead_reckoned(x, ts)  # what the vehicle knows of tick k + 1
+        plan = self._plan_message(k + 1, (k + 1) * ts, own)  # k * ts, not a running sum: the same times in
+        # every run, to the bit
         if plan is not None:
             out.append(plan)
         out.append(self._tick_message(k, t, command, result, status, x_next))
@@ -240,6 +258,19 @@ class VehicleNode:
         plan = Plan.from_checked(np.array(msg["times"]), np.array(msg["eta"]), np.array(msg["nu"]))
         self._built[src] = (msg, plan)
         return plan
+
+    def _navigate(self, t: float, clock: Mapping[str, Any], x_true: np.ndarray,
+                  leader_plan: Plan | None) -> tuple[np.ndarray, float]:
+        """The state the controller gets, and its horizontal 1-sigma: the truth (0) without navigation; else the
+        navigation estimate from the simulated sensors, whose relative fix reads the leader's true position (the
+        clock's) and is fused against where the leader's plan puts it."""
+        if self.navigator is None:
+            return x_true, 0.0
+        believed = None if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
+        self.last_nav = self.navigator.update(t, x_true, clock.get("leader"), believed)
+        (a, b), (_, c) = self.last_nav.position_covariance[0:2, 0:2]
+        largest = 0.5 * (a + c) + math.sqrt(0.25 * (a - c) ** 2 + b * b)  # the larger horizontal axis
+        return self.last_nav.x.copy(), math.sqrt(max(largest, 0.0))
 
     def _age_of(self, src: str, k: int, t: float) -> float:
         """Seconds since the newest plan of ``src`` of tick k or before was sent (infinite: none held)."""
@@ -342,12 +373,17 @@ class VehicleNode:
         if self.backend.faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears
             status = f"bridge:{self.backend.status_text}"
         ts = self.scenario.ts
-        health = {} if result.health is None else {
-            "health": {"k": k, "t": t, "mode": result.health.mode, "causes": list(result.health.causes)}}
+        extra_parts: dict[str, Any] = {}
+        if result.health is not None:
+            extra_parts["health"] = {"k": k, "t": t, "mode": result.health.mode, "causes": list(result.health.causes)}
+        if self.last_nav is not None:
+            nav = self.last_nav.plain()
+            extra_parts["nav"] = {"k": k, "t": t, **{name: nav[name] for name in NAV_FIELDS},
+                                  "counts": {name: nav[name] for name in COUNT_NAMES}}
         return Outgoing("tick", encode_tick(
             self.id, plan_k=self.plan_k, cmd={"k": k, "t": t, "u": command},
             status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),
                     "qp_ms": float(out.qp_ms), "status": status[:64], "mode": out.mode[:64],
                     "iterations": int(out.iterations), "slack": {n: float(v) for n, v in out.slack.items()},
                     "rejected": self.rejects.total, **extra},
-            state={"k": k + 1, "t": (k + 1) * ts, **state_fields(x_next)}, **health))
+            state={"k": k + 1, "t": (k + 1) * ts, **state_fields(x_next)}, **extra_parts))

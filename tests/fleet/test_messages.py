@@ -25,13 +25,16 @@ SAMPLES = {
     "status": dict(id="auv1", k=5, t=0.5, solve_ms=3.2, qp_ms=2.1, status="solved", mode="track",
                    iterations=7, slack={"depth": 0.0, "separation": 0.3}, rejected=2, deadline_misses=1),
     "health": dict(id="auv1", k=5, t=0.5, mode="degraded", causes=["off_slot", "leader_silent"]),
+    "nav": dict(id="auv1", k=5, t=0.5, eta=[1, 2, 3, 0.1, 0.2, 0.3], nu=[1.5, 0, 0, 0, 0, 0.01],
+                position_cov=[0.04, 0.0, 0.0, 0.05, 0.0, 0.0025], heading_bias=0.01, heading_bias_std=0.005,
+                counts={"relative_used": 3, "relative_rejected": 0}),
     "formation": dict(seq=2, transition="smooth", blend_time=30.0, phases=PHASES),
     "formation_request": {"transition": "instant", "blend_time": 60.0, "phases": PHASES[:1], "from": "operator"},
     "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12) / 4,
                   plans=[10, 7]),
     "control": dict(command="stop"),
 }
-ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env"}
+ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env", "position_cov"}
 
 
 def raw(sample, **changes):
@@ -458,7 +461,8 @@ def test_text_is_not_taken_for_packed_bytes(text):
 
 def test_a_ticks_parts_come_in_one_order_whichever_way_they_were_sent():
     wire = msgpack.unpackb(m.encode_tick("auv1", state=_part("state"), status=_part("status", k=11),
-                                         health=_part("health", k=11), cmd=_part("cmd", k=11)))
+                                         health=_part("health", k=11), nav=_part("nav", k=11),
+                                         cmd=_part("cmd", k=11)))
     wire["parts"] = dict(reversed(list(wire["parts"].items())))
     assert list(m.decode(msgpack.packb(wire), "tick")["parts"]) == list(m.TICK_PARTS)
 

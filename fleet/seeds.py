@@ -1,0 +1,137 @@
+"""``fleet seeds``: one scenario flown in process over many seeds, measured on the true states.
+
+A realistic scenario's figures depend on its noise: one seed proves little. For each seed every vehicle's
+navigation seed is moved on (``seed + 1009 * n``: independent streams per run and per vehicle), the fleet is flown
+in process (fleet/simulation.py: the nodes and messages of the distributed runtime), and per follower and part
+(between the leader's program changes and the formation's phase starts) it measures, on the truth:
+
+* ``steady``: the mean |error| per axis over the last quarter of the part (the paper's steady state);
+* ``rms``: the RMS error per axis over the part's last half;
+* ``nav``: the RMS of the navigation error (estimate less truth, horizontal) over the part, when it navigates;
+* the seconds out of mode ``nominal`` (vehicles/monitor.py).
+
+The table gives, per follower and part, the worst of each over the seeds; ``--json`` every figure of every seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from fleet import resources
+from fleet.simulation import Simulation, SimulationError
+from vehicles.metrics import formation_errors, steady_state_error, steady_window
+from vehicles.process import prepare
+from vehicles.scenario import Scenario, load_scenario_file
+
+SEED_STRIDE = 1009  # between the seeds of two runs (prime: no run shares a stream with another vehicle's)
+
+
+def reseeded(scenario: Scenario, run: int) -> Scenario:
+    """The scenario with every navigating vehicle's seed moved on for run ``run`` (0: as written)."""
+    vehicles = []
+    for spec in scenario.vehicles:
+        nav = spec.navigation
+        if nav is not None:
+            spec = dataclasses.replace(spec, navigation=msgspec.structs.replace(nav, seed=nav.seed + SEED_STRIDE * run))
+        vehicles.append(spec)
+    return dataclasses.replace(scenario, vehicles=tuple(vehicles))
+
+
+def parts(scenario: Scenario) -> list[tuple[float, float]]:
+    """[start, end) of each part: between the leader's program changes and the formation's phase starts."""
+    starts = {0.0}
+    if scenario.leader.program is not None:
+        starts.update(float(s) for s in scenario.leader.program.starts)
+    starts.update(p.start for p in scenario.schedule.phases)
+    edges = sorted(s for s in starts if 0.0 <= s < scenario.duration) + [scenario.duration]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def measure(scenario: Scenario) -> dict[str, list[dict[str, Any]]]:
+    """One run in process: per follower, per part, its figures (module docstring)."""
+    log = Simulation(scenario).run()
+    times = log.times
+    leader = log.states(scenario.leader.id)[:, 0:6]
+    out: dict[str, list[dict[str, Any]]] = {}
+    for spec in scenario.followers:
+        vlog = log.vehicles[spec.id]
+        truth = log.states(spec.id)[:, 0:6]
+        errors = formation_errors(times, leader, truth, scenario.schedule, spec.id)
+        rows = []
+        for start, end in parts(scenario):
+            late = steady_window(times, start, end, 0.5)
+            row = {"part": [start, end],
+                   "steady": steady_state_error(times, errors, start, end).tolist(),
+                   "rms": np.sqrt(np.mean(errors[late] ** 2, axis=0)).tolist()}
+            if vlog.nav:
+                estimate = np.array(vlog.nav)  # estimates at t_0 .. t_N-1; the truth at the same ticks
+                span = (times[:-1] >= start) & (times[:-1] < end)
+                horizontal = estimate[span, 0:2] - truth[:-1][span, 0:2]
+                row["nav"] = float(np.sqrt(np.mean(np.sum(horizontal ** 2, axis=1))))
+            if vlog.health:
+                health = np.array(vlog.health)
+                span = (times[:-1] >= start) & (times[:-1] < end)
+                row["not_nominal_s"] = float(np.sum(health[span] != "nominal") * scenario.ts)
+            rows.append(row)
+        out[spec.id] = rows
+    return out
+
+
+def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> str:
+    """The worst over the runs of each figure, per follower and part, as Markdown."""
+    lines = [f"{scenario.name}: {len(runs)} seeds, worst over them (true states; m)", "",
+             "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) |",
+             "|---|---|---|---|---|---|"]
+    for vid in runs[0]:
+        for i, row in enumerate(runs[0][vid]):
+            worst = {key: np.max([run[vid][i][key] for run in runs], axis=0) for key in ("steady", "rms")}
+            nav = max((run[vid][i].get("nav", math.nan) for run in runs), default=math.nan)
+            idle = max(run[vid][i].get("not_nominal_s", 0.0) for run in runs)
+            start, end = row["part"]
+            lines.append(f"| {vid} | {start:g}-{end:g} | {_three(worst['steady'])} | {_three(worst['rms'])} | "
+                         f"{'-' if math.isnan(nav) else f'{nav:.3f}'} | {idle:g} |")
+    return "\n".join(lines)
+
+
+def _three(values: np.ndarray) -> str:
+    return ", ".join(f"{v:.3f}" for v in values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="fleet seeds", description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", help="a scenario file, or the name of a shipped one")
+    parser.add_argument("--seeds", type=int, default=20, help="how many runs (default 20)")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--json", metavar="FILE", help="also write every figure of every seed here")
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error("--seeds: at least 1")
+    prepare()
+    scenario, _ = load_scenario_file(resources.scenario(args.scenario))
+    if args.duration is not None:
+        scenario = dataclasses.replace(scenario, duration=args.duration)
+    runs = []
+    for run in range(args.seeds):
+        try:
+            runs.append(measure(reseeded(scenario, run)))
+        except SimulationError as exc:
+            print(f"fleet seeds: seed {run}: {exc}", file=sys.stderr)
+            return 1
+        print(f"seed {run + 1}/{args.seeds} done", file=sys.stderr, flush=True)
+    print(table(scenario, runs))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"scenario": scenario.name, "runs": runs}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
