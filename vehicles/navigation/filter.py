@@ -65,6 +65,29 @@ def fill_estimate(xs: np.ndarray, reading: np.ndarray, rates: np.ndarray, out: n
 
 
 @nb.njit(cache=True, nogil=True)
+def smooth_attitude(att: np.ndarray, var: np.ndarray, measured: np.ndarray, rates: np.ndarray, dt: float,
+                    var_measured: np.ndarray, var_rate: float) -> None:
+    """One step of a scalar Kalman filter per attitude angle [roll, pitch, heading], in place: predicted by the body
+    rates (the mean of the last and this tick's [p, q, r], through the Euler-angle kinematics), corrected by the
+    AHRS reading. The controller gets this smoothed attitude: the white noise of the reading, which the rates
+    average out, would otherwise reach its commands. ``var``: each angle's variance, ``var_measured`` the reading's,
+    ``var_rate`` a body rate's (rad^2/s^2)."""
+    phi, theta = att[0], att[1]
+    c_phi, s_phi = math.cos(phi), math.sin(phi)
+    c_theta = max(math.cos(theta), 0.1)
+    p, q, r = rates[0], rates[1], rates[2]
+    rate = (p + (q * s_phi + r * c_phi) * math.tan(theta), q * c_phi - r * s_phi, (q * s_phi + r * c_phi) / c_theta)
+    for i in range(3):
+        predicted = att[i] + rate[i] * dt
+        v = var[i] + var_rate * dt * dt
+        gain = v / (v + var_measured[i])
+        innovation = (measured[i] - predicted + math.pi) % (2.0 * math.pi) - math.pi
+        att[i] = predicted + gain * innovation
+        var[i] = (1.0 - gain) * v
+    att[2] = (att[2] + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True, nogil=True)
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a b, by loops (numba's @ goes through BLAS, whose call costs more than these small products)."""
     out = np.zeros((a.shape[0], b.shape[1]))

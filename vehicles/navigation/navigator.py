@@ -67,14 +67,14 @@ COUNT_NAMES = tuple(f.name for f in fields(NavCounts))
 class NavEstimate:
     """The navigation estimate at time ``t``.
 
-    ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] as the AHRS
-    reads them and the heading as it reads it less the estimated bias; nu = the DVL's [u, v, w] less the estimated
+    ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] and the heading
+    less the estimated bias as the AHRS reads them, smoothed by the body rates (``filter.smooth_attitude``); nu = the DVL's [u, v, w] less the estimated
     scale error, the AHRS's [p, q, r]; the actuator states as the vehicle measures them (passed through).
     ``state``: the filter's states [north, east, down, heading bias, DVL scale error, frame drift north and east]
     (m, rad, -, m/s); ``covariance``: their 7 x 7 covariance, whose top-left 3 x 3 is the position's. The frame
     drift is the speed at which the leader's believed position slides over the ground (zero, with a zero variance,
     unless a relative fix and ``filter.leader_drift_*`` say otherwise). ``attitude_std``: 1-sigma of roll, pitch and heading as estimated (the
-    AHRS's white noise, and for the heading the bias's uncertainty)."""
+    smoothed angles', and for the heading the bias's uncertainty too)."""
 
     t: float
     x: np.ndarray
@@ -163,6 +163,8 @@ class Navigator:
                                              config.dvl.scale_error**2] + [drift0**2] * 2)
         self._last = np.concatenate([x0[6:9], x0[3:6]])  # the last good [u, v, w, roll, pitch, heading] ...
         self._rates = x0[9:12].copy()  # ... and [p, q, r]
+        self._att, self._att_var = x0[3:6].copy(), self._var_att.copy()  # the smoothed attitude and its variance
+        self._var_rate = math.radians(ahrs.rate_sigma_deg_s) ** 2
         self._prev = self._last.copy()  # the reading dead reckoning starts from
         self._actuators = x0[model.actuator_slice].copy()
         self._t = float(t0)
@@ -213,7 +215,13 @@ class Navigator:
         ahrs_now = ahrs.shape == (6,) and _finite(ahrs)
         if ahrs_now:
             now[3:6] = ahrs[0:3]
+            mean_rates = 0.5 * (self._rates + ahrs[3:6])
             self._rates[:] = ahrs[3:6]
+            if self._started and t > self._t:
+                kf.smooth_attitude(self._att, self._att_var, ahrs[0:3], mean_rates, t - self._t, self._var_att,
+                                   self._var_rate)
+            else:
+                self._att[:] = ahrs[0:3]
         else:
             n["refused"] += 1
         if not self._started:
@@ -305,8 +313,11 @@ class Navigator:
     def _make_estimate(self) -> NavEstimate:
         xs, p = self._xs, self._p
         x = np.empty(self.model.n_state)
-        kf.fill_estimate(xs, self._last, self._rates, x)
+        reading = self._last.copy()
+        reading[3:6] = self._att  # the smoothed attitude (kf.smooth_attitude), the heading less the bias below
+        kf.fill_estimate(xs, reading, self._rates, x)
         x[self._act] = self._actuators
-        heading = math.sqrt(self._var_att[2] + max(p[kf.BIAS, kf.BIAS], 0.0))
-        return NavEstimate(self._t, x, xs.copy(), p.copy(), (self._roll_pitch_std, self._roll_pitch_std, heading),
+        std = np.sqrt(self._att_var)
+        heading = math.sqrt(std[2] ** 2 + max(p[kf.BIAS, kf.BIAS], 0.0))
+        return NavEstimate(self._t, x, xs.copy(), p.copy(), (float(std[0]), float(std[1]), heading),
                            NavCounts(*self._n.values()))

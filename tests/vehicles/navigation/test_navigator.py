@@ -301,3 +301,19 @@ def test_a_leader_believed_sliding_steadily_is_followed_by_the_frame_drift_state
     assert on < 0.3 and on < 0.6 * off, (on, off)
     assert all(np.linalg.norm(f.state[-1, 5:7] - slide[0:2]) < 0.01 for f in flights)
     assert np.array_equal(fly(TARGET, MODEL, leader[:50], follower[:50]).covariance[:, 5:7, :], np.zeros((50, 2, 7)))
+
+
+def test_the_attitude_the_controller_gets_is_smoother_than_the_ahrs_reads_it(tracks):
+    """The body rates average the reading's white noise out: roll, pitch and the heading (less its bias) reach the
+    controller with well under the AHRS's own 1-sigma, in turns too, and with the 1-sigma the estimate claims."""
+    leader, follower = tracks["turning"]
+    flight = fly(TARGET, MODEL, leader, follower)
+    late = slice(60, None)
+    heading = np.remainder(flight.estimate[late, 5] - flight.truth[late, 5] + math.pi, 2 * math.pi) - math.pi
+    heading -= np.mean(heading)  # what is left of the bias is the filter's other part
+    error = np.column_stack([flight.estimate[late, 3:5] - flight.truth[late, 3:5], heading])
+    read = np.radians([TARGET.ahrs.roll_pitch_sigma_deg, TARGET.ahrs.roll_pitch_sigma_deg,
+                       TARGET.ahrs.heading_sigma_deg])
+    assert np.all(np.std(error, axis=0) < 0.7 * read)  # the reading alone: 1.0
+    claimed = np.array(Navigator(TARGET, MODEL, flight.truth[0]).update(1.0, flight.truth[1]).attitude_std)
+    assert np.all(claimed[0:2] <= read[0:2])
