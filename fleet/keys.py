@@ -22,7 +22,7 @@ from typing import Callable
 from vehicles.schema import ID_PATTERN  # the one id rule: a scenario's ids are checked by it at load
 
 ROOT = "fleet"
-VEHICLE_KINDS = ("state", "plan", "cmd", "status", "tick")
+VEHICLE_KINDS = ("state", "plan", "cmd", "status", "health", "nav", "tick")
 FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
                "clock": ("clock",), "control": ("control",)}
 _ID = re.compile(ID_PATTERN)
@@ -70,6 +70,8 @@ state = _per_vehicle("state")
 plan = _per_vehicle("plan")
 cmd = _per_vehicle("cmd")
 status = _per_vehicle("status")
+health = _per_vehicle("health")
+nav = _per_vehicle("nav")
 tick = _per_vehicle("tick")
 
 
