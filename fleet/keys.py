@@ -3,6 +3,8 @@
     fleet/<fleet>/auv/<id>/{tick,plan}                  what a vehicle publishes each tick
     fleet/<fleet>/auv/<id>/{state,cmd,status}          the parts of a tick, each logged on its own topic (and
                                                        accepted by the supervisor when sent on their own)
+    fleet/<fleet>/auv/<id>/{health,nav}                a monitored or navigating follower's parts of a tick,
+                                                       logged on their own topics
     fleet/<fleet>/formation                            the schedule in force (published by the leader)
     fleet/<fleet>/formation/request                    a user asks the leader to change the schedule
     fleet/<fleet>/clock                                simulation ticks, with every vehicle's environment
@@ -22,7 +24,7 @@ from typing import Callable
 from vehicles.schema import ID_PATTERN  # the one id rule: a scenario's ids are checked by it at load
 
 ROOT = "fleet"
-VEHICLE_KINDS = ("state", "plan", "cmd", "status", "tick")
+VEHICLE_KINDS = ("state", "plan", "cmd", "status", "health", "nav", "tick")
 FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
                "clock": ("clock",), "control": ("control",)}
 _ID = re.compile(ID_PATTERN)
@@ -70,6 +72,8 @@ state = _per_vehicle("state")
 plan = _per_vehicle("plan")
 cmd = _per_vehicle("cmd")
 status = _per_vehicle("status")
+health = _per_vehicle("health")
+nav = _per_vehicle("nav")
 tick = _per_vehicle("tick")
 
 

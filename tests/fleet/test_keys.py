@@ -24,6 +24,8 @@ CONCRETE = [
     (keys.plan("f1", "a"), ("f1", "plan", "a")),
     (keys.cmd("f1", "a"), ("f1", "cmd", "a")),
     (keys.status("f1", "a"), ("f1", "status", "a")),
+    (keys.health("f1", "a"), ("f1", "health", "a")),
+    (keys.nav("f1", "a"), ("f1", "nav", "a")),
     (keys.formation("f1"), ("f1", "formation", None)),
     (keys.formation_request("f1"), ("f1", "formation_request", None)),
     (keys.clock("f1"), ("f1", "clock", None)),
