@@ -6,13 +6,15 @@ every metric computed by ``vehicles.metrics``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
 from fleet import keys
 from fleet.report.log import ReportError, RunLog, Track, eta_at
+from fleet.report.navigation import (HealthData, NavData, health_data, health_part, nav_data, nav_part,
+                                     slot_horizontal_rms)
 from fleet.report.scenario import Context, default_limits, scenario_context
 from fleet.report.timeline import (PART_MODES, Interval, Schedules, formation_phases, part_label, phase_begins_at,
                                    schedules_in_force, split_parts)
@@ -125,6 +127,8 @@ class Analysis:
     followers: dict[str, FollowerData]
     tolerance: float = TOLERANCE_M
     pool: dict[str, np.ndarray] | None = None
+    navigation: dict[str, NavData] = field(default_factory=dict)  # the followers with a nav topic
+    health: dict[str, HealthData] = field(default_factory=dict)  # the followers with a health topic
 
 
 def follower_data(log: RunLog, ctx: Context, schedules: Schedules, vid: str) -> FollowerData:
@@ -172,12 +176,34 @@ def _separation(log: RunLog, threshold: float) -> dict[str, Any]:
     return separation(grid, {vid: eta_at(tr, grid)[:, 0:3] for vid, tr in sorted(log.states.items())}, threshold)
 
 
-def _status_topic(fleet: str | None, vid: str) -> str:
-    """The status topic of ``vid``, for messages (a fleet id this build would refuse still gets a name)."""
+def _topic(fleet: str | None, vid: str, kind: str = "status") -> str:
+    """The topic of ``vid``'s ``kind`` messages, for warnings (a fleet id this build would refuse still gets a
+    name)."""
     try:
-        return keys.status(str(fleet), vid)
+        return keys.vehicle_key(str(fleet), vid, kind)
     except ValueError:
-        return f"the status of {vid}"
+        return f"the {kind} of {vid}"
+
+
+def _navigation(analysis: Analysis, summary: dict[str, Any]) -> None:
+    """Per follower with a nav topic, its navigation error per part beside its true slot error; per follower with
+    a health topic, its seconds per mode per part (docs/report.md, "Navigation and health")."""
+    log, ctx = analysis.log, analysis.ctx
+    for vid in analysis.followers:
+        if vid in log.navs:
+            analysis.navigation[vid] = nav_data(log.navs[vid], log.states[vid], _topic(log.fleet, vid, "nav"),
+                                                ctx.warnings)
+        if vid in log.healths:
+            analysis.health[vid] = health_data(log.healths[vid], _topic(log.fleet, vid, "health"), ctx.warnings)
+    summary["navigation"] = {
+        vid: [{"part": p.index, "start_s": p.start, "end_s": p.end,
+               "slot_horizontal_rms_m": slot_horizontal_rms(analysis.followers[vid].t, analysis.followers[vid].errors,
+                                                            p.start, p.end, p.closed),
+               **nav_part(nav, p.start, p.end, p.closed)} for p in analysis.parts]
+        for vid, nav in analysis.navigation.items()}
+    summary["health"] = {vid: [{"part": p.index, "start_s": p.start, "end_s": p.end,
+                                **health_part(h, p.start, p.end, p.closed, ctx.ts)} for p in analysis.parts]
+                         for vid, h in analysis.health.items()}
 
 
 def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M) -> tuple[Analysis, dict[str, Any]]:
@@ -230,8 +256,9 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M)
     threshold = min((ctx.limits.get(v, default_limits()).min_separation_m for v in followers),
                     default=default_limits().min_separation_m)
     summary["separation"] = _separation(log, threshold)
-    summary["solve"] = solve_times(log.statuses, followers, ctx.warnings, lambda vid: _status_topic(log.fleet, vid))
+    summary["solve"] = solve_times(log.statuses, followers, ctx.warnings, lambda vid: _topic(log.fleet, vid))
     analysis = Analysis(log, ctx, phases, part_list, data, tolerance)
+    _navigation(analysis, summary)
     summary["pool"] = None
     if is_pool(ctx):
         if len(followers) == 1:

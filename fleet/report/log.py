@@ -1,5 +1,5 @@
 """Reading a run's MCAP log into arrays: each vehicle's states, commands and status, the formation messages, the
-scenario attachment and the metadata.
+scenario attachment and the metadata; a follower's navigation estimates and health messages as logged.
 
 The log is the only input of ``fleet report``: a file that is not MCAP, is truncated or holds messages this
 runtime does not write is refused with a ``ReportError`` naming the file and what is wrong.
@@ -8,7 +8,7 @@ runtime does not write is refused with a ``ReportError`` naming the file and wha
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -17,7 +17,8 @@ import numpy as np
 from fleet import keys
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_WANTED = ("state", "cmd", "status", "formation")
+_WANTED = ("state", "cmd", "status", "formation", "nav", "health")
+_LENIENT = ("nav", "health")  # a bad message of these kinds is kept as None, skipped later with a warning
 
 
 class ReportError(ValueError):
@@ -46,6 +47,8 @@ class RunLog:
     scenario_text: str | None
     metadata: dict[str, dict[str, str]]
     truncated: bool = False
+    navs: dict[str, list[Any]] = field(default_factory=dict)  # id -> its nav messages, in log order (None: not JSON)
+    healths: dict[str, list[Any]] = field(default_factory=dict)  # id -> its health messages, likewise
 
 
 def _mcap_path(path: str | Path) -> Path:
@@ -148,7 +151,14 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
         try:
             msg = json.loads(data)
         except ValueError:
+            if kind in _LENIENT:
+                raw[kind].setdefault(vid, []).append(None)
+                continue
             raise ReportError(f"{mcap}: a message on {topic!r} is not JSON") from None
+        if kind in _LENIENT:
+            fleets.add(fleet)
+            raw[kind].setdefault(vid, []).append(msg)
+            continue
         if not isinstance(msg, dict):
             raise ReportError(f"{mcap}: a message on {topic!r} is not a JSON object (a log of another program?)")
         fleets.add(fleet)
@@ -173,12 +183,15 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
         statuses = {vid: sorted(msgs, key=lambda m: float(m["t"])) for vid, msgs in raw["status"].items()}
     except (KeyError, TypeError, ValueError) as exc:
         raise ReportError(f"{mcap}: malformed status message ({exc!r})") from None
-    return RunLog(mcap, fleet, states, cmds, statuses, formations, scenario_text, metadata, truncated)
+    return RunLog(mcap, fleet, states, cmds, statuses, formations, scenario_text, metadata, truncated,
+                  navs=raw["nav"], healths=raw["health"])
 
 
-def _sorted_unique(t: np.ndarray) -> np.ndarray:
+def sorted_unique(t: np.ndarray) -> np.ndarray:
     """Indices that sort t, keeping the last of equal times."""
     order = np.argsort(t, kind="stable")
+    if not len(t):
+        return order
     ts = t[order]
     keep = np.append(ts[1:] != ts[:-1], True)
     return order[keep]
@@ -188,14 +201,14 @@ def _track(msgs: list[dict[str, Any]]) -> Track:
     t = np.array([float(m["t"]) for m in msgs])
     eta = np.array([m["eta"] for m in msgs], dtype=float).reshape(len(msgs), 6)
     nu = np.array([m["nu"] for m in msgs], dtype=float).reshape(len(msgs), 6)
-    index = _sorted_unique(t)
+    index = sorted_unique(t)
     return Track(t[index], eta[index], nu[index])
 
 
 def _series(msgs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
     t = np.array([float(m["t"]) for m in msgs])
     u = np.array([m["u"] for m in msgs], dtype=float)
-    index = _sorted_unique(t)
+    index = sorted_unique(t)
     return t[index], u[index]
 
 

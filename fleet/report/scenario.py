@@ -33,6 +33,7 @@ class Context:
     schedule: FormationSchedule | None = None  # the scenario's own, when the log holds no formation message
     raw: Mapping[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    ts: float = 1.0  # s, the control period: what one health message stands for
 
 
 def default_limits(overrides: Mapping[str, Any] | None = None, warnings: list[str] | None = None,
@@ -110,7 +111,8 @@ def scenario_context(log: RunLog) -> Context:
                        {v.id: default_limits(msgspec.structs.asdict(v.mpc.limits) if v.mpc else None, warnings, v.id)
                         for v in scenario.followers},
                        list(program.starts) if program else [], [list(u) for u in program.inputs] if program else [],
-                       [s.name for s in scenario.leader.model.inputs], scenario.schedule, raw, warnings)
+                       [s.name for s in scenario.leader.model.inputs], scenario.schedule, raw, warnings,
+                       scenario.ts)
     return _raw_context(log, raw, warnings)
 
 
@@ -146,4 +148,6 @@ def _raw_context(log: RunLog, raw: Mapping[str, Any], warnings: list[str]) -> Co
     program = _of_type(by_id.get(leaders[0], {}).get("program"), list, f"{leaders[0]}.program",
                        "an array of tables", warnings) or []
     starts = [t for t in (finite_number(seg.get("t")) for seg in program if isinstance(seg, Mapping)) if t is not None]
-    return Context(leaders[0], list(followers), models, limits, starts, [], [], schedule, raw, warnings)
+    ts = finite_number(raw.get("ts"))
+    return Context(leaders[0], list(followers), models, limits, starts, [], [], schedule, raw, warnings,
+                   ts if ts is not None and ts > 0 else 1.0)
