@@ -30,8 +30,51 @@ def _share(check: Mapping[str, Any]) -> str:
     return f"{check['count']} of {check['samples']} ({100 * check['fraction']:.1f}%)"
 
 
+def _navigation(summary: Mapping[str, Any]) -> list[str]:
+    """The navigation and health table, when the log has nav or health topics: per follower and part, its true
+    slot error beside its navigation error (only when any follower navigates) and its seconds per health mode."""
+    navs, healths = summary.get("navigation") or {}, summary.get("health") or {}
+    ids = [vid for vid in summary["vehicles"]["followers"] if vid in navs or vid in healths]
+    if not ids:
+        return []
+    modes = ("nominal", "degraded", "safe")
+    header = ["follower", "part", "t (s)"]
+    text = ["", "## Navigation and health", ""]
+    if navs:
+        header += ["slot error RMS (m)", "nav error RMS (m)", "nav error max (m)", "depth nav error RMS (m)",
+                   "claimed sigma (m)", "within 2 sigma"]
+        text.append("Slot error: the true position's horizontal distance from the commanded slot. Nav error: the "
+                    "follower's estimate (what its controller flew by) less its true position, horizontal unless "
+                    "said; claimed sigma: the estimate's horizontal 1-sigma (larger axis), mean over the part; "
+                    "within 2 sigma: the share of samples whose horizontal nav error is within twice it.")
+    if healths:
+        header += [f"{mode} (s)" for mode in modes]
+        text += [""] if navs else []
+        text.append("Health: seconds in each mode of the follower's monitor.")
+    parts = {p["index"]: p for p in summary["parts"]}
+    rows = []
+    for vid in ids:
+        nav = {e["part"]: e for e in navs.get(vid, [])}
+        health = {e["part"]: e for e in healths.get(vid, [])}
+        for index in sorted(set(nav) | set(health)):
+            p = parts[index]
+            row = [vid, f"{index} {p['label']}".strip(), f"{p['start_s']:g}-{p['end_s']:g}"]
+            if navs:
+                n = nav.get(index, {})
+                within = n.get("within_2sigma_fraction")
+                row += [_fmt(n.get("slot_horizontal_rms_m")), _fmt(n.get("horizontal_rms_m"), 3),
+                        _fmt(n.get("horizontal_max_m"), 3), _fmt(n.get("depth_rms_m"), 3),
+                        _fmt(n.get("sigma_h_mean_m"), 3), "-" if within is None else f"{100 * within:.0f}%"]
+            if healths:
+                seconds = health.get(index, {}).get("seconds")
+                row += [_fmt(seconds[mode], 0) if seconds else "-" for mode in modes]
+            rows.append(row)
+    return [*text, "", *_table(header, rows)]
+
+
 def markdown(summary: Mapping[str, Any]) -> str:
-    """The report as markdown: tracking per part, constraints, separation, solve times, pool, figures."""
+    """The report as markdown: tracking per part, navigation and health, constraints, separation, solve times,
+    pool, figures."""
     src, settings = summary["source"], summary["settings"]
     lines = [f"# Run report: {src.get('scenario') or src['mcap']}", "",
              f"Log `{src['mcap']}`, fleet `{src['fleet']}`, leader `{summary['vehicles']['leader']}`, "
@@ -53,6 +96,7 @@ def markdown(summary: Mapping[str, Any]) -> str:
                          _fmt(e["steady_state_m"], 3), _fmt(e["max_abs_m"]), settled, _fmt(e["rms_m"])])
     lines += _table(["follower", "phase", "part", "t (s)", "steady state (m)", "max abs (m)", "settling (s)",
                      "RMS (m)"], rows)
+    lines += _navigation(summary)
     lines += ["", "## Constraints", "",
               "Logged samples beyond a hard limit, worst value in brackets. Actuators: commands outside the bounds "
               "and rates between consecutive commands. Sensor cone: bearing to the leader outside +-cone of own "
