@@ -1,4 +1,5 @@
-"""The report's PNG figures, drawn like the paper's: trajectories, velocities, and position errors per follower.
+"""The report's PNG figures, drawn like the paper's: trajectories, velocities, and position errors per follower;
+a navigating follower's navigation error.
 
 Drawn with matplotlib's object API (``Figure``, Agg canvas): no pyplot state, no display needed. Only this module
 imports matplotlib, and ``fleet.report`` imports it only when figures are drawn, so a report without figures
@@ -15,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from fleet.report.navigation import unhealthy_spans
 from fleet.report.timeline import DEPTH_CHANGE_M
 
 if TYPE_CHECKING:
@@ -22,6 +24,7 @@ if TYPE_CHECKING:
 
 DPI = 120
 LEADER_COLOUR = "black"
+HEALTH_COLOURS = {"degraded": "C1", "safe": "C3"}
 
 
 def _save(fig: Figure, out: Path, name: str) -> str:
@@ -116,7 +119,8 @@ def velocities(analysis: "Analysis", out: Path) -> list[str]:
 
 
 def errors(analysis: "Analysis", out: Path) -> list[str]:
-    """One figure per follower: Err_x, Err_y, Err_z against time, the settling band shaded, parts marked."""
+    """One figure per follower: Err_x, Err_y, Err_z against time, the settling band shaded, parts marked, its
+    degraded and safe spans shaded."""
     names = []
     band = analysis.tolerance
     for i, (vid, d) in enumerate(analysis.followers.items()):
@@ -129,6 +133,8 @@ def errors(analysis: "Analysis", out: Path) -> list[str]:
             _boundaries(ax, analysis)
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
+        if _health(axes, analysis, vid):
+            axes[0].legend(loc="upper right", fontsize=8)
         for part in analysis.parts:
             if part.label:
                 axes[0].text((part.start + part.end) / 2, 1.02, part.label, transform=axes[0].get_xaxis_transform(),
@@ -136,6 +142,54 @@ def errors(analysis: "Analysis", out: Path) -> list[str]:
         axes[-1].set_xlabel("time (s)")
         fig.suptitle(f"{vid}: position error in {analysis.ctx.leader}'s level frame (band +-{band:g} m)")
         names.append(_save(fig, out, f"errors_{vid}.png"))
+    return names
+
+
+def _health(axes, analysis: "Analysis", vid: str) -> bool:
+    """A follower's degraded and safe spans shaded on every axis, each mode labelled once on the first axis; True
+    if there was any."""
+    h = analysis.health.get(vid)
+    if h is None:
+        return False
+    labelled: set[str] = set()
+    for start, end, mode in unhealthy_spans(h, analysis.ctx.ts):
+        for ax in axes:
+            ax.axvspan(start, end, color=HEALTH_COLOURS[mode], alpha=0.2, lw=0,
+                       label=mode if ax is axes[0] and mode not in labelled else None)
+        labelled.add(mode)
+    return bool(labelled)
+
+
+def navigation(analysis: "Analysis", out: Path) -> list[str]:
+    """One figure per navigating follower: its true distance from its slot, and its navigation error with the
+    claimed 2-sigma band, against time; parts marked, degraded and safe spans shaded."""
+    names = []
+    for i, (vid, d) in enumerate(analysis.followers.items()):
+        nav = analysis.navigation.get(vid)
+        if nav is None:
+            continue
+        fig = Figure(figsize=(9, 6), layout="constrained")
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        top.plot(d.t, np.hypot(d.errors[:, 0], d.errors[:, 1]), color=f"C{i}", lw=1.2, label="horizontal")
+        top.plot(d.t, np.abs(d.errors[:, 2]), color=f"C{i}", lw=0.9, ls="--", label="|Err_z|")
+        top.set_ylabel("true error from slot (m)")
+        bottom.fill_between(nav.t, 0.0, 2.0 * nav.sigma_h, color="0.85", lw=0, label="claimed 2 sigma (horizontal)")
+        bottom.plot(nav.t, np.hypot(nav.error[:, 0], nav.error[:, 1]), color=f"C{i}", lw=1.2, label="horizontal")
+        bottom.plot(nav.t, np.abs(nav.error[:, 2]), color=f"C{i}", lw=0.9, ls="--", label="|depth|")
+        bottom.set_ylabel("navigation error (m)")
+        _health((top, bottom), analysis, vid)
+        for ax in (top, bottom):
+            ax.set_ylim(bottom=0.0)
+            _boundaries(ax, analysis)
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        for part in analysis.parts:
+            if part.label:
+                top.text((part.start + part.end) / 2, 1.02, part.label, transform=top.get_xaxis_transform(),
+                         ha="center", va="bottom", fontsize=8, color="0.3")
+        bottom.set_xlabel("time (s)")
+        fig.suptitle(f"{vid}: true position against its slot, navigation estimate against the truth")
+        names.append(_save(fig, out, f"nav_{vid}.png"))
     return names
 
 
@@ -163,6 +217,6 @@ def pool(analysis: "Analysis", out: Path) -> list[str]:
 def draw_all(analysis: "Analysis", out: Path) -> list[str]:
     """Every figure into ``out``; returns the file names (relative to ``out``)."""
     names: list[str] = []
-    for draw in (trajectories, velocities, errors, pool):
+    for draw in (trajectories, velocities, errors, navigation, pool):
         names += draw(analysis, out)
     return names
