@@ -28,7 +28,8 @@ def others():
     """One decoded message of every other kind, on its key."""
     msgs = {kind: m.decode(m.encode(kind, **fields)) for kind, fields in SAMPLES.items() if kind != "state"}
     by_kind = {"plan": keys.plan(FLEET, "leader"), "cmd": keys.cmd(FLEET, "auv1"),
-               "status": keys.status(FLEET, "auv1"), "formation": keys.formation(FLEET),
+               "status": keys.status(FLEET, "auv1"), "health": keys.health(FLEET, "auv1"),
+               "nav": keys.nav(FLEET, "auv1"), "formation": keys.formation(FLEET),
                "formation_request": keys.formation_request(FLEET), "clock": keys.clock(FLEET),
                "control": keys.control(FLEET)}
     return [(by_kind[kind], msg) for kind, msg in msgs.items()]
@@ -68,8 +69,8 @@ def test_every_message_matches_its_channel_schema(log_path):
     assert seen == {
         keys.state(FLEET, "leader"): "auvfleet.state", keys.state(FLEET, "auv1"): "auvfleet.state",
         keys.plan(FLEET, "leader"): "auvfleet.plan", keys.cmd(FLEET, "auv1"): "auvfleet.cmd",
-        keys.status(FLEET, "auv1"): "auvfleet.status",
-        keys.formation(FLEET): "auvfleet.formation", keys.formation_request(FLEET): "auvfleet.formation_request",
+        keys.status(FLEET, "auv1"): "auvfleet.status", keys.health(FLEET, "auv1"): "auvfleet.health",
+        keys.nav(FLEET, "auv1"): "auvfleet.nav", keys.formation(FLEET): "auvfleet.formation", keys.formation_request(FLEET): "auvfleet.formation_request",
         keys.clock(FLEET): "auvfleet.clock", keys.control(FLEET): "auvfleet.control",
         "/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate"}
     assert len(summary.schemas) == len(SAMPLES) + 2  # one schema per kind, not per topic
