@@ -466,3 +466,144 @@ def test_a_phase_beginning_at_the_final_sample_leaves_that_sample_out(tmp_path):
     assert last["end_s"] == 20.0 and last["settling_time_s"] == 0.0
     np.testing.assert_allclose(last["max_abs_m"], [0.0, 0.0, 0.0], atol=1e-9)
     assert any("begins at the run's last sample (20 s)" in w for w in s["warnings"])
+
+
+# --- navigation and health ------------------------------------------------------------------------------------------
+NAV_TABLE = "[vehicles.navigation]\nseed = {seed}\n[vehicles.navigation.relative_fix]\n"
+LIMITS = "[vehicles.mpc.limits]\nmin_input = [100.0, -1.0, -1.0]\n"
+# auv2's monitor judges a horizontal 1-sigma above 0.3 m uncertain: its filter starts at 1 m, so it flies degraded,
+# then safe (after 2 s), then degraded and nominal again (3 s after the sigma falls below 0.3 m)
+TIGHT_MONITOR = "[vehicles.monitor]\nposition_sigma_m = 0.3\nsafe_after_s = 2.0\nrecover_s = 3.0\n"
+
+
+def _navigating_case1() -> str:
+    """deploy/scenarios/case1.toml with a relative-fix navigation table for each follower (seeds 1 and 2)."""
+    first, second, third = (ROOT / "deploy" / "scenarios" / "case1.toml").read_text().split(LIMITS)
+    return (first + LIMITS + NAV_TABLE.format(seed=1) + second + LIMITS + NAV_TABLE.format(seed=2) + TIGHT_MONITOR
+            + third)
+
+
+@pytest.fixture(scope="module")
+def nav_run(tmp_path_factory):
+    """20 s of case 1 with both followers flying on their navigation estimates, real processes; auv2 leaves
+    nominal, so the run ends 'degraded' (exit 3)."""
+    out = tmp_path_factory.mktemp("nav")
+    scenario = out / "case1-nav.toml"
+    scenario.write_text(_navigating_case1())
+    done = subprocess.run([sys.executable, "-m", "fleet", "run", str(scenario), "--out", str(out / "run"),
+                           "--duration", "20", "--no-progress"], capture_output=True, text=True, env=ENV,
+                          timeout=180, cwd=ROOT)
+    assert done.returncode == 3, done.stderr
+    return out / "run"
+
+
+@pytest.fixture(scope="module")
+def nav_report(nav_run):
+    return build_report(nav_run)
+
+
+def _expected_nav(mcap: Path, vid: str) -> dict:
+    """The navigation columns of the run's only part, computed here from the topics alone."""
+    from fleet.mcaplog import read_topic
+
+    truth = {s["t"]: np.array(s["eta"][0:3]) for s in read_topic(mcap, keys.state("case1", vid))}
+    navs = read_topic(mcap, keys.nav("case1", vid))
+    error = np.array([np.array(n["eta"][0:3]) - truth[n["t"]] for n in navs])
+    sigma = np.array([math.sqrt(np.linalg.eigvalsh([[c[0], c[1]], [c[1], c[3]]])[-1])
+                      for c in (n["position_cov"] for n in navs)])
+    horizontal = np.linalg.norm(error[:, 0:2], axis=1)
+    return {"samples": len(navs), "horizontal_rms_m": math.sqrt(np.mean(horizontal ** 2)),
+            "horizontal_max_m": horizontal.max(), "t_horizontal_max_s": navs[int(np.argmax(horizontal))]["t"],
+            "depth_rms_m": math.sqrt(np.mean(error[:, 2] ** 2)), "sigma_h_mean_m": sigma.mean(),
+            "within_2sigma_fraction": np.mean(horizontal <= 2 * sigma)}
+
+
+def test_navigation_columns_equal_an_independent_computation_from_the_topics(nav_run, nav_report):
+    from fleet.mcaplog import read_topic
+
+    s, mcap = nav_report, nav_run / "run.mcap"
+    assert [(p["start_s"], p["end_s"]) for p in s["parts"]] == [(0.0, 20.0)]
+    summary = json.loads((nav_run / "summary.json").read_text())
+    for vid in ("auv1", "auv2"):
+        (nav,) = s["navigation"][vid]
+        expected = _expected_nav(mcap, vid)
+        assert expected["samples"] == 20  # one estimate a tick, at 0 to 19 s
+        assert {name: nav[name] for name in expected} == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        assert 0 < nav["horizontal_rms_m"] < 2.0 and 0 < nav["sigma_h_mean_m"] < 1.0
+        rms_x, rms_y, _ = s["tracking"][vid][0]["rms_m"]
+        assert nav["slot_horizontal_rms_m"] == pytest.approx(math.hypot(rms_x, rms_y), rel=1e-12)
+        (health,) = s["health"][vid]
+        modes = [h["mode"] for h in read_topic(mcap, keys.health("case1", vid))]
+        assert health["seconds"] == {mode: float(modes.count(mode)) for mode in ("nominal", "degraded", "safe")}
+        assert health["seconds"] == summary["vehicles"][vid]["health_s"]  # the supervisor's books, Ts = 1 s
+    assert s["health"]["auv2"][0]["seconds"]["safe"] > 0 and s["health"]["auv2"][0]["seconds"]["degraded"] > 0
+    assert s["health"]["auv2"][0]["causes_s"]["uncertain"] > 0
+    assert s["source"]["outcome"] == "degraded" and not s["warnings"]
+    text = (nav_run / "report" / "report.md").read_text()
+    nav, seconds = s["navigation"]["auv2"][0], s["health"]["auv2"][0]["seconds"]
+    assert "## Navigation and health" in text and "| nav error RMS (m) |" in text
+    assert (f"| auv2 | 0 straight | 0-20 | {nav['slot_horizontal_rms_m']:.2f} | {nav['horizontal_rms_m']:.3f} | "
+            f"{nav['horizontal_max_m']:.3f} |") in text
+    assert f"| {seconds['nominal']:.0f} | {seconds['degraded']:.0f} | {seconds['safe']:.0f} |" in text
+
+
+def test_each_navigating_follower_gets_a_navigation_figure(nav_run, nav_report):
+    assert {"nav_auv1.png", "nav_auv2.png", "errors_auv2.png"} <= set(nav_report["figures"])
+    for name in ("nav_auv1.png", "nav_auv2.png"):
+        data = (nav_run / "report" / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 10_000, name
+
+
+def test_a_log_without_navigation_has_no_navigation_columns(demo, demo_report):
+    """Case 1 without navigation tables: its followers are monitored (health topics), none navigates."""
+    assert demo_report["navigation"] == {} and set(demo_report["health"]) == {"auv1", "auv2"}
+    assert demo_report["health"]["auv1"][0]["seconds"] == {"nominal": 120.0, "degraded": 0.0, "safe": 0.0}
+    assert not [f for f in demo_report["figures"] if f.startswith("nav_")]
+    text = (demo / "report" / "report.md").read_text()
+    assert "## Navigation and health" in text and "nominal (s)" in text
+    assert "nav error" not in text and "claimed sigma" not in text
+
+
+NAV_ERROR = np.array([0.3, 0.4, 0.1])  # estimate less truth: 0.5 m horizontally, 0.1 m in depth
+NAV_COV = [0.09, 0.0, 0.0, 0.04, 0.0, 0.01]  # a claimed horizontal 1-sigma of 0.3 m (the larger axis)
+
+
+def _nav(k: int, samples: list, **edits) -> tuple[str, dict, float]:
+    """The nav message of tick k: auv1's true position plus NAV_ERROR, then ``edits`` (None: the field left out)."""
+    t, vehicles = samples[k]
+    eta = np.array(vehicles["auv1"][0], dtype=float)
+    eta[0:3] += NAV_ERROR
+    msg = m.decode(m.encode("nav", id="auv1", k=k, t=t, eta=eta, nu=vehicles["auv1"][1], position_cov=NAV_COV,
+                            heading_bias=0.0, heading_bias_std=0.01, counts={"ticks": k + 1}))
+    msg = {**msg, **edits}
+    return keys.nav("syn", "auv1"), {n: v for n, v in msg.items() if v is not None}, t
+
+
+def _health(k: int, mode: str) -> tuple[str, dict, float]:
+    msg = m.decode(m.encode("health", id="auv1", k=k, t=float(k), mode="nominal", causes=[]))
+    return keys.health("syn", "auv1"), {**msg, "mode": mode}, float(k)
+
+
+def test_a_bad_nav_or_health_message_is_skipped_with_a_warning(tmp_path):
+    """A hand-edited log: of 7 nav messages one lacks its position_cov and one holds a null in its eta, one
+    health message has a mode this runtime does not know. The report is written, from the rest, with a warning
+    per topic; the known navigation error is reported exactly."""
+    samples = _on_slot(8)
+    extra = [_nav(k, samples) for k in range(5)] + [_nav(5, samples, position_cov=None),
+                                                   _nav(6, samples, eta=[0.0, None, 0, 0, 0, 0])]
+    extra += [_health(k, "degraded" if k in (2, 3) else "nominal") for k in range(7)] + [_health(7, "confused")]
+    _write(tmp_path / "run.mcap", _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM), "syn", samples,
+           OFFSET.tolist(), extra)
+    s = build_report(tmp_path)
+    warnings = " ".join(s["warnings"])
+    assert ("fleet/syn/auv/auv1/nav: 2 of 7 message(s) skipped, a field missing or not what this runtime writes "
+            "(position_cov in 1, eta in 1)") in warnings
+    assert "fleet/syn/auv/auv1/health: 1 of 8 message(s) skipped" in warnings and "(mode in 1)" in warnings
+    (nav,) = s["navigation"]["auv1"]
+    assert nav["samples"] == 5 and nav["t_horizontal_max_s"] is not None
+    for name, value in (("horizontal_rms_m", 0.5), ("horizontal_max_m", 0.5), ("depth_rms_m", 0.1),
+                        ("sigma_h_mean_m", 0.3), ("within_2sigma_fraction", 1.0), ("slot_horizontal_rms_m", 0.0)):
+        assert nav[name] == pytest.approx(value, abs=1e-9), name
+    assert s["health"]["auv1"][0]["seconds"] == {"nominal": 5.0, "degraded": 2.0, "safe": 0.0}
+    assert "nav_auv1.png" in s["figures"]
+    assert json.loads((tmp_path / "report" / "summary.json").read_text())["navigation"] == s["navigation"]
