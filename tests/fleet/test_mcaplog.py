@@ -70,7 +70,8 @@ def test_every_message_matches_its_channel_schema(log_path):
         keys.state(FLEET, "leader"): "auvfleet.state", keys.state(FLEET, "auv1"): "auvfleet.state",
         keys.plan(FLEET, "leader"): "auvfleet.plan", keys.cmd(FLEET, "auv1"): "auvfleet.cmd",
         keys.status(FLEET, "auv1"): "auvfleet.status", keys.health(FLEET, "auv1"): "auvfleet.health",
-        keys.nav(FLEET, "auv1"): "auvfleet.nav", keys.formation(FLEET): "auvfleet.formation", keys.formation_request(FLEET): "auvfleet.formation_request",
+        keys.nav(FLEET, "auv1"): "auvfleet.nav", keys.formation(FLEET): "auvfleet.formation",
+        keys.formation_request(FLEET): "auvfleet.formation_request",
         keys.clock(FLEET): "auvfleet.clock", keys.control(FLEET): "auvfleet.control",
         "/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate"}
     assert len(summary.schemas) == len(SAMPLES) + 2  # one schema per kind, not per topic
