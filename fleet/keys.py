@@ -3,6 +3,8 @@
     fleet/<fleet>/auv/<id>/{tick,plan}                  what a vehicle publishes each tick
     fleet/<fleet>/auv/<id>/{state,cmd,status}          the parts of a tick, each logged on its own topic (and
                                                        accepted by the supervisor when sent on their own)
+    fleet/<fleet>/auv/<id>/{health,nav}                a monitored or navigating follower's parts of a tick,
+                                                       logged on their own topics
     fleet/<fleet>/formation                            the schedule in force (published by the leader)
     fleet/<fleet>/formation/request                    a user asks the leader to change the schedule
     fleet/<fleet>/clock                                simulation ticks, with every vehicle's environment
