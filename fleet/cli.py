@@ -99,6 +99,8 @@ def _parser() -> argparse.ArgumentParser:
                    add_help=False)
     sub.add_parser("bench", help="scale benchmark: real fleets of N followers, and the centralised baseline",
                    add_help=False)
+    sub.add_parser("seeds", help="a scenario flown in process over many seeds, measured on the true states",
+                   add_help=False)
 
     form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
     form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
@@ -204,6 +206,10 @@ def main(argv: list[str] | None = None) -> int:
         from fleet.bench import main as bench_main
 
         return bench_main(argv[1:])
+    if argv[:1] == ["seeds"]:  # and the seeds table (fleet seeds --help)
+        from fleet.seeds import main as seeds_main
+
+        return seeds_main(argv[1:])
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -8,7 +8,9 @@ in process (fleet/simulation.py: the nodes and messages of the distributed runti
 * ``steady``: the mean |error| per axis over the last quarter of the part (the paper's steady state);
 * ``rms``: the RMS error per axis over the part's last half;
 * ``nav``: the RMS of the navigation error (estimate less truth, horizontal) over the part, when it navigates;
-* the seconds out of mode ``nominal`` (vehicles/monitor.py).
+* the seconds out of mode ``nominal`` (vehicles/monitor.py);
+* per follower, whether it ended more than ``LOST_M`` from its slot, and if so how long after it last passed that
+  distance its monitor first said so (a loss it did not flag within ``FLAG_WITHIN_S`` is a silent loss).
 
 The table gives, per follower and part, the worst of each over the seeds; ``--json`` every figure of every seed.
 """
@@ -29,8 +31,10 @@ from fleet import resources
 from fleet.simulation import Simulation, SimulationError
 from vehicles.metrics import formation_errors, steady_state_error, steady_window
 from vehicles.process import prepare
-from vehicles.scenario import Scenario, load_scenario_file
+from vehicles.scenario import Scenario, ScenarioError, load_scenario_file
 
+LOST_M = 5.0  # m from the slot at the end: the follower lost its formation
+FLAG_WITHIN_S = 10.0  # s after passing LOST_M: the latest its monitor may say so
 SEED_STRIDE = 1009  # between the seeds of two runs (prime: no run shares a stream with another vehicle's)
 
 
@@ -55,8 +59,20 @@ def parts(scenario: Scenario) -> list[tuple[float, float]]:
     return list(zip(edges[:-1], edges[1:]))
 
 
-def measure(scenario: Scenario) -> dict[str, list[dict[str, Any]]]:
-    """One run in process: per follower, per part, its figures (module docstring)."""
+def lost_and_flagged(times: np.ndarray, errors: np.ndarray, health: list[str]) -> dict[str, Any]:
+    """Whether the follower ended more than LOST_M from its slot and, if so, the seconds from its last passing of
+    LOST_M to the first tick its monitor was not nominal (None: never after it)."""
+    distance = np.linalg.norm(errors, axis=1)
+    if distance[-1] <= LOST_M:
+        return {"lost": False}
+    inside = np.flatnonzero(distance <= LOST_M)
+    passed = float(times[inside[-1] + 1]) if inside.size else float(times[0])
+    flagged = [float(t) for t, mode in zip(times, health) if t >= passed and mode != "nominal"]
+    return {"lost": True, "passed_s": passed, "flagged_after_s": flagged[0] - passed if flagged else None}
+
+
+def measure(scenario: Scenario) -> dict[str, Any]:
+    """One run in process: per follower, per part, its figures, and whether it was lost (module docstring)."""
     log = Simulation(scenario).run()
     times = log.times
     leader = log.states(scenario.leader.id)[:, 0:6]
@@ -82,6 +98,8 @@ def measure(scenario: Scenario) -> dict[str, list[dict[str, Any]]]:
                 row["not_nominal_s"] = float(np.sum(health[span] != "nominal") * scenario.ts)
             rows.append(row)
         out[spec.id] = rows
+        if vlog.health:
+            out.setdefault("lost", {})[spec.id] = lost_and_flagged(times, errors, vlog.health)
     return out
 
 
@@ -90,7 +108,7 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
     lines = [f"{scenario.name}: {len(runs)} seeds, worst over them (true states; m)", "",
              "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) |",
              "|---|---|---|---|---|---|"]
-    for vid in runs[0]:
+    for vid in (v for v in runs[0] if v != "lost"):
         for i, row in enumerate(runs[0][vid]):
             worst = {key: np.max([run[vid][i][key] for run in runs], axis=0) for key in ("steady", "rms")}
             nav = max((run[vid][i].get("nav", math.nan) for run in runs), default=math.nan)
@@ -98,6 +116,13 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
             start, end = row["part"]
             lines.append(f"| {vid} | {start:g}-{end:g} | {_three(worst['steady'])} | {_three(worst['rms'])} | "
                          f"{'-' if math.isnan(nav) else f'{nav:.3f}'} | {idle:g} |")
+    losses = [(n, vid, entry) for n, run in enumerate(runs) for vid, entry in run.get("lost", {}).items()
+              if entry["lost"]]
+    silent = [(n, vid) for n, vid, entry in losses
+              if entry["flagged_after_s"] is None or entry["flagged_after_s"] > FLAG_WITHIN_S]
+    lines += ["", f"followers ending more than {LOST_M:g} m from their slots: {len(losses)}; of them not flagged "
+                  f"within {FLAG_WITHIN_S:g} s of passing it (silent losses): {len(silent)}"
+              + (" (" + ", ".join(f"seed {n} {vid}" for n, vid in silent) + ")" if silent else "")]
     return "\n".join(lines)
 
 
@@ -115,7 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds < 1:
         parser.error("--seeds: at least 1")
     prepare()
-    scenario, _ = load_scenario_file(resources.scenario(args.scenario))
+    try:
+        scenario, _ = load_scenario_file(resources.scenario(args.scenario))
+    except (ScenarioError, LookupError) as exc:  # a broken scenario, or none of that name
+        print(f"fleet seeds: {exc}", file=sys.stderr)
+        return 2
     if args.duration is not None:
         scenario = dataclasses.replace(scenario, duration=args.duration)
     runs = []
