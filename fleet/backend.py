@@ -48,6 +48,12 @@ class SimBackend(SimulatedPlant):
         pass
 
 
+def sim_backend(spec: VehicleSpec, scenario: Scenario) -> SimBackend:
+    """This vehicle simulated: its plant's model (the nominal one unless its plant table perturbs it), its start,
+    the scenario's integration step. Every simulated plant of a scenario's vehicle is built here."""
+    return SimBackend(spec.plant_model, spec.x0, scenario.dt)
+
+
 def make_backend(spec: VehicleSpec, scenario: Scenario) -> Backend:
     """The scenario's choice for this vehicle: simulated dynamics, or a real vehicle through the MAVLink bridge
     (which blocks until the vehicle is ready, or raises bridge.BridgeError saying what did not come)."""
@@ -55,4 +61,4 @@ def make_backend(spec: VehicleSpec, scenario: Scenario) -> Backend:
         from bridge.mavlink import MavlinkBackend
 
         return MavlinkBackend(spec.model, spec.connection, **dict(spec.bridge))
-    return SimBackend(spec.model, spec.x0, scenario.dt)
+    return sim_backend(spec, scenario)

@@ -223,15 +223,15 @@ def measure_centralised(n: int, duration: float) -> dict[str, Any]:
     the whole step (every follower's prediction and build, the joint solve) and the joint PIQP solve alone."""
     import tomllib
 
+    from fleet.backend import sim_backend
     from vehicles.agent import VehicleAgent
     from vehicles.control.centralised import CentralisedMpc
     from vehicles.control.mpc import MpcFollower
     from vehicles.metrics import percentiles
-    from vehicles.plant import SimulatedPlant
     from vehicles.scenario import load_scenario
 
     sc = load_scenario(tomllib.loads(scenario_text(n, duration)), f"bench-{n}")
-    plants = {v.id: SimulatedPlant(v.model, v.x0, sc.dt) for v in sc.vehicles}
+    plants = {v.id: sim_backend(v, sc) for v in sc.vehicles}
     leader = VehicleAgent(sc.leader, sc)
     followers = {}
     for f in sc.followers:

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from fleet import keys
-from fleet.backend import SimBackend
+from fleet.backend import sim_backend
 from fleet.messages import decode, decode_from
 from fleet.nodes.supervisor import SupervisorNode
 from fleet.nodes.vehicle import Outgoing, VehicleNode
@@ -53,7 +53,7 @@ class Simulation:
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         sc = self.scenario
         self.supervisor = SupervisorNode(sc)
-        self.nodes = {v.id: VehicleNode(sc, v.id, SimBackend(v.model, v.x0, sc.dt)) for v in sc.vehicles}
+        self.nodes = {v.id: VehicleNode(sc, v.id, sim_backend(v, sc)) for v in sc.vehicles}
         self.leader_id = sc.leader.id
         # who hears a vehicle's plans (the senders each node uses), and the formation (every follower)
         self._plan_listeners: dict[str, list[VehicleNode]] = {vid: [] for vid in self.nodes}

@@ -1,12 +1,60 @@
-"""A simulated vehicle: the state and the integrator. The hardware bridge implements the same two calls."""
+"""A simulated vehicle: the state and the integrator. The hardware bridge implements the same two calls.
+
+A simulated plant may differ from the model its controller predicts with: a scenario's ``[vehicles.plant]`` table
+(:class:`PlantTable`, docs/scenarios.md) scales its mass, added mass, drag, thrust and fin lift and gives it a net
+buoyancy; :func:`plant_model` makes that plant's model, a perturbed copy of the nominal one. The controller, its
+estimator and the leader's predictions keep the nominal model.
+"""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from vehicles.arrays import all_finite
 from vehicles.models import VehicleModel
+from vehicles.models.base import PlantFactorError
 from vehicles.models.dynamics import advance
+from vehicles.schema import Config, Finite
+
+FACTOR_RANGE = (0.5, 2.0)  # a plant more than twice or half its model in any of these is another vehicle
+FACTORS = ("mass", "added_mass", "drag", "thrust", "fin_lift")
+
+
+class PlantTable(Config):
+    """How a simulated plant differs from its model: scale factors (None: the model's) and a net buoyancy."""
+
+    mass: Finite | None = None  # rigid-body mass and inertia (weight and buoyancy with them)
+    added_mass: Finite | None = None
+    drag: Finite | None = None  # every damping term: hull and cross-flow drag, linear and quadratic damping
+    thrust: Finite | None = None  # the propeller's or thrusters' force for a command
+    fin_lift: Finite | None = None  # the fins' lift for an angle (a model with fins only)
+    buoyancy_n: Finite | None = None  # N, buoyancy less weight beside the model's (positive: it floats up)
+
+    def check(self) -> None:
+        lo, hi = FACTOR_RANGE
+        for name in FACTORS:
+            value = getattr(self, name)
+            if value is not None and not lo <= value <= hi:
+                raise ValueError(f"{name}: expected a factor from {lo:g} to {hi:g} (a plant further off its model "
+                                 f"is another vehicle), got {value:g}")
+
+    def given(self) -> dict[str, float]:
+        """The factors and buoyancy the table sets, by name."""
+        return {name: value for name in self.__struct_fields__ if (value := getattr(self, name)) is not None}
+
+
+def plant_model(model: VehicleModel, table: PlantTable | None) -> VehicleModel:
+    """The model a simulated plant integrates: ``model`` itself without a table (or an empty one), else a copy
+    with the perturbed parameter array of the model's ``plant_params``. PlantFactorError names a factor the model
+    cannot take and says why."""
+    given = table.given() if table is not None else {}
+    if not given:
+        return model
+    if model.plant_params is None:
+        raise PlantFactorError(next(iter(given)), f"the {model.name} model has no plant factors")
+    return dataclasses.replace(model, params=model.plant_params(**given))
 
 
 class SimulatedPlant:

@@ -28,7 +28,8 @@ from vehicles.formation import TRANSITIONS, FormationSchedule, Phase, ScheduleEr
 from vehicles.limits import MAX_OFFSETS, MAX_PHASES, MAX_VEHICLES
 from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
-from vehicles.models.base import ENV_LIMITS
+from vehicles.models.base import ENV_LIMITS, PlantFactorError
+from vehicles.plant import PlantTable, plant_model
 from vehicles.plan_policy import PlanPolicy
 from vehicles.schema import BIG, BridgeTable, Config, Finite, Id, NonNegative, Positive, decode
 from vehicles.sensors import CameraConfig
@@ -107,6 +108,7 @@ class VehicleTable(Config):
     backend: Literal["sim", "mavlink"] = "sim"
     connection: Annotated[str, Meta(min_length=1)] | None = None  # mavlink: the pymavlink connection string
     bridge: BridgeTable | None = None  # mavlink: the bridge's options
+    plant: PlantTable | None = None  # sim: how the simulated plant differs from the model (vehicles/plant.py)
 
     def check(self) -> None:
         leader = self.role == "leader"
@@ -129,6 +131,8 @@ class VehicleTable(Config):
             raise ValueError("connection: missing: a mavlink vehicle needs its connection string")
         if self.backend != "mavlink" and (self.connection is not None or self.bridge is not None):
             raise ValueError("backend: expected 'mavlink' when a connection or bridge options are given")
+        if self.backend == "mavlink" and self.plant is not None:
+            raise ValueError("plant: only with backend 'sim' (a real vehicle is its own plant)")
 
 
 class ScenarioFile(Config, kw_only=True):
@@ -188,6 +192,13 @@ class VehicleSpec:
     camera: CameraConfig | None = None  # a camera-guided follower (the pool test): it never uses the leader's plan
     estimator: EstimatorConfig | None = None  # ... but its own estimate of the target from camera detections
     pursuit: PursuitConfig | None = None  # ... and its search until it has one
+    plant: VehicleModel | None = None  # the simulated plant's model, when a plant table makes it differ from model
+
+    @property
+    def plant_model(self) -> VehicleModel:
+        """The model a simulated plant of this vehicle integrates: ``model`` unless its plant table says otherwise
+        (the controller always predicts with ``model``)."""
+        return self.model if self.plant is None else self.plant
 
 
 @dataclass(frozen=True)
@@ -381,8 +392,13 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
     estimator = (v.estimator or EstimatorConfig()) if camera is not None else None
     pursuit = (v.pursuit or PursuitConfig()) if camera is not None else None
     bridge = {k: getattr(v.bridge, k) for k in data.get("bridge", {})} if v.bridge is not None else {}
+    try:
+        plant = plant_model(model, v.plant)
+    except PlantFactorError as exc:
+        raise r.error(f"{path}.plant.{exc.field}", exc) from None
     return VehicleSpec(v.id, role, controller, model, model.initial_state(eta, nu, actuators), program, mpc, pid,
-                       v.announce_s, v.backend, v.connection, bridge, camera, estimator, pursuit)
+                       v.announce_s, v.backend, v.connection, bridge, camera, estimator, pursuit,
+                       None if plant is model else plant)
 
 
 def _program(r: _Source, segments: list[dict[str, Any]], path: str, model: VehicleModel) -> LeaderProgram:

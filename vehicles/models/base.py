@@ -27,6 +27,25 @@ ENV_SIZE = 12
 ENV_LIMITS = np.array([10.0] * 3 + [10.0] * 3 + [1e4] * 6)
 ETA = slice(0, 6)
 NU = slice(6, 12)
+# A simulated plant's net buoyancy (vehicles/plant.py) is at most this fraction of the model's weight: a few per
+# cent is a vehicle trimmed badly; beyond it, one that sinks or floats whatever its controller does.
+MAX_BUOYANCY_FRACTION = 0.05
+
+
+class PlantFactorError(ValueError):
+    """A plant factor (vehicles/plant.py) that the model cannot take; ``field`` names it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def check_buoyancy(buoyancy_n: float, weight: float, model: str) -> None:
+    """Refuse a plant's net buoyancy beyond MAX_BUOYANCY_FRACTION of the model's weight (N)."""
+    limit = MAX_BUOYANCY_FRACTION * weight
+    if not abs(buoyancy_n) <= limit:
+        raise PlantFactorError("buoyancy_n", f"expected at most {limit:.3g} N either way ({MAX_BUOYANCY_FRACTION:.0%} "
+                                             f"of the {model}'s weight, {weight:.4g} N), got {buoyancy_n:g}")
 
 
 @dataclass(frozen=True)
@@ -57,6 +76,9 @@ class VehicleModel:
     # states as they are (None: the actuator states are the commands, as with the REMUS 100's rpm and fins)
     max_dt: float = 0.1  # s: the largest integration step a scenario may ask for, about half of the step at which
     # RK4 diverges at full input (tests/vehicles/test_plant.py measures it)
+    plant_params: Callable[..., np.ndarray] | None = None  # the parameter array of a vehicle that differs from this
+    # model by scale factors (keywords: vehicles/plant.py, PlantTable); a factor the model has no use for raises
+    # PlantFactorError saying why. None: no simulated plant may differ from the model
 
     @property
     def n_input(self) -> int:

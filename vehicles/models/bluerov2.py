@@ -32,7 +32,7 @@ import numba as nb
 import numpy as np
 
 from vehicles.frames import rzyx, tzyx
-from vehicles.models.base import ENV_SIZE, InputSpec, VehicleModel
+from vehicles.models.base import ENV_SIZE, InputSpec, PlantFactorError, VehicleModel, check_buoyancy
 
 MODEL_ID = 1
 N_THRUSTERS = 8
@@ -54,7 +54,8 @@ P_HNULL = P_HPINV + 12  # 4 entries: horizontal null direction (unit)
 P_VPINV = P_HNULL + 4  # 12 entries: vertical group, 4 x 3 pseudo-inverse of rows Z, K, M
 P_VNULL = P_VPINV + 12  # 4 entries
 P_YAW_KD = P_VNULL + 4  # yaw-rate stabilisation gain
-N_PARAMS = P_YAW_KD + 1
+P_THRUST_GAIN = P_YAW_KD + 1  # the thrusters' wrench per allocated thrust: 1 (a simulated plant's may differ)
+N_PARAMS = P_THRUST_GAIN + 1
 
 
 @dataclass(frozen=True)
@@ -168,11 +169,33 @@ class BlueROV2Params:
         p[P_TAU], p[P_FMAX], p[P_FMIN] = self.t_thruster, self.thrust_forward, -self.thrust_reverse
         p[P_LEVEL_KP], p[P_LEVEL_KD] = self.level_kp, self.level_kd
         p[P_YAW_KD] = self.yaw_rate_kd
+        p[P_THRUST_GAIN] = 1.0
         p[P_TCM:P_TCM + 48] = tcm.ravel()
         p[P_HPINV:P_HPINV + 12] = np.linalg.pinv(h_rows).ravel()
         p[P_HNULL:P_HNULL + 4] = _null_direction(h_rows)
         p[P_VPINV:P_VPINV + 12] = np.linalg.pinv(v_rows).ravel()
         p[P_VNULL:P_VNULL + 4] = _null_direction(v_rows)
+        return p
+
+    def plant_array(self, mass: float = 1.0, added_mass: float = 1.0, drag: float = 1.0, thrust: float = 1.0,
+                    fin_lift: float | None = None, buoyancy_n: float = 0.0) -> np.ndarray:
+        """:meth:`to_array` of a vehicle that differs from this sheet (a simulated plant, vehicles/plant.py): the
+        mass and inertia times ``mass`` (weight and buoyancy with them: the vehicle stays as trimmed), the added
+        mass times ``added_mass``, linear and quadratic damping times ``drag``, every thruster's force times
+        ``thrust`` (the allocation, and so the demand's split, stays the model's), and ``buoyancy_n`` newtons of net
+        buoyancy (positive: it floats up) beside ``buoyancy_excess``. There are no fins: ``fin_lift`` is refused."""
+        if fin_lift is not None:
+            raise PlantFactorError("fin_lift", "the bluerov2 has no fins (its thrusters' force is 'thrust')")
+        check_buoyancy(buoyancy_n, self.weight, "bluerov2")
+        p = self.to_array()
+        rigid = np.array([self.mass, self.mass, self.mass, self.ixx, self.iyy, self.izz])
+        added = np.array([self.x_udot, self.y_vdot, self.z_wdot, self.k_pdot, self.m_qdot, self.n_rdot])
+        p[P_M:P_M + 6] = mass * rigid + added_mass * added
+        p[P_W] *= mass
+        p[P_B] = p[P_W] + self.buoyancy_excess + buoyancy_n
+        p[P_DLIN:P_DLIN + 6] *= drag
+        p[P_DQUAD:P_DQUAD + 6] *= drag
+        p[P_THRUST_GAIN] = thrust
         return p
 
 
@@ -288,7 +311,7 @@ def bluerov2_xdot(x: np.ndarray, u: np.ndarray, env: np.ndarray, p: np.ndarray) 
         s = 0.0
         for j in range(N_THRUSTERS):
             s += p[P_TCM + 8 * i + j] * x[I_THRUST + j]
-        t[i] = s
+        t[i] = s * p[P_THRUST_GAIN]
 
     xdot = np.empty(N_STATE)
     xdot[0:3] = position_dot
@@ -359,6 +382,7 @@ def bluerov2(**overrides: float) -> VehicleModel:
         neutral_input=np.zeros(4),
         max_dt=0.1,  # RK4 diverges at 0.2 s
         command_of_actuators=lambda thrusts: wrench(thrusts, p)[[0, 1, 2, 5]],
+        plant_params=params.plant_array,
     )
 
 

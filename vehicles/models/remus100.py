@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 import numba as nb
 import numpy as np
 
-from vehicles.models.base import ENV_SIZE, InputSpec, VehicleModel
+from vehicles.models.base import ENV_SIZE, InputSpec, VehicleModel, check_buoyancy
 
 # --- indices into the flat parameter array used by the compiled right-hand side ----------------------------------
 P_RHO, P_W, P_B, P_ZG = 0, 1, 2, 3
@@ -152,6 +152,30 @@ class Remus100Params:
         p[P_MINV:P_MINV + 36] = np.linalg.inv(m_total).ravel()
         p[P_DLIN:P_DLIN + 6] = d_lin
         p[P_NMAX], p[P_NMIN], p[P_DELTA_MAX] = self.n_max, self.n_min, self.fin_max
+        return p
+
+    def plant_array(self, mass: float = 1.0, added_mass: float = 1.0, drag: float = 1.0, thrust: float = 1.0,
+                    fin_lift: float = 1.0, buoyancy_n: float = 0.0) -> np.ndarray:
+        """:meth:`to_array` of a vehicle that differs from this sheet (a simulated plant, vehicles/plant.py): the
+        rigid-body mass and inertia times ``mass`` (weight and buoyancy with them: the vehicle stays as trimmed),
+        the added mass times ``added_mass``, hull drag, cross-flow drag and linear damping times ``drag``, the
+        propeller's thrust times ``thrust``, both fins' lift (and their induced drag) times ``fin_lift``, and
+        ``buoyancy_n`` newtons of net buoyancy (positive: it floats up) beside ``buoyancy_excess``."""
+        check_buoyancy(buoyancy_n, self.mass * self.g, "remus100")
+        p = self.to_array()
+        mrb, ma = p[P_MRB:P_MRB + 36] * mass, p[P_MA:P_MA + 36] * added_mass
+        p[P_MRB:P_MRB + 36], p[P_MA:P_MA + 36] = mrb, ma
+        p[P_MINV:P_MINV + 36] = np.linalg.inv((mrb + ma).reshape(6, 6)).ravel()
+        p[P_W] *= mass
+        p[P_B] = p[P_W] + self.buoyancy_excess + buoyancy_n
+        p[P_CD0] *= drag
+        p[P_OSWALD] /= drag  # the hull's induced drag, cl^2 / (pi oswald aspect), scales with the rest
+        p[P_CD2D] *= drag
+        p[P_DLIN:P_DLIN + 6] *= drag
+        p[P_KT0] *= thrust  # K_T(J) is linear in these two: the thrust scales at every advance ratio
+        p[P_KTMAX] *= thrust
+        p[P_CLDR] *= fin_lift
+        p[P_CLDS] *= fin_lift
         return p
 
 
@@ -328,6 +352,7 @@ def remus100(**overrides: float) -> VehicleModel:
         neutral_input=np.array([0.0, 0.0, 0.0]),
         held_inputs=(0,),  # the safe command keeps the propeller turning: fins need flow
         max_dt=0.25,  # RK4 diverges at 0.5 s
+        plant_params=params.plant_array,
     )
 
 
