@@ -121,6 +121,9 @@ def _paper_speed_case1(relinearise_every: int) -> dict:
     for v in data["vehicles"]:
         if v["role"] == "follower":
             v["mpc"]["relinearise_every"] = relinearise_every
+            # the current estimate alone, so that this measures the linearisation: with the body-fixed force
+            # estimate as well, auv2 settles without re-linearisation too (measured: 0.091 m)
+            v["mpc"]["estimate_force"] = False
     return data
 
 

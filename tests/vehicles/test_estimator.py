@@ -48,3 +48,140 @@ def test_prepared_updates_equal_unprepared_ones_with_skipped_commits_and_a_forge
     lazy = estimates(0)
     assert np.array_equal(estimates(1), lazy) and np.array_equal(estimates(2), lazy)
     assert np.linalg.norm(lazy[-1] - truth[0:3]) < np.linalg.norm(truth[0:3])  # it did estimate something
+
+
+# --- the current and a body-fixed force -------------------------------------------------------------------------
+from fleet.cases import case1, case1_parts  # noqa: E402
+from fleet.simulation import Simulation  # noqa: E402
+from vehicles.control.estimator import DisturbanceEstimator  # noqa: E402
+from vehicles.metrics import formation_errors, steady_state_error, steady_window  # noqa: E402
+from vehicles.plant import PlantTable, plant_model  # noqa: E402
+
+CURRENT = np.array([0.0, 0.1, 0.0])
+OFF = {"drag": 1.3, "thrust": 0.9, "fin_lift": 0.8}
+
+
+def turning(model, plant, estimator, seconds, rudder_deg=4.0):
+    """A REMUS 100 held at 896 rpm and a rudder for ``seconds`` in CURRENT, the estimator fed every period: the
+    one-period prediction's position error with each estimate, each current estimate and heading."""
+    x = model.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [896.0, 0.0, 0.0])
+    u = np.array([896.0, np.radians(rudder_deg), 0.0])
+    errors, currents, headings = [], [], []
+    env = make_env()
+    for _ in range(int(seconds)):
+        estimator.commit(x, u)
+        predicted = advance(model.model_id, x, u, env, model.params, 1.0, 0.05)
+        x = advance(plant.model_id, x, u, make_env(CURRENT), plant.params, 1.0, 0.05)
+        errors.append(np.linalg.norm(x[0:3] - predicted[0:3]))
+        out = estimator.update(x)
+        env = out if out.shape == (12,) else make_env(out)
+        currents.append(env[0:3])
+        headings.append(x[5])
+    return np.array(errors), np.array(currents), np.unwrap(headings)
+
+
+def test_in_a_turn_the_current_and_the_force_come_apart():
+    """A plant with more drag, less thrust and weaker fins turning in a current: the force that turns with the hull
+    goes to the force, and the next period is predicted to a fraction of a millimetre; the current alone must turn
+    with the hull to stand for that force, and mispredicts by centimetres. Over the last full circle both current
+    estimates average to the true one; the current alone swings round it three times as far."""
+    model = remus100()
+    plant = plant_model(model, PlantTable(**OFF))
+    both = DisturbanceEstimator(model, 1.0)
+    errors, currents, headings = turning(model, plant, both, 700)
+    assert errors[-100:].max() < 0.001
+    assert both.force_coefficients[0] < -1.0  # N per (m/s)^2: more drag and less thrust than the model's
+    alone, alone_currents, _ = turning(model, plant, CurrentEstimator(model, 1.0), 700)
+    assert alone[-100:].min() > 0.005
+    circle = np.abs(headings - headings[-1]) <= 2 * np.pi
+    assert np.allclose(currents[circle].mean(axis=0), CURRENT, atol=0.01)
+    assert np.allclose(alone_currents[circle].mean(axis=0), CURRENT, atol=0.02)
+    swing = np.abs(currents[circle] - CURRENT).max()
+    assert 3 * swing < np.abs(alone_currents[circle] - CURRENT).max()
+
+
+def test_with_the_model_right_the_force_stays_near_zero():
+    model = remus100()
+    estimator = DisturbanceEstimator(model, 1.0)
+    turning(model, model, estimator, 300)
+    assert np.allclose(estimator.current, CURRENT, atol=2e-3)
+    assert np.all(np.abs(estimator.force_coefficients * 1.5**2) < 0.05)  # N, N m at 1.5 m/s
+
+
+def test_disturbance_estimator_prepared_updates_equal_unprepared_ones():
+    model = remus100()
+    plant = plant_model(model, PlantTable(**OFF))
+
+    def estimates(prepare_calls: int) -> np.ndarray:
+        estimator = DisturbanceEstimator(model, 1.0)
+        x = model.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [900.0, 0.0, 0.0])
+        u = np.array([900.0, 0.05, 0.0])
+        out = []
+        for k in range(40):
+            out.append(estimator.update(x))
+            if k % 7 != 3:
+                estimator.commit(x, u)
+            if k == 20:
+                estimator.forget()
+            x = advance(plant.model_id, x, u, make_env(CURRENT), plant.params, 1.0, 0.05)
+            for _ in range(prepare_calls):
+                estimator.prepare()
+        return np.array(out)
+    lazy = estimates(0)
+    assert np.array_equal(estimates(1), lazy) and np.array_equal(estimates(2), lazy)
+    assert np.any(lazy[-1, 6:12] != 0.0)  # it did estimate a force
+
+
+def test_a_wild_measurement_moves_the_estimate_by_bounded_steps_only():
+    model = remus100()
+    estimator = DisturbanceEstimator(model, 1.0)
+    x = model.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [896.0, 0.0, 0.0])
+    u = np.array([896.0, 0.0, 0.0])
+    for _ in range(100):  # a vehicle teleported 50 m and spun every period
+        estimator.commit(x, u)
+        before = estimator.theta.copy()
+        x = x.copy()
+        x[0:2] += 50.0
+        x[5] += 1.0
+        x[11] = 0.5
+        estimator.update(x)
+        step = estimator.theta - before
+        assert np.linalg.norm(step[0:3]) <= estimator.max_change + 1e-12
+        assert np.all(np.abs(step[3:]) <= estimator.max_force_change + 1e-12)
+    assert np.linalg.norm(estimator.current) <= estimator.max_speed + 1e-12
+    assert np.all(np.abs(estimator.force_coefficients) <= estimator.max_force)
+    estimator.forget()  # a stale measurement: the next update compares nothing
+    held = estimator.theta.copy()
+    estimator.update(x)
+    assert np.array_equal(estimator.theta, held)
+
+
+def _worst(sim, log):
+    leader = log.states("auv0")
+    straight, turns = np.zeros(2), np.zeros(2)  # steady state, RMS over the part's last half
+    for vid in ("auv1", "auv2"):
+        errors = formation_errors(log.times, leader[:, 0:6], log.states(vid)[:, 0:6], sim.scenario.schedule, vid)
+        for part, start, end in case1_parts():
+            steady = float(np.max(steady_state_error(log.times, errors, start, end)))
+            half = steady_window(log.times, start, end, 0.5)
+            rms = float(np.max(np.sqrt(np.mean(errors[half] ** 2, axis=0))))
+            worst = straight if part == "straight" else turns
+            worst[:] = np.maximum(worst, [steady, rms])
+    return straight, turns
+
+
+def test_case1_holds_its_slots_when_the_followers_plants_differ_from_their_model():
+    """Case 1 at 1.5 m/s, every follower's plant with 30 % more drag, 10 % less thrust and 20 % less fin lift than
+    the model it predicts with: at most 0.1 m in the straight part and 0.2 m in the turns (steady state and RMS);
+    with the current estimate alone the turns are metres off."""
+    data = case1()
+    for v in data["vehicles"][1:]:
+        v["plant"] = dict(OFF)
+    sim = Simulation(data)
+    straight, turns = _worst(sim, sim.run())
+    assert np.all(straight <= 0.1) and np.all(turns <= 0.2), (straight, turns)
+    for v in data["vehicles"][1:]:
+        v["mpc"]["estimate_force"] = False
+    sim = Simulation(data)
+    _, turns = _worst(sim, sim.run())
+    assert turns[0] > 1.0

@@ -148,7 +148,7 @@ def test_every_field_of_the_config_is_read_from_its_table():
     from vehicles.schema import decode
 
     table = {"n_p": 30, "n_c": 3, "n_sub": 5, "relinearise_every": 4, "preview": False, "schedule_preview": 30.0,
-             "estimate_current": False,
+             "estimate_current": False, "estimate_force": False,
              "weights": {"increment": 10.0, "increment_factors": [1.0, 2.0, 3.0], "position": [1.0, 2.0, 3.0],
                          "heading": 4.0, "pitch": 5.0, "surge": 6.0, "horizon_decay": 7.0, "slack_linear": 8.0,
                          "slack_quadratic": 9.0},

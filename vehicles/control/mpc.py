@@ -23,7 +23,7 @@ from msgspec import Meta
 
 from vehicles.arrays import all_finite
 from vehicles.control.dropback import Loop, LoopSettings, plan_loop
-from vehicles.control.estimator import CurrentEstimator
+from vehicles.control.estimator import CurrentEstimator, DisturbanceEstimator
 from vehicles.control.linearise import normalised_if_finite, predict_affine
 from vehicles.control.qp import DenseQp, QpResult
 from vehicles.control.reference import Plan, Reference, follower_reference, horizon_steps
@@ -92,6 +92,7 @@ class MpcConfig(Config):
     preview: bool = True  # the leader's plan and the schedule over the horizon (False: a fixed reference)
     schedule_preview: NonNegative = 0.0  # s of the formation schedule to look ahead (n_p * ts or more: all of it)
     estimate_current: bool = True  # estimate the current from the prediction's errors (False: still water)
+    estimate_force: bool = True  # and beside it a body-fixed force (estimator.py; False: the current alone)
     weights: Weights = msgspec.field(default_factory=Weights)
     limits: Limits = msgspec.field(default_factory=Limits)
     approach: Approach = msgspec.field(default_factory=Approach)
@@ -192,7 +193,8 @@ class MpcFollower:
         self.rate_step = np.where(trust > 0, np.minimum(self.rate_step, trust * (self.upper - model.input_lower)),
                                   self.rate_step)
         self.u_prev = model.clip_input(model.neutral_input.copy())
-        self.estimator = CurrentEstimator(model, cfg.ts)
+        self.estimator: DisturbanceEstimator | CurrentEstimator = (
+            DisturbanceEstimator(model, cfg.ts) if cfg.estimate_force else CurrentEstimator(model, cfg.ts))
         self.qp = DenseQp()
         n_state = model.n_state
         self._eps_x = np.full(n_state, 1e-6)
@@ -212,7 +214,8 @@ class MpcFollower:
 
     def prepare(self) -> None:
         """Between two ticks, after the command has gone out: what the next step needs from this period alone
-        (the current estimator's prediction of it, CurrentEstimator.prepare). Optional; same numbers either way."""
+        (the disturbance estimator's prediction of it, DisturbanceEstimator.prepare). Optional; same numbers either
+        way."""
         if self.config.estimate_current:
             self.estimator.prepare()
 
@@ -256,9 +259,9 @@ class MpcFollower:
         marks = {}
         if not self.measurement_fresh:
             self.estimator.forget()
-        current = self.estimator.update(x) if cfg.estimate_current else np.zeros(3)
+        env = self._environment(x)
+        current = env[0:3].copy()
         marks["estimate"] = time.perf_counter()
-        env = make_env(current)
         free, sens = predict_affine(model.model_id, x, self.u_prev, env, model.params, cfg.ts, cfg.n_sub,
                                     cfg.n_p, cfg.n_c, self._eps_x, self._eps_u, cfg.relinearise_every)
         marks["predict"] = time.perf_counter()
@@ -281,6 +284,15 @@ class MpcFollower:
         rows, lo, hi = self._constraints(t, free, sens, ref, neighbours, n_dec, z_reach)
         marks["build"] = time.perf_counter()
         return QpProblem(p_mat, c_vec, rows, lo, hi, z_lo, z_hi, free, sens, dscale, current, x, start, marks)
+
+    def _environment(self, x: np.ndarray) -> np.ndarray:
+        """The estimator's update with the measured state x: the environment to predict with (current, and
+        body force when estimated), or still water."""
+        if not self.config.estimate_current:
+            return make_env()
+        if isinstance(self.estimator, CurrentEstimator):
+            return make_env(self.estimator.update(x))
+        return self.estimator.update(x)
 
     def finish(self, problem: "QpProblem", z: np.ndarray | None, result: QpResult) -> ControlOutput:
         """The command from the QP's solution z (this follower's part of it), or the fallback if it failed."""
@@ -365,9 +377,9 @@ class MpcFollower:
 
 
 def warm_up(model: VehicleModel) -> None:
-    """One throwaway step with every constraint family active (cone, separation from the leader and from a
-    neighbour), so that each compiled kernel is loaded before the first real step rather than in it (a kernel's
-    first call costs about 30 ms)."""
+    """Throwaway steps with every constraint family active (cone, separation from the leader and from a
+    neighbour), the second with an estimator update, so that each compiled kernel is loaded before the first real
+    step rather than in it (a kernel's first call costs about 30 ms)."""
     from vehicles.formation import Phase
 
     schedule = FormationSchedule((Phase(0.0, {"warm": (-6.0, 0.0, 0.0)}),))
@@ -379,3 +391,5 @@ def warm_up(model: VehicleModel) -> None:
     leader = Plan.from_state(0.0, np.array([5.0, 0.0, 20.0, 0.0, 0.0, 0.0]), nu, 40.0, 1.0)
     neighbour = Plan.from_state(0.0, np.array([0.0, 3.0, 20.0, 0.0, 0.0, 0.0]), nu, 40.0, 1.0)
     follower.step(0.0, x, leader, [neighbour])
+    follower.prepare()
+    follower.step(0.0, x, leader, [neighbour])  # compares the state with the prediction of the first step
