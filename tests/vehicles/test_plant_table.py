@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from fleet.backend import sim_backend
+from fleet.backend import make_backend, sim_backend
 from fleet.cases import case1
 from vehicles.models import get_model, make_env
 from vehicles.models.dynamics import advance
@@ -37,6 +37,7 @@ def test_the_table_perturbs_the_plant_only():
     assert np.array_equal(spec.model.params, nominal.params)  # what the controller predicts with
     assert not np.array_equal(spec.plant_model.params, nominal.params)
     assert sim_backend(spec, sc).model is spec.plant_model
+    assert make_backend(spec, sc).model is spec.plant_model  # a vehicle process's plant, the same
     assert sim_backend(sc.vehicles[2], sc).model is sc.vehicles[2].model  # the other follower is nominal
     leader = load_scenario(with_plant({"mass": 1.2}, vehicle=0)).vehicles[0]  # a leader may have one too
     assert leader.plant is not None
