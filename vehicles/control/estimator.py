@@ -246,6 +246,42 @@ def _prepare(model_id: int, x: np.ndarray, u: np.ndarray, theta: np.ndarray, axe
     return base, rot, gain, post
 
 
+@nb.njit(cache=True)
+def _updated(x: np.ndarray, base: np.ndarray, rot: np.ndarray, gain: np.ndarray, post: np.ndarray,
+             theta: np.ndarray, axes: np.ndarray, limits: np.ndarray):
+    """The estimate moved by the gain times the errors of the prediction ``base`` of the measured x (and of the
+    force's zero prior), each step and the result within ``limits`` (the current's step and size, then each
+    coefficient's step, then each one's size); the environment it gives in x; and whether it moved (not when a
+    number is not finite)."""
+    n = theta.shape[0]
+    residual = np.empty(gain.shape[1])
+    _residual(x, base, rot, residual)
+    for i in range(3, n):
+        residual[N_ROWS + i - 3] = -theta[i]
+    delta = gain @ residual
+    ok = True
+    for i in range(n):
+        ok &= math.isfinite(delta[i])
+    for v in post.ravel():
+        ok &= math.isfinite(v)
+    if not ok:
+        return theta, _environment(theta, axes, x), False
+    size = math.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+    scale = limits[0] / size if size > limits[0] else 1.0
+    out = theta.copy()
+    for i in range(3):
+        out[i] += scale * delta[i]
+    speed = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    if speed > limits[1]:
+        for i in range(3):
+            out[i] *= limits[1] / speed
+    nf = n - 3
+    for j in range(nf):
+        step, most = limits[2 + j], limits[2 + nf + j]
+        out[3 + j] = min(max(theta[3 + j] + min(max(delta[3 + j], -step), step), -most), most)
+    return out, _environment(out, axes, x), True
+
+
 class DisturbanceEstimator:
     """The current and a body-fixed force (see the module docstring). ``update`` returns the environment array
     to predict with. The force on each axis of ``axes`` is a coefficient (N or N m per (m/s)^2) times the speed
@@ -277,6 +313,7 @@ class DisturbanceEstimator:
         self.max_change = max_change  # m/s per update
         self.max_force = np.asarray(max_force, dtype=float)  # N or N m per (m/s)^2
         self.max_force_change = np.asarray(max_force_change, dtype=float)  # the same, per update
+        self._limits = np.r_[max_change, max_speed, self.max_force_change, self.max_force]
         # each update also measures every force coefficient as zero with this standard deviation: where the data
         # cannot tell a force from a current (a straight course) the force goes, slowly, to the current
         self._noise = np.r_[self._noise, np.square(force_prior)]
@@ -324,30 +361,15 @@ class DisturbanceEstimator:
     def update(self, x: np.ndarray) -> np.ndarray:
         """Take the newly measured state; returns the environment to predict with from it."""
         x = np.asarray(x, dtype=float)
-        if self._previous is not None:
-            prepared, self._prepared = self._prepared, None  # used once: the estimate moves below
-            base, rot, gain, post = prepared if prepared is not None else self._prepared_update()
-            residual = np.r_[np.empty(N_ROWS), -self.theta[3:]]  # the force's prior: zero
-            _residual(x, base, rot, residual)
-            delta = gain @ residual
-            if all_finite(delta) and all_finite(post):
-                self._move(delta)
-                self.cov = post
-                self.updates += 1
-        return _environment(self.theta, self.axes, x)
-
-    def _move(self, delta: np.ndarray) -> None:
-        """Move the estimate by delta, each step and the result within bounds."""
-        change = delta[0:3]
-        size = math.sqrt(float(change @ change))
-        if size > self.max_change:
-            change *= self.max_change / size
-        theta = self.theta + np.r_[change, np.clip(delta[3:], -self.max_force_change, self.max_force_change)]
-        speed = math.sqrt(float(theta[0:3] @ theta[0:3]))
-        if speed > self.max_speed:
-            theta[0:3] *= self.max_speed / speed
-        theta[3:] = np.clip(theta[3:], -self.max_force, self.max_force)
-        self.theta = theta
+        if self._previous is None:
+            return _environment(self.theta, self.axes, x)
+        prepared, self._prepared = self._prepared, None  # used once: the estimate moves below
+        base, rot, gain, post = prepared if prepared is not None else self._prepared_update()
+        theta, env, moved = _updated(x, base, rot, gain, post, self.theta, self.axes, self._limits)
+        if moved:
+            self.theta, self.cov = theta, post
+            self.updates += 1
+        return env
 
     def forget(self) -> None:
         """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
