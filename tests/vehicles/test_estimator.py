@@ -1,10 +1,15 @@
-"""The current estimator: convergence, and its preparation between ticks changing no number."""
+"""The estimators: convergence, their preparation between ticks changing no number, the disturbance estimator's
+bounds, and case 1 holding its slots with plants that differ from their model."""
 
 import numpy as np
 
-from vehicles.control.estimator import CurrentEstimator
+from fleet.cases import case1, case1_parts
+from fleet.simulation import Simulation
+from vehicles.control.estimator import CurrentEstimator, DisturbanceEstimator
+from vehicles.metrics import formation_errors, steady_state_error, steady_window
 from vehicles.models import make_env, remus100
 from vehicles.models.dynamics import advance
+from vehicles.plant import PlantTable, plant_model
 
 
 def test_the_estimate_converges_on_a_constant_current():
@@ -51,12 +56,6 @@ def test_prepared_updates_equal_unprepared_ones_with_skipped_commits_and_a_forge
 
 
 # --- the current and a body-fixed force -------------------------------------------------------------------------
-from fleet.cases import case1, case1_parts  # noqa: E402
-from fleet.simulation import Simulation  # noqa: E402
-from vehicles.control.estimator import DisturbanceEstimator  # noqa: E402
-from vehicles.metrics import formation_errors, steady_state_error, steady_window  # noqa: E402
-from vehicles.plant import PlantTable, plant_model  # noqa: E402
-
 CURRENT = np.array([0.0, 0.1, 0.0])
 OFF = {"drag": 1.3, "thrust": 0.9, "fin_lift": 0.8}
 

@@ -48,8 +48,8 @@ REFUSED = [
     ({"thrust": 2.5}, {}, r"vehicles\[1\]\.plant\.thrust: expected a factor from 0.5 to 2"),
     ({"mass": math.nan}, {}, r"vehicles\[1\]\.plant\.mass: expected a finite number"),
     ({"fin_lift": 0.8}, ROV, r"vehicles\[1\]\.plant\.fin_lift: the bluerov2 has no fins"),
-    ({"buoyancy_n": 16.0}, {}, r"vehicles\[1\]\.plant\.buoyancy_n: expected at most 15.2 N either way \(5% of the "
-                               r"remus100's weight"),
+    ({"buoyancy_n": 16.0}, {}, (r"vehicles\[1\]\.plant\.buoyancy_n: expected at most 15.2 N either way \(5% of "
+                                r"the remus100's weight")),
     ({"buoyancy_n": -7.0}, ROV, r"vehicles\[1\]\.plant\.buoyancy_n: expected at most 6.63 N"),
     ({"lift": 1.1}, {}, r"vehicles\[1\]\.plant: unknown field 'lift'; known: mass, added_mass, drag"),
     ({"drag": 1.1}, {"backend": "mavlink", "connection": "udpin:0.0.0.0:14550", **ROV},
