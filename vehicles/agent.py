@@ -31,6 +31,7 @@ from vehicles.control.target import TargetEstimator
 from vehicles.control.yaw_mpc import YawTrackingMpc
 from vehicles.formation import FormationSchedule, neighbours
 from vehicles.monitor import Health, Monitor, Observation
+from vehicles.navigation.config import state_noise
 from vehicles.plan_policy import PlanPolicy
 from vehicles.scenario import Scenario, VehicleSpec
 from vehicles.sensors import Camera
@@ -66,7 +67,8 @@ class VehicleAgent:
             self.controller = LeaderController(spec.model, spec.program, scenario.ts, PLAN_HORIZON,
                                                announce=spec.announce)
         elif spec.controller == "mpc":
-            self.controller = MpcFollower(spec.model, spec.id, scenario.schedule, spec.mpc)
+            noise = None if spec.navigation is None else state_noise(spec.navigation, scenario.ts)
+            self.controller = MpcFollower(spec.model, spec.id, scenario.schedule, spec.mpc, noise)
             self.controller.reset(x0_act)
         else:
             self.controller = PidFollower(spec.model, spec.id, scenario.schedule, spec.pid)

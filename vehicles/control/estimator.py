@@ -52,6 +52,7 @@ and the covariance never exceeds its starting value.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
@@ -149,6 +150,26 @@ class CurrentEstimator:
 
 
 # --- the current and a body-fixed force ----------------------------------------------------------------------------
+EXACT = 1e-3  # the 1-sigma each measurement row is given for the plant's exact state: the integrator's own error
+
+
+@dataclass(frozen=True)
+class StateNoise:
+    """How much a vehicle's measured state errs from one period to the next (1-sigma of the change of its error):
+    what a navigation estimate adds to the one-period prediction errors the estimator learns from."""
+
+    position_m: float
+    heading_rad: float
+    velocity_mps: float
+    yaw_rate_rps: float
+
+    def rows(self) -> tuple[float, ...]:
+        """Per measurement row (position 3, yaw, u, v, w, r), never below the exact state's."""
+        p, h, v, r = (max(EXACT, x) for x in (self.position_m, self.heading_rad, self.velocity_mps,
+                                               self.yaw_rate_rps))
+        return (p, p, p, h, v, v, v, r)
+
+
 FORCE_AXES = (0, 5)  # the force's axes in env[6:12]: surge X (N) and yaw N (N m)
 N_ROWS = 8  # the measurement: position in the start's body frame (3), yaw, u, v, w, r
 PROBE_FORCE = 0.1  # N (N m for a moment) added to one axis at a time, for the prediction's sensitivity to it
@@ -291,7 +312,7 @@ class DisturbanceEstimator:
     def __init__(self, model: VehicleModel, period: float, step: float = 0.1, refresh: int = 10,
                  axes: tuple[int, ...] = FORCE_AXES, current_std: float = 0.1,
                  force_std: tuple[float, ...] = (1.0, 0.25), current_walk: float = 2e-3,
-                 force_walk: tuple[float, ...] = (0.05, 0.01), noise: tuple[float, ...] = (1e-3,) * N_ROWS,
+                 force_walk: tuple[float, ...] = (0.05, 0.01), noise: tuple[float, ...] = (EXACT,) * N_ROWS,
                  max_speed: float = 2.0, max_force: tuple[float, ...] = (20.0, 5.0), max_change: float = 0.05,
                  max_force_change: tuple[float, ...] = (1.0, 0.25), force_prior: tuple[float, ...] = (2.0, 0.5)
                  ) -> None:

@@ -1,7 +1,9 @@
 """The leader: driven, as in the paper, by piecewise-constant control inputs through its own dynamics.
 
 It does not follow a predefined path. Because its future inputs are known, it predicts its own trajectory over the
-horizon (with its own estimate of the current) and publishes that plan for the followers.
+horizon and publishes that plan for the followers. It predicts with its own estimate of the current and of a
+body-fixed force (estimator.DisturbanceEstimator, as the follower MPC's): a leader whose hull or propeller differs
+from its model then still tells its followers where it will turn, not where the model would.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicles.control.estimator import CurrentEstimator
+from vehicles.control.estimator import DisturbanceEstimator
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.reference import Plan, horizon_steps
 from vehicles.models import VehicleModel, make_env
@@ -57,7 +59,7 @@ class LeaderController:
         if not (math.isfinite(announce) and announce >= 0):
             raise ValueError(f"leader: announce must be a finite number of seconds >= 0, got {announce!r}")
         self.announce = announce
-        self.estimator = CurrentEstimator(model, ts) if estimate_current else None
+        self.estimator = DisturbanceEstimator(model, ts) if estimate_current else None
         self.u_prev = model.clip_input(program.at(0.0))
         self.measurement_fresh = True  # False while the state is stale: the current estimate holds
 
@@ -70,7 +72,7 @@ class LeaderController:
             return ControlOutput(u, "invalid_input", "fallback")
         if self.estimator and not self.measurement_fresh:
             self.estimator.forget()
-        current = self.estimator.update(x) if self.estimator else np.zeros(3)
+        current = self.estimator.update(x)[0:3] if self.estimator else np.zeros(3)
         u = self.model.clip_input(self.program.at(t))
         if self.estimator and self.measurement_fresh:
             self.estimator.commit(x, u)
@@ -78,7 +80,7 @@ class LeaderController:
         return ControlOutput(u, "solved", "program", current_estimate=current)
 
     def prepare(self) -> None:
-        """Between two ticks: the current estimator's work for the next step (CurrentEstimator.prepare)."""
+        """Between two ticks: the estimator's work for the next step (DisturbanceEstimator.prepare)."""
         if self.estimator:
             self.estimator.prepare()
 
@@ -93,8 +95,8 @@ class LeaderController:
         at = [min(tk, t + self.announce) for tk in times[:-1]]
         commands = {s: self.model.clip_input(self.program.at(s)) for s in set(at)}  # one for all of an unannounced
         inputs = np.array([commands[s] for s in at])  # plan's times (the program held at t), not one per time
-        current = self.estimator.estimate if self.estimator else np.zeros(3)
-        envs = np.tile(make_env(current), (self.n_p, 1))
+        env = self.estimator.environment(x) if self.estimator else make_env(np.zeros(3))
+        envs = np.tile(env, (self.n_p, 1))
         states = rollout(self.model.model_id, np.asarray(x, dtype=float), inputs, envs, self.model.params,
                          self.ts, self.plan_step)
         return Plan(times, states[:, 0:6].copy(), states[:, 6:12].copy())

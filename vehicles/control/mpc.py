@@ -23,7 +23,7 @@ from msgspec import Meta
 
 from vehicles.arrays import all_finite
 from vehicles.control.dropback import Loop, LoopSettings, plan_loop
-from vehicles.control.estimator import CurrentEstimator, DisturbanceEstimator
+from vehicles.control.estimator import CurrentEstimator, DisturbanceEstimator, StateNoise
 from vehicles.control.linearise import normalised_if_finite, predict_affine
 from vehicles.control.qp import DenseQp, QpResult
 from vehicles.control.reference import Plan, Reference, follower_reference, horizon_steps
@@ -158,7 +158,10 @@ class MpcFollower:
     """Decentralised MPC of one follower: it needs only the leader's plan, the schedule and neighbours' plans."""
 
     def __init__(self, model: VehicleModel, follower_id: str, schedule: FormationSchedule,
-                 config: MpcConfig | None = None) -> None:
+                 config: MpcConfig | None = None, state_noise: StateNoise | None = None) -> None:
+        """``state_noise``: how noisy the states it is given are from one period to the next (a navigation
+        estimate's, vehicles.navigation); None: the plant's exact state. The disturbance estimator weighs its
+        one-period prediction errors by it, so that it learns the water and the plant, not the noise."""
         self.model = model
         self.id = follower_id
         self.schedule = schedule
@@ -195,7 +198,8 @@ class MpcFollower:
                                   self.rate_step)
         self.u_prev = model.clip_input(model.neutral_input.copy())
         self.estimator: DisturbanceEstimator | CurrentEstimator = (
-            DisturbanceEstimator(model, cfg.ts) if cfg.estimate_force else CurrentEstimator(model, cfg.ts))
+            DisturbanceEstimator(model, cfg.ts, **({} if state_noise is None else {"noise": state_noise.rows()}))
+            if cfg.estimate_force else CurrentEstimator(model, cfg.ts))
         self.qp = DenseQp()
         n_state = model.n_state
         self._eps_x = np.full(n_state, 1e-6)
