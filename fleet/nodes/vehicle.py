@@ -50,6 +50,7 @@ PLAN_HISTORY = 4  # plans kept per sender: a fast neighbour may already have sen
 FORMATION_HISTORY = 4  # formations held between two ticks
 FUTURE_SLACK = 2  # periods: real time, how far a clock may seem ahead of the time since this vehicle was ready
 LOGGED_REFUSALS = 3  # clocks refused that are also logged; a flood shows only in the count
+LEARN_SIGMA_M = 0.5  # m: a navigation estimate less certain than this (horizontal 1-sigma) teaches no disturbance
 NAV_FIELDS = ("eta", "nu", "position_cov", "heading_bias", "heading_bias_std")  # of a nav estimate, in its message
 
 
@@ -213,8 +214,11 @@ class VehicleNode:
         x, sigma = self._navigate(t, clock, x_true, leader_plan)
         if not self.is_leader and leader_plan is None:  # real time, the leader's plan late: hold the own motion
             leader_plan = self.agent.own_motion(t, x)
-        result = self.agent.tick(t, x, leader_plan, neighbours, measurement_fresh=not self.backend.faults,
-                                 leader_age=leader_age, position_sigma=sigma)
+        # the controller learns the water from a state it can trust: not a bridge's stale one, nor a navigation
+        # estimate still converging (a fix then moves it by metres, which is no current)
+        fresh = not self.backend.faults and sigma <= LEARN_SIGMA_M
+        result = self.agent.tick(t, x, leader_plan, neighbours, measurement_fresh=fresh, leader_age=leader_age,
+                                 position_sigma=sigma)
         status = result.output.status
         command = np.asarray(result.command, dtype=float)
         if not self._usable(command):
