@@ -184,3 +184,15 @@ def test_case1_holds_its_slots_when_the_followers_plants_differ_from_their_model
     sim = Simulation(data)
     _, turns = _worst(sim, sim.run())
     assert turns[0] > 1.0
+
+
+def test_forgetting_the_force_keeps_the_current_and_starts_the_force_afresh():
+    model = remus100()
+    plant = plant_model(model, PlantTable(**OFF))
+    estimator = DisturbanceEstimator(model, 1.0)
+    turning(model, plant, estimator, 300)
+    current, learnt = estimator.current, estimator.force_coefficients
+    assert np.any(np.abs(learnt) > 0.1)
+    estimator.forget_force()
+    assert np.array_equal(estimator.current, current) and np.all(estimator.force_coefficients == 0.0)
+    assert np.allclose(estimator.cov[3:, 3:], np.diag([1.0, 0.25]) ** 2) and np.all(estimator.cov[0:3, 3:] == 0.0)

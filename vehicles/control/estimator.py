@@ -398,6 +398,19 @@ class DisturbanceEstimator:
         self._previous = None
         self._prepared = None
 
+    def forget_force(self) -> None:
+        """Start the body force afresh (zero, with its first uncertainty), keeping the current: what a force learnt
+        under one rudder angle says of another is nothing (a weaker fin's moment changes sign with the rudder)."""
+        n = 3 + len(self.axes)
+        theta = self.theta.copy()
+        theta[3:] = 0.0
+        cov = self.cov.copy()
+        cov[3:n, :] = 0.0
+        cov[:, 3:n] = 0.0
+        cov[3:n, 3:n] = self._cov0[3:n, 3:n]
+        self.theta, self.cov = theta, cov
+        self._prepared = None
+
     def commit(self, x: np.ndarray, u: np.ndarray) -> None:
         """Remember the state and the command applied from it, for the next update."""
         self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))

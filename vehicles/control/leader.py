@@ -74,6 +74,8 @@ class LeaderController:
             self.estimator.forget()
         current = self.estimator.update(x)[0:3] if self.estimator else np.zeros(3)
         u = self.model.clip_input(self.program.at(t))
+        if self.estimator and not np.array_equal(u, self.u_prev):  # a new segment of the program
+            self.estimator.forget_force()
         if self.estimator and self.measurement_fresh:
             self.estimator.commit(x, u)
         self.u_prev = u
