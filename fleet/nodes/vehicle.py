@@ -11,9 +11,10 @@ Per tick k (the timing rule of vehicles/agent.py):
    subscribed by then, so none of them is lost;
 3. the plans the clock names arrive (``hear_plan``; ``missing_plans`` says which are still awaited) with any
    formation (``hear_formation``) or formation request (``hear_formation_request``);
-4. ``tick(clock)``: the command from the own state at t_k, checked (finite, within bounds) and applied for one
-   period by the backend; out go plan(k+1) when it is due and one ``tick`` message with cmd(k), status(k),
-   state(k+1) and the tick of the newest plan sent;
+4. ``tick(clock)``: the command from the own state at t_k (a navigating follower's: its navigation estimate,
+   vehicles/navigation), checked (finite, within bounds) and applied for one period by the backend; out go
+   plan(k+1) when it is due and one ``tick`` message with cmd(k), status(k), a follower's health(k) and nav(k),
+   state(k+1) (the truth, for a simulated vehicle) and the tick of the newest plan sent;
 5. ``prepare()``: the controller's preparation for the next tick, once the tick's messages are out.
 
 Everything refused (a clock out of sequence, a plan the clock names that cannot come any more, a formation that is
