@@ -27,31 +27,35 @@ def test_the_estimate_converges_on_a_constant_current():
     assert np.allclose(estimate, truth, atol=0.01)
 
 
+def prepared_and_lazy(make, plant, x, u, env) -> tuple[np.ndarray, ...]:
+    """The estimates of 40 periods of a plant, prepared 0, 1 and 2 times between ticks, with a step that commits
+    nothing every seventh period (a fallback) and a forget at the 21st (stale telemetry)."""
+    def estimates(prepare_calls: int) -> np.ndarray:
+        estimator, state, out = make(), x.copy(), []
+        for k in range(40):
+            out.append(estimator.update(state))
+            if k % 7 != 3:
+                estimator.commit(state, u)
+            if k == 20:
+                estimator.forget()
+            state = advance(plant.model_id, state, u, env, plant.params, 1.0, 0.05)
+            for _ in range(prepare_calls):
+                estimator.prepare()
+        return np.array(out)
+    return tuple(estimates(n) for n in (0, 1, 2))
+
+
 def test_prepared_updates_equal_unprepared_ones_with_skipped_commits_and_a_forget():
     """prepare() between ticks only moves work earlier: the estimates are the same to the bit, also when a step
     commits nothing (a fallback), when the estimator forgets (stale telemetry), and when prepare runs twice."""
     model = remus100()
     truth = make_env(np.array([0.2, -0.1, 0.0]))
-
-    def estimates(prepare_calls: int) -> np.ndarray:
-        estimator = CurrentEstimator(model, 1.0)
-        x = np.zeros(model.n_state)
-        x[6] = 1.5
-        x[model.actuator_slice] = [900.0, 0.0, 0.0]
-        u = np.array([900.0, 0.02, 0.0])
-        out = []
-        for k in range(40):
-            out.append(estimator.update(x))
-            if k % 7 != 3:
-                estimator.commit(x, u)
-            if k == 20:
-                estimator.forget()
-            x = advance(model.model_id, x, u, truth, model.params, 1.0, 0.05)
-            for _ in range(prepare_calls):
-                estimator.prepare()
-        return np.array(out)
-    lazy = estimates(0)
-    assert np.array_equal(estimates(1), lazy) and np.array_equal(estimates(2), lazy)
+    x = np.zeros(model.n_state)
+    x[6] = 1.5
+    x[model.actuator_slice] = [900.0, 0.0, 0.0]
+    lazy, once, twice = prepared_and_lazy(lambda: CurrentEstimator(model, 1.0), model, x,
+                                          np.array([900.0, 0.02, 0.0]), truth)
+    assert np.array_equal(once, lazy) and np.array_equal(twice, lazy)
     assert np.linalg.norm(lazy[-1] - truth[0:3]) < np.linalg.norm(truth[0:3])  # it did estimate something
 
 
@@ -109,25 +113,11 @@ def test_with_the_model_right_the_force_stays_near_zero():
 
 def test_disturbance_estimator_prepared_updates_equal_unprepared_ones():
     model = remus100()
+    x = model.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [900.0, 0.0, 0.0])
     plant = plant_model(model, PlantTable(**OFF))
-
-    def estimates(prepare_calls: int) -> np.ndarray:
-        estimator = DisturbanceEstimator(model, 1.0)
-        x = model.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [900.0, 0.0, 0.0])
-        u = np.array([900.0, 0.05, 0.0])
-        out = []
-        for k in range(40):
-            out.append(estimator.update(x))
-            if k % 7 != 3:
-                estimator.commit(x, u)
-            if k == 20:
-                estimator.forget()
-            x = advance(plant.model_id, x, u, make_env(CURRENT), plant.params, 1.0, 0.05)
-            for _ in range(prepare_calls):
-                estimator.prepare()
-        return np.array(out)
-    lazy = estimates(0)
-    assert np.array_equal(estimates(1), lazy) and np.array_equal(estimates(2), lazy)
+    lazy, once, twice = prepared_and_lazy(lambda: DisturbanceEstimator(model, 1.0), plant, x,
+                                          np.array([900.0, 0.05, 0.0]), make_env(CURRENT))
+    assert np.array_equal(once, lazy) and np.array_equal(twice, lazy)
     assert np.any(lazy[-1, 6:12] != 0.0)  # it did estimate a force
 
 
