@@ -1,0 +1,96 @@
+"""What a follower's whole tick costs: ``python -m fleet.tick_bench SCENARIO [--checkout DIR] [--runs 3]``.
+
+The MPC step is what ``fleet.step_bench`` times; around it a follower's ``VehicleNode.tick`` also runs its
+navigation filter, its monitor, its plant and the encoding of its messages. This flies the scenario in process and
+sums the thread CPU time of every follower's ``tick`` (ticks 50 to 450, after compilation and the start), and of
+its MPC step (the controller's own ``cpu_ms``), per follower tick. ``--checkout DIR`` measures another checkout's
+code the same way (its ``fleet`` and ``vehicles`` on the path, this module's measuring), so that old and new code
+can be alternated in one session; the machine speed (fleet.bench) is printed beside every run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+WARM_TICKS = 50  # ticks flown before the measurement: compilation, the start
+MEASURED_TICKS = 400
+
+
+def measure(scenario_name: str) -> dict[str, float]:
+    """One in-process run of the scenario: the mean node tick and MPC step of a follower, in ms of thread CPU."""
+    import fleet.nodes.vehicle as node_module
+    from fleet.resources import scenario as shipped
+    from fleet.simulation import Simulation
+    from vehicles.scenario import load_scenario_file
+
+    totals = {"tick": 0.0, "step": 0.0, "n": 0}
+    tick = node_module.VehicleNode.tick
+
+    def timed(self, clock):  # the node's own tick, timed
+        if self.is_leader:
+            return tick(self, clock)
+        start = time.thread_time()
+        out = tick(self, clock)
+        totals["tick"] += time.thread_time() - start
+        totals["step"] += self.last_result.output.cpu_ms / 1e3
+        totals["n"] += 1
+        return out
+
+    node_module.VehicleNode.tick = timed
+    try:
+        scenario, _ = load_scenario_file(shipped(scenario_name))
+        simulation = Simulation(scenario)
+        for _ in range(WARM_TICKS):
+            simulation.step()
+        totals.update(tick=0.0, step=0.0, n=0)
+        for _ in range(MEASURED_TICKS):
+            simulation.step()
+    finally:
+        node_module.VehicleNode.tick = tick
+    n = max(totals["n"], 1)
+    return {"node_tick_ms": 1e3 * totals["tick"] / n, "mpc_step_ms": 1e3 * totals["step"] / n}
+
+
+def _in_checkout(checkout: Path, scenario: str) -> dict[str, float]:
+    """``measure`` run with another checkout's packages (its working directory first on the path)."""
+    here = str(Path(__file__).resolve().parents[1])
+    code = (f"import sys; sys.path[:0] = [{str(checkout)!r}]; sys.path.append({here!r}); "
+            "from vehicles.process import prepare; prepare(); import json; "
+            "from importlib.util import spec_from_file_location, module_from_spec; "
+            f"spec = spec_from_file_location('tick_bench', {__file__!r}); m = module_from_spec(spec); "
+            f"spec.loader.exec_module(m); print(json.dumps(m.measure({scenario!r})))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=checkout,
+                          env={**os.environ, "PYTHONPATH": str(checkout)})
+    if done.returncode != 0:
+        raise RuntimeError(f"the checkout {checkout} could not be measured:\n{done.stderr[-1500:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m fleet.tick_bench", description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", help="a shipped scenario's name, or a file")
+    parser.add_argument("--checkout", type=Path, help="measure this checkout's code instead")
+    parser.add_argument("--runs", type=int, default=1)
+    args = parser.parse_args(argv)
+    from vehicles.process import prepare
+
+    prepare()
+    from fleet.bench import machine_speed
+
+    for run in range(args.runs):
+        speed = machine_speed()
+        figures = _in_checkout(args.checkout, args.scenario) if args.checkout else measure(args.scenario)
+        print(f"{args.scenario} ({args.checkout or 'this checkout'}), run {run + 1}: node tick "
+              f"{figures['node_tick_ms']:.3f} ms, MPC step {figures['mpc_step_ms']:.3f} ms per follower tick; "
+              f"machine speed {speed:.3f} ms", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
