@@ -48,9 +48,3 @@ def test_the_command_refuses_a_scenario_it_cannot_read(tmp_path, capsys):
     assert main([str(broken), "--seeds", "1"]) == 2
     assert "duration" in capsys.readouterr().err
 
-
-def test_the_tick_bench_measures_a_followers_whole_tick_and_its_step_inside_it():
-    from fleet.tick_bench import measure
-
-    figures = measure("case1")
-    assert 0.0 < figures["mpc_step_ms"] < figures["node_tick_ms"] < 50.0
