@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import collections
 import logging
-import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -273,9 +272,7 @@ class VehicleNode:
             return x_true, 0.0
         believed = None if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
         self.last_nav = self.navigator.update(t, x_true, clock.get("leader"), believed)
-        (a, b), (_, c) = self.last_nav.position_covariance[0:2, 0:2]
-        largest = 0.5 * (a + c) + math.sqrt(0.25 * (a - c) ** 2 + b * b)  # the larger horizontal axis
-        return self.last_nav.x.copy(), math.sqrt(max(largest, 0.0))
+        return self.last_nav.x.copy(), self.last_nav.horizontal_sigma
 
     def _age_of(self, src: str, k: int, t: float) -> float:
         """Seconds since the newest plan of ``src`` of tick k or before was sent (infinite: none held)."""

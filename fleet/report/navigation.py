@@ -15,6 +15,7 @@ import numpy as np
 from fleet.report.log import Track, eta_at, sorted_unique
 from vehicles.metrics import finite_number, finite_or_none, window
 from vehicles.monitor import CAUSES, MODES
+from vehicles.navigation.navigator import horizontal_sigma as covariance_sigma
 
 UNHEALTHY = ("degraded", "safe")  # the modes the figures shade
 
@@ -40,9 +41,7 @@ class HealthData:
 def horizontal_sigma(position_cov: np.ndarray) -> np.ndarray:
     """The horizontal 1-sigma an estimate claims: the square root of the larger eigenvalue of its north-east
     covariance (``position_cov`` rows: nn, ne, nd, ee, ed, dd), the figure its follower's monitor judges."""
-    a, b, c = position_cov[:, 0], position_cov[:, 1], position_cov[:, 3]
-    largest = 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
-    return np.sqrt(np.maximum(largest, 0.0))
+    return covariance_sigma(position_cov[:, 0], position_cov[:, 1], position_cov[:, 3])
 
 
 # --- reading ----------------------------------------------------------------------------------------------------------

@@ -63,6 +63,13 @@ class NavCounts:
 COUNT_NAMES = tuple(f.name for f in fields(NavCounts))
 
 
+def horizontal_sigma(nn: Any, ne: Any, ee: Any) -> Any:
+    """The horizontal 1-sigma a position covariance claims: the square root of the larger eigenvalue of its
+    north-east block (numbers, or arrays of them), the figure a follower's monitor judges."""
+    largest = 0.5 * (nn + ee) + np.sqrt(0.25 * (nn - ee) ** 2 + ne * ne)
+    return np.sqrt(np.maximum(largest, 0.0))
+
+
 @dataclass(frozen=True, slots=True)
 class NavEstimate:
     """The navigation estimate at time ``t``.
@@ -90,6 +97,12 @@ class NavEstimate:
     @property
     def position_covariance(self) -> np.ndarray:
         return self.covariance[0:3, 0:3]
+
+    @property
+    def horizontal_sigma(self) -> float:
+        """m: the position's horizontal 1-sigma (:func:`horizontal_sigma`)."""
+        c = self.covariance
+        return float(horizontal_sigma(c[0, 0], c[0, 1], c[1, 1]))
 
     @property
     def heading_bias(self) -> float:
