@@ -252,7 +252,7 @@ class VehicleNode:
     def _plan_of(self, src: str, k: int) -> Plan | None:
         """The newest plan of ``src`` of tick k or before, built once per message (a plan that is not re-sent
         stands for many ticks)."""
-        msg = next((m for m in reversed(self._plans[src]) if m["k"] <= k), None)
+        msg = self._newest(src, k)
         if msg is None:
             return None
         built = self._built.get(src)
@@ -276,8 +276,12 @@ class VehicleNode:
 
     def _age_of(self, src: str, k: int, t: float) -> float:
         """Seconds since the newest plan of ``src`` of tick k or before was sent (infinite: none held)."""
-        msg = next((m for m in reversed(self._plans[src]) if m["k"] <= k), None)
+        msg = self._newest(src, k)
         return float("inf") if msg is None else max(0.0, t - float(msg["t"]))
+
+    def _newest(self, src: str, k: int) -> Mapping[str, Any] | None:
+        """The newest plan message of ``src`` held of tick k or before."""
+        return next((m for m in reversed(self._plans[src]) if m["k"] <= k), None)
 
     def _count_passed(self, needed: Mapping[str, int], k: int) -> None:
         """Each plan the tick needs that is not held while a newer one is (pushed out by a flood, or never sent)
