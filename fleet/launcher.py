@@ -314,9 +314,8 @@ def _report(summary: dict, children: Children, received: list[int], out_dir: Pat
           f"{summary['wall_time_s']:.1f} s (real-time factor {rtf}); {summary['rejected_total']} messages rejected; "
           f"{out_dir}/run.mcap, {out_dir}/summary.json", file=sys.stderr)
     if summary["outcome"] == "degraded":
-        held = {vid: v["health_s"] for vid, v in summary["vehicles"].items()
-                if "health_s" in v and (v["health_s"]["degraded"] or v["health_s"]["safe"])}
         print("fleet run: DEGRADED: not every follower held its slot throughout (seconds per mode): "
-              + "; ".join(f"{vid} {modes}" for vid, modes in held.items()), file=sys.stderr)
+              + "; ".join(f"{vid} {summary['vehicles'][vid]['health_s']}" for vid in summary["not_nominal"]),
+              file=sys.stderr)
         return DEGRADED_EXIT
     return 0

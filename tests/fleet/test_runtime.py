@@ -152,7 +152,7 @@ def test_a_run_in_which_a_follower_could_not_hold_its_slot_says_degraded(tmp_pat
     assert done.returncode == 3, done.stderr
     assert "DEGRADED" in done.stderr and "auv2" in done.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["outcome"] == "degraded"
+    assert summary["outcome"] == "degraded" and summary["not_nominal"] == ["auv2"]
     health = summary["vehicles"]["auv2"]["health_s"]
     assert health["degraded"] > 10 and sum(health.values()) == 20.0
     assert summary["vehicles"]["auv1"]["health_s"] == {"nominal": 20.0, "degraded": 0.0, "safe": 0.0}
