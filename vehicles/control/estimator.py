@@ -65,7 +65,27 @@ from vehicles.models.dynamics import advance
 _ROWS = np.r_[0:3, 6:9]  # position and linear velocity
 PROBE = 0.01  # m/s added to one component of the current at a time, for the prediction's sensitivity to it
 
-class CurrentEstimator:
+
+class _LastPeriod:
+    """What both estimators keep of the last period: its state and command (``_previous``), which the next update
+    predicts from, and the work prepared from them (``_prepared``)."""
+
+    _previous: tuple[np.ndarray, np.ndarray] | None
+    _prepared: tuple | None
+
+    def forget(self) -> None:
+        """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
+        period whose measurement was stale or whose command was not applied (a bridge holding neutral)."""
+        self._previous = None
+        self._prepared = None
+
+    def commit(self, x: np.ndarray, u: np.ndarray) -> None:
+        """Remember the state and the command applied from it, for the next update."""
+        self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))
+        self._prepared = None
+
+
+class CurrentEstimator(_LastPeriod):
     """The current alone (see the module docstring)."""
 
     def __init__(self, model: VehicleModel, period: float, gain: float = 0.5, max_speed: float = 2.0,
@@ -136,17 +156,6 @@ class CurrentEstimator:
                     self.estimate *= self.max_speed / speed
                 self.updates += 1
         return self.estimate.copy()
-
-    def forget(self) -> None:
-        """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
-        period whose measurement was stale or whose command was not applied (a bridge holding neutral)."""
-        self._previous = None
-        self._prepared = None
-
-    def commit(self, x: np.ndarray, u: np.ndarray) -> None:
-        """Remember the state and the command applied from it, for the next update."""
-        self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))
-        self._prepared = None
 
 
 # --- the current and a body-fixed force ----------------------------------------------------------------------------
@@ -303,7 +312,7 @@ def _updated(x: np.ndarray, base: np.ndarray, rot: np.ndarray, gain: np.ndarray,
     return out, _environment(out, axes, x), True
 
 
-class DisturbanceEstimator:
+class DisturbanceEstimator(_LastPeriod):
     """The current and a body-fixed force (see the module docstring). ``update`` returns the environment array
     to predict with. The force on each axis of ``axes`` is a coefficient (N or N m per (m/s)^2) times the speed
     through the water squared. Standard deviations: ``*_std`` at the start (and at most), ``*_walk`` of a random
@@ -392,12 +401,6 @@ class DisturbanceEstimator:
             self.updates += 1
         return env
 
-    def forget(self) -> None:
-        """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
-        period whose measurement was stale or whose command was not applied (a bridge holding neutral)."""
-        self._previous = None
-        self._prepared = None
-
     def forget_force(self) -> None:
         """Start the body force afresh (zero, with its first uncertainty), keeping the current: what a force learnt
         under one rudder angle says of another is nothing (a weaker fin's moment changes sign with the rudder)."""
@@ -409,9 +412,4 @@ class DisturbanceEstimator:
         cov[:, 3:n] = 0.0
         cov[3:n, 3:n] = self._cov0[3:n, 3:n]
         self.theta, self.cov = theta, cov
-        self._prepared = None
-
-    def commit(self, x: np.ndarray, u: np.ndarray) -> None:
-        """Remember the state and the command applied from it, for the next update."""
-        self._previous = (np.array(x, dtype=float), np.array(u, dtype=float))
         self._prepared = None
