@@ -52,6 +52,7 @@ and the covariance never exceeds its starting value.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numba as nb
@@ -66,12 +67,28 @@ _ROWS = np.r_[0:3, 6:9]  # position and linear velocity
 PROBE = 0.01  # m/s added to one component of the current at a time, for the prediction's sensitivity to it
 
 
-class _LastPeriod:
+class _LastPeriod(ABC):
     """What both estimators keep of the last period: its state and command (``_previous``), which the next update
     predicts from, and the work prepared from them (``_prepared``)."""
 
     _previous: tuple[np.ndarray, np.ndarray] | None
     _prepared: tuple | None
+
+    def prepare(self) -> None:
+        """Work out now what the next update needs from the last period alone: after the command has gone out,
+        between two ticks, instead of between the next measurement and the next command (the preparation phase
+        of real-time MPC schemes). Optional: an update computes what was not prepared, the same numbers either
+        way. A numerical failure here is left for the update, inside the controller's own error handling."""
+        if self._previous is None or self._prepared is not None:
+            return
+        try:
+            self._prepared = self._work_ahead()
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            self._prepared = None
+
+    @abstractmethod
+    def _work_ahead(self) -> tuple:
+        """Everything the next update needs that does not depend on its measurement (each estimator's own)."""
 
     def forget(self) -> None:
         """Drop the remembered state and command: the next update starts a new pair instead of comparing with a
@@ -113,7 +130,7 @@ class CurrentEstimator(_LastPeriod):
     def _predict(self, x: np.ndarray, u: np.ndarray, current: np.ndarray) -> np.ndarray:
         return advance(self.model.model_id, x, u, make_env(current), self.model.params, self.period, self.step)
 
-    def _predicted_and_step(self) -> tuple[np.ndarray, np.ndarray]:
+    def _work_ahead(self) -> tuple[np.ndarray, np.ndarray]:
         """The last period predicted with the current estimate (position and velocity rows), and the step matrix,
         refreshed every ``refresh`` updates: all the next update needs that does not depend on its measurement."""
         x_prev, u_prev = self._previous
@@ -127,23 +144,11 @@ class CurrentEstimator(_LastPeriod):
             self._step_matrix = np.linalg.pinv(sens, rcond=1e-6)  # the least-squares step, for reuse
         return base, self._step_matrix
 
-    def prepare(self) -> None:
-        """Work out now what the next update needs from the last period alone: after the command has gone out,
-        between two ticks, instead of between the next measurement and the next command (the preparation phase
-        of real-time MPC schemes). Optional: an update computes what was not prepared, the same numbers either
-        way. A numerical failure here is left for the update, inside the controller's own error handling."""
-        if self._previous is None or self._prepared is not None:
-            return
-        try:
-            self._prepared = self._predicted_and_step()
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-            self._prepared = None
-
     def update(self, x: np.ndarray) -> np.ndarray:
         """Take the newly measured state; returns the current estimate (NED, m/s)."""
         if self._previous is not None:
             prepared, self._prepared = self._prepared, None  # used once: the estimate moves below
-            base, step_matrix = prepared if prepared is not None else self._predicted_and_step()
+            base, step_matrix = prepared if prepared is not None else self._work_ahead()
             delta = step_matrix @ (x[_ROWS] - base)
             if all_finite(delta):
                 change = self.gain * delta
@@ -371,22 +376,11 @@ class DisturbanceEstimator(_LastPeriod):
         """The environment array to predict with from state x: the current and the body force (models/base.py)."""
         return _environment(self.theta, self.axes, np.asarray(x, dtype=float))
 
-    def _prepared_update(self) -> tuple:
+    def _work_ahead(self) -> tuple:
         x_prev, u_prev = self._previous
         return _prepare(self.model.model_id, x_prev, u_prev, self.theta, self.axes, self.model.params, self.period,
                         self.step, self._sens, self.updates % self.refresh == 0, self.cov, self._walk,
                         self._noise, self._cov_max)
-
-    def prepare(self) -> None:
-        """Work out now what the next update needs from the last period alone: between two ticks, after the
-        command has gone out (as CurrentEstimator.prepare). Optional: the same numbers either way. A numerical
-        failure here is left for the update, inside the controller's own error handling."""
-        if self._previous is None or self._prepared is not None:
-            return
-        try:
-            self._prepared = self._prepared_update()
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-            self._prepared = None
 
     def update(self, x: np.ndarray) -> np.ndarray:
         """Take the newly measured state; returns the environment to predict with from it."""
@@ -394,7 +388,7 @@ class DisturbanceEstimator(_LastPeriod):
         if self._previous is None:
             return _environment(self.theta, self.axes, x)
         prepared, self._prepared = self._prepared, None  # used once: the estimate moves below
-        base, rot, gain, post = prepared if prepared is not None else self._prepared_update()
+        base, rot, gain, post = prepared if prepared is not None else self._work_ahead()
         theta, env, moved = _updated(x, base, rot, gain, post, self.theta, self.axes, self._limits)
         if moved:
             self.theta, self.cov = theta, post
