@@ -262,8 +262,8 @@ class Tick(_Wire, kw_only=True):
 
 
 KINDS: dict[str, type[Struct]] = {"state": State, "plan": Plan, "cmd": Cmd, "status": Status, "health": Health,
-                                  "nav": Nav, "formation": Formation, "formation_request": FormationRequest, "clock": Clock,
-                                  "control": Control, "tick": Tick}
+                                  "nav": Nav, "formation": Formation, "formation_request": FormationRequest,
+                                  "clock": Clock, "control": Control, "tick": Tick}
 
 
 # --- the declarations, read once ------------------------------------------------------------------------------

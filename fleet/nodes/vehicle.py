@@ -371,9 +371,9 @@ class VehicleNode:
 
     def _tick_message(self, k: int, t: float, command: np.ndarray, result: TickResult, status: str,
                       x_next: np.ndarray) -> Outgoing:
-        """cmd(k), status(k), a monitored follower's health(k) and state(k+1) in one message (docs/messages.md); its
-        state is the supervisor's sign that this vehicle is done with tick k. ``status``: the controller's, or what went wrong with its command
-        (``unusable_command``, ``backend_failed``); a bridge's fault comes first."""
+        """cmd(k), status(k), a follower's health(k) and nav(k), and state(k+1) in one message (docs/messages.md);
+        its state is the supervisor's sign that this vehicle is done with tick k. ``status``: the controller's, or
+        what went wrong with its command (``unusable_command``, ``backend_failed``); a bridge's fault comes first."""
         out = result.output
         extra = {"deadline_misses": self.deadline_misses, "late_inputs": self.late_inputs} if self.realtime else {}
         if self.backend.faults:  # a bridge's watchdog: the vehicle gets neutral commands until the fault clears

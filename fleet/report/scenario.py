@@ -39,8 +39,8 @@ class Context:
 def default_limits(overrides: Mapping[str, Any] | None = None, warnings: list[str] | None = None,
                    who: str = "") -> Limits:
     """The limits of a follower: ``overrides`` (its mpc table's limits) where they are finite numbers, MpcConfig's
-    defaults elsewhere. A value that is not one (text, NaN in a hand-edited scenario) is named in ``warnings``: a NaN limit
-    would pass every check and make summary.json invalid JSON."""
+    defaults elsewhere. A value that is not one (text, NaN in a hand-edited scenario) is named in ``warnings``: a NaN
+    limit would pass every check and make summary.json invalid JSON."""
     from vehicles.control.mpc import MpcConfig
 
     base = MpcConfig().limits

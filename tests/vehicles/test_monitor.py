@@ -29,7 +29,8 @@ def test_a_follower_drifting_away_is_degraded_within_ten_seconds_of_passing_the_
 
 def test_an_approach_is_not_being_off_the_slot():
     slow_start = [20.0] * 20 + [20.0 - 0.06 * t for t in range(250)]  # a slow vehicle turns, then closes
-    bulge = [20.0 - 1.5 * t for t in range(10)] + [5.5 + 0.25 * t for t in range(8)] + [7.5 - 0.3 * t for t in range(20)]
+    bulge = ([20.0 - 1.5 * t for t in range(10)] + [5.5 + 0.25 * t for t in range(8)]
+             + [7.5 - 0.3 * t for t in range(20)])
     for errors in (slow_start, bulge):
         assert {h.mode for h in _fly(Monitor(), errors)} == {"nominal"}
 

@@ -4,14 +4,14 @@
 
 Accuracy: a follower 10, 21 and 30 m from its leader on the S-shaped kinematic track (vehicles.navigation.track),
 ``seeds`` runs each. Cases: the relative fix with a leader believed where it is; dead reckoning alone (DVL and
-AHRS); the relative fix with a leader believed 5 m off; with a leader believed where its own dead reckoning puts
-it (a 1 degree heading bias, 0.3 % scale error); with the frame-drift states and a leader believed where it is;
-with a leader believed sliding steadily at 0.023 m/s, without and with the frame-drift states. Measured: the relative-position error (the follower's estimate relative to the
-leader's believed position, less the true relative position) after the first minute: RMS over the seeds and the
-time, per range and over all; its 95th percentile; the position NEES (a leader believed where it is). CPU: process
-time of Navigator.update (sensors and filter) per tick, and of its two halves. The fleet's machine-speed figure
-comes from ``python -c "from fleet.bench import machine_speed; print(machine_speed())"`` (not imported here:
-vehicles/ imports nothing of fleet/).
+AHRS); the relative fix with a leader believed 5 m off; with a leader believed where its own dead reckoning puts it
+(a 1 degree heading bias, 0.3 % scale error); with the frame-drift states and a leader believed where it is; with a
+leader believed sliding steadily at 0.023 m/s, without and with the frame-drift states. Measured: the
+relative-position error (the follower's estimate relative to the leader's believed position, less the true relative
+position) after the first minute: RMS over the seeds and the time, per range and over all; its 95th percentile; the
+position NEES (a leader believed where it is). CPU: process time of Navigator.update (sensors and filter) per tick,
+and of its two halves. The fleet's machine-speed figure comes from ``python -c "from fleet.bench import
+machine_speed; print(machine_speed())"`` (not imported here: vehicles/ imports nothing of fleet/).
 """
 
 from __future__ import annotations

@@ -30,13 +30,13 @@ from vehicles.navigation.sensors import Readings, SensorSuite
 
 @dataclass(frozen=True, slots=True)
 class NavCounts:
-    """What the navigator did since the start. A fix "used" is fused; "rejected", refused by the chi-square gate
-    (an outlier); a relative fix "dropped" is one due and lost by the modem, "out of range" one due with the leader
-    outside the modem's range band or too near for a bearing (both counted by the simulated sensor, so zero when
-    readings come from elsewhere through :meth:`Navigator.fuse`). "refused": inputs not finite (a
-    reading, a leader position, a tick's time: each counts once), and a relative fix without a leader's believed
-    position or without this tick's attitude. "ticks": calls, refused ones included. "reacquisitions": a fix used after ``reacquire_after``
-    gated ones of its kind in a row widened the position covariance."""
+    """What the navigator did since the start. A fix "used" is fused; "rejected", refused by the chi-square gate (an
+    outlier); a relative fix "dropped" is one due and lost by the modem, "out of range" one due with the leader outside
+    the modem's range band or too near for a bearing (both counted by the simulated sensor, so zero when readings come
+    from elsewhere through :meth:`Navigator.fuse`). "refused": inputs not finite (a reading, a leader position, a tick's
+    time: each counts once), and a relative fix without a leader's believed position or without this tick's attitude.
+    "ticks": calls, refused ones included. "reacquisitions": a fix used after ``reacquire_after`` gated ones of its kind
+    in a row widened the position covariance."""
 
     ticks: int = 0
     refused: int = 0
@@ -74,14 +74,14 @@ def horizontal_sigma(nn: Any, ne: Any, ee: Any) -> Any:
 class NavEstimate:
     """The navigation estimate at time ``t``.
 
-    ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] and the heading
-    less the estimated bias as the AHRS reads them, smoothed by the body rates (``filter.smooth_attitude``); nu = the DVL's [u, v, w] less the estimated
-    scale error, the AHRS's [p, q, r]; the actuator states as the vehicle measures them (passed through).
-    ``state``: the filter's states [north, east, down, heading bias, DVL scale error, frame drift north and east]
-    (m, rad, -, m/s); ``covariance``: their 7 x 7 covariance, whose top-left 3 x 3 is the position's. The frame
-    drift is the speed at which the leader's believed position slides over the ground (zero, with a zero variance,
-    unless a relative fix and ``filter.leader_drift_*`` say otherwise). ``attitude_std``: 1-sigma of roll, pitch and heading as estimated (the
-    smoothed angles', and for the heading the bias's uncertainty too)."""
+    ``x``: the model's full state layout. eta = [north, east, down] from the filter, [roll, pitch] and the heading less
+    the estimated bias as the AHRS reads them, smoothed by the body rates (``filter.smooth_attitude``); nu = the DVL's
+    [u, v, w] less the estimated scale error, the AHRS's [p, q, r]; the actuator states as the vehicle measures them
+    (passed through). ``state``: the filter's states [north, east, down, heading bias, DVL scale error, frame drift
+    north and east] (m, rad, -, m/s); ``covariance``: their 7 x 7 covariance, whose top-left 3 x 3 is the position's.
+    The frame drift is the speed at which the leader's believed position slides over the ground (zero, with a zero
+    variance, unless a relative fix and ``filter.leader_drift_*`` say otherwise). ``attitude_std``: 1-sigma of roll,
+    pitch and heading as estimated (the smoothed angles', and for the heading the bias's uncertainty too)."""
 
     t: float
     x: np.ndarray
