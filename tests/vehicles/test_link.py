@@ -88,6 +88,11 @@ def test_a_packets_fate_depends_on_its_identity_only():
     assert link.propagate("leader", 12.0, 3, dict(reversed(ranges.items()))) == list(reversed(first))
     assert _link(seed=7).propagate("leader", 12.0, 3, {"f2": 450.0}) == [first[1]]
     fates = [[d.lost for d in link.propagate("leader", 0.0, n, ranges)] for n in range(200)]
+    assert fates == [[d.lost for d in reversed(link.propagate("leader", 0.0, n, dict(reversed(ranges.items()))))]
+                     for n in range(200)]
+    alone = _link(seed=7)  # each recipient on its own, a fresh link, packets in reverse
+    assert fates == [[alone.propagate("leader", 0.0, n, {r: m})[0].lost for r, m in ranges.items()]
+                     for n in reversed(range(200))][::-1]
     other = _link(seed=8)
     assert fates != [[d.lost for d in other.propagate("leader", 0.0, n, ranges)] for n in range(200)]
 
