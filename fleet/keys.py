@@ -24,10 +24,10 @@ from typing import Callable
 from vehicles.schema import ID_PATTERN  # the one id rule: a scenario's ids are checked by it at load
 
 ROOT = "fleet"
-VEHICLE_KINDS = ("state", "plan", "cmd", "status", "health", "nav", "tick")
+VEHICLE_KINDS = ("state", "plan", "cmd", "status", "health", "nav", "tick", "packet")
 FLEET_KINDS = {"formation": ("formation",), "formation_request": ("formation", "request"),
                "clock": ("clock",), "control": ("control",), "heartbeat": ("heartbeat",),
-               "event": ("event",)}
+               "event": ("event",), "link": ("link",)}
 _ID = re.compile(ID_PATTERN)
 
 
@@ -76,6 +76,7 @@ status = _per_vehicle("status")
 health = _per_vehicle("health")
 nav = _per_vehicle("nav")
 tick = _per_vehicle("tick")
+packet = _per_vehicle("packet")  # in the log only: an acoustic packet travels to the water inside its tick
 
 
 def any_vehicle(fleet: str, kind: str) -> str:
@@ -107,6 +108,11 @@ def heartbeat(fleet: str) -> str:
 
 def event(fleet: str) -> str:
     return f"{_fleet(fleet)}/event"
+
+
+def link(fleet: str) -> str:
+    """In the log only: the supervisor's record of each acoustic packet to each recipient (vehicles/link.py)."""
+    return f"{_fleet(fleet)}/link"
 
 
 def alive(fleet: str, vid: str, instance: str | None = None) -> str:

@@ -28,6 +28,7 @@ written at each of the two steps, so that even a log never closed says so.
 
 from __future__ import annotations
 
+import base64
 import datetime
 import importlib.metadata
 import json
@@ -140,9 +141,16 @@ def vehicle_entity(vid: str, index: int, ns: int) -> dict[str, Any]:
                        "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": vid}]}
 
 
+def _base64(value: Any) -> str:
+    """A message's raw bytes (an acoustic packet's) as base64 text, as its JSON Schema says (contentEncoding)."""
+    if isinstance(value, (bytes, bytearray, memoryview)):
+        return base64.b64encode(bytes(value)).decode("ascii")
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
 def _dumps(data: Any) -> bytes:
     """JSON bytes; numpy arrays (as decoded messages carry them) are written as lists, by orjson, fast."""
-    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
+    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY, default=_base64)
 
 
 class McapLogger:

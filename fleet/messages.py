@@ -23,6 +23,7 @@ REASONS) for counting and a message that names the field by its path and says wh
 
 from __future__ import annotations
 
+import base64
 import math
 import re
 import sys
@@ -43,11 +44,14 @@ from vehicles.models.base import ENV_LIMITS, ENV_SIZE, ETA, NU
 from vehicles.monitor import CAUSES, Cause, Mode
 from vehicles.schema import plain
 
-VERSION = 6  # plans are sent packed, when they change, with the clock naming each vehicle's plan to use; a vehicle's
+VERSION = 7  # plans are sent packed, when they change, with the clock naming each vehicle's plan to use; a vehicle's
 # command, status and state of a tick travel as one tick message; the clock carries every vehicle's environment; a
-# plan may say how far its vehicle may be off it (spread)
+# plan may say how far its vehicle may be off it (spread); an acoustic link's packets go to the water in ticks and
+# come out of it in clocks
 MAX_PAYLOAD = 1 << 20  # bytes; larger payloads are refused before decoding
 MAX_TEXT = 64
+MAX_PACKET = 1024  # bytes: an acoustic packet (vehicles/link.py bounds a scenario's payload to this)
+MAX_DELIVERIES = 4096  # acoustic packets one clock may deliver
 REASONS = ("not_bytes", "too_large", "not_msgpack", "not_map", "version", "kind", "missing_field",
            "unknown_field", "type", "non_finite", "size", "value", "key", "id_mismatch")
 
@@ -213,6 +217,8 @@ class Clock(_Wire, kw_only=True):
     scenario: Token | UnsetType = UNSET
     instances: Annotated[list[MaybeToken], Meta(max_length=MAX_VEHICLES)] | UnsetType = UNSET  # with ids: the
     # process flying each vehicle ("" for one not flying now)
+    packets: Annotated[list[Delivered], Meta(max_length=MAX_DELIVERIES)] | UnsetType = UNSET  # with ids: the
+    # acoustic packets that arrive by this tick (vehicles/link.py)
 
 
 class Control(_Wire, kw_only=True):
@@ -281,6 +287,45 @@ class Nav(_Wire, kw_only=True):
     counts: Annotated[dict[Text, Count], Meta(max_length=16)]
 
 
+class Packet(_Wire, kw_only=True):
+    """A vehicle's acoustic packet of its state at tick k (vehicles/packets.py), handed to the water: the
+    supervisor delivers it to the others as the link says (vehicles/link.py)."""
+
+    v: Literal[VERSION]
+    kind: Literal["packet"]
+    id: Id
+    k: Count
+    t: Number
+    data: Annotated[bytes, Meta(min_length=1, max_length=MAX_PACKET)]
+
+
+class Delivered(_Wire, kw_only=True):
+    """An acoustic packet the water delivers with a clock: ``to`` and ``sender`` index the clock's ids; k: the tick
+    its state is of (it was sent at k * ts)."""
+
+    to: Count
+    sender: Count
+    k: Count
+    data: Annotated[bytes, Meta(min_length=1, max_length=MAX_PACKET)]
+
+
+class Link(_Wire, kw_only=True):
+    """The supervisor's record of one acoustic packet to one recipient: sent at ``sent_t`` (its state's tick k),
+    delivered at ``t`` or lost in the water (``t``: when it would have arrived), after ``delay_s`` over ``range_m``."""
+
+    v: Literal[VERSION]
+    kind: Literal["link"]
+    t: Number
+    sender: Id
+    to: Id
+    k: Count
+    sent_t: Number
+    outcome: Literal["delivered", "lost", "silenced"]
+    range_m: NonNegative
+    delay_s: NonNegative
+    size: Count
+
+
 class TickParts(_Wire, kw_only=True):
     """A tick's parts, each a whole message of its kind (with its own v, kind and id)."""
 
@@ -289,6 +334,7 @@ class TickParts(_Wire, kw_only=True):
     health: Health | UnsetType = UNSET
     nav: Nav | UnsetType = UNSET
     state: State | UnsetType = UNSET
+    packet: Packet | UnsetType = UNSET  # of the state's tick (k + 1), in the vehicle's slot of an acoustic link
 
 
 TICK_PARTS = tuple(f.name for f in msgspec.structs.fields(TickParts))  # what a vehicle reports of one tick
@@ -311,7 +357,7 @@ class Tick(_Wire, kw_only=True):
 KINDS: dict[str, type[Struct]] = {"state": State, "plan": Plan, "cmd": Cmd, "status": Status, "health": Health,
                                   "nav": Nav, "formation": Formation, "formation_request": FormationRequest,
                                   "clock": Clock, "control": Control, "heartbeat": Heartbeat, "event": Event,
-                                  "tick": Tick}
+                                  "tick": Tick, "packet": Packet, "link": Link}
 
 
 # --- the declarations, read once ------------------------------------------------------------------------------
@@ -449,6 +495,8 @@ def _check_clock(msg: dict[str, Any]) -> None:
         raise MessageError("missing_field", "clock: plans come with ids (one plan tick per id)")
     if "instances" in msg and "ids" not in msg:
         raise MessageError("missing_field", "clock: instances come with ids (one instance per id)")
+    if "packets" in msg and "ids" not in msg:
+        raise MessageError("missing_field", "clock: packets come with ids (they name vehicles by index)")
     if "ids" not in msg:
         return
     ids, env = msg["ids"], msg["env"]
@@ -465,6 +513,12 @@ def _check_clock(msg: dict[str, Any]) -> None:
         if plans and max(plans) > msg["k"]:
             raise MessageError("value", f"clock.plans: a plan of tick {max(plans)} is ahead of the clock's tick "
                                         f"{msg['k']}")
+    if "packets" in msg:
+        msg["packets"] = [msgspec.structs.asdict(p) for p in msg["packets"]]
+        for i, p in enumerate(msg["packets"]):
+            if max(p["to"], p["sender"]) >= len(ids) or p["k"] > msg["k"]:
+                raise MessageError("value", f"clock.packets[{i}]: vehicles {p['sender']} -> {p['to']} of {len(ids)}, "
+                                            f"tick {p['k']}: expected indices of ids and a tick not after {msg['k']}")
     beyond = first_beyond(env, ENV_LIMITS)
     if beyond is not None:
         row, col = beyond
@@ -481,7 +535,7 @@ def _check_tick(msg: dict[str, Any]) -> None:
     for kind, part in parts.items():
         if part["id"] != msg["id"]:
             raise MessageError("id_mismatch", f"tick of {msg['id']!r} carries a {kind} of {part['id']!r}")
-    ticks = {kind: part["k"] - (kind == "state") for kind, part in parts.items()}
+    ticks = {kind: part["k"] - (kind in ("state", "packet")) for kind, part in parts.items()}
     if len(set(ticks.values())) > 1:
         found = ", ".join(f"{kind} {parts[kind]['k']}" for kind in ticks)
         raise MessageError("value", f"tick: the parts are of different ticks ({found}); a tick's cmd and status "
@@ -702,9 +756,20 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _json(value: Any) -> Any:
+    """``_plain``, and raw bytes (an acoustic packet's) as base64 text, as the log's JSON Schema has them."""
+    if isinstance(value, (bytes, bytearray)):
+        return base64.b64encode(bytes(value)).decode("ascii")
+    if isinstance(value, (list, tuple)):
+        return [_json(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json(v) for k, v in value.items()}
+    return _plain(value)
+
+
 def to_json(msg: Mapping[str, Any]) -> dict[str, Any]:
-    """A decoded message as JSON-ready data (lists, not arrays): what the MCAP log holds."""
-    return {k: _plain(v) for k, v in msg.items()}
+    """A decoded message as JSON-ready data (lists, not arrays, bytes as base64 text): what the MCAP log holds."""
+    return {k: _json(v) for k, v in msg.items()}
 
 
 def _packer(columns: int) -> Callable[[Any], Any]:
@@ -879,13 +944,15 @@ def state_vector(msg: Mapping[str, Any]) -> np.ndarray:
 
 
 def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray], plans: Mapping[str, int] | None = None,
-                 leader: np.ndarray | None = None, identity: Mapping[str, Any] | None = None) -> bytes:
+                 leader: np.ndarray | None = None, identity: Mapping[str, Any] | None = None,
+                 packets: list[Mapping[str, Any]] | None = None) -> bytes:
     """Tick k at simulation time t, with each vehicle's environment array for the tick (layout in
     vehicles.models.base): one message for the whole fleet, not one per vehicle, because every message on the
     tick's critical path costs the supervisor, the router and each vehicle a wake-up. ``plans``: the tick of the
     plan of each vehicle (by id, for every id of ``envs``) that the others are to use at this tick; ``leader``:
     the leader's true NED position, for the followers' simulated relative fixes (none: no follower has one);
-    ``identity``: the run's ``run``, ``scenario`` and the ``instances`` flying (one per id), fleet/identity.py."""
+    ``identity``: the run's ``run``, ``scenario`` and the ``instances`` flying (one per id), fleet/identity.py;
+    ``packets``: an acoustic link's packets that arrive by this tick (``to``, ``sender``, ``k``, ``data``)."""
     rows = [np.asarray(env, dtype=float) for env in envs.values()]
     if any(row.shape != (ENV_SIZE,) for row in rows):
         shapes = sorted({row.shape for row in rows if row.shape != (ENV_SIZE,)})
@@ -894,6 +961,8 @@ def encode_clock(k: int, t: float, envs: Mapping[str, np.ndarray], plans: Mappin
     extra = {} if plans is None else {"plans": [plans[vid] for vid in envs]}
     if leader is not None:
         extra["leader"] = leader
+    if packets is not None:
+        extra["packets"] = packets
     extra.update(identity or {})
     return encode("clock", k=k, t=t, ids=list(envs), env=np.stack(rows) if rows else np.empty((0, ENV_SIZE)),
                   **extra)

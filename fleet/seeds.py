@@ -1,7 +1,8 @@
 """``fleet seeds``: one scenario flown in process over many seeds, measured on the true states.
 
 A realistic scenario's figures depend on its noise: one seed proves little. For each seed every vehicle's
-navigation seed is moved on (``seed + 1009 * n``: independent streams per run and per vehicle), the fleet is flown
+navigation seed, and an acoustic link's, is moved on (``seed + 1009 * n``: independent streams per run and per
+vehicle), the fleet is flown
 in process (fleet/simulation.py: the nodes and messages of the distributed runtime), and per follower and part
 (between the leader's program changes and the formation's phase starts) it measures, on the truth:
 
@@ -9,6 +10,7 @@ in process (fleet/simulation.py: the nodes and messages of the distributed runti
 * ``rms``: the RMS error per axis over the part's last half;
 * ``nav``: the RMS of the navigation error (estimate less truth, horizontal) over the part, when it navigates;
 * the seconds out of mode ``nominal`` (vehicles/monitor.py);
+* the closest any two vehicles came, over the whole run;
 * per follower, whether it ended more than ``LOST_M`` from its slot, and if so how long after it last passed that
   distance its monitor first said so (a loss it did not flag within ``FLAG_WITHIN_S`` is a silent loss).
 
@@ -39,14 +41,16 @@ SEED_STRIDE = 1009  # between the seeds of two runs (prime: no run shares a stre
 
 
 def reseeded(scenario: Scenario, run: int) -> Scenario:
-    """The scenario with every navigating vehicle's seed moved on for run ``run`` (0: as written)."""
+    """The scenario with every navigating vehicle's seed, and an acoustic link's, moved on for run ``run`` (0: as
+    written)."""
     vehicles = []
     for spec in scenario.vehicles:
         nav = spec.navigation
         if nav is not None:
             spec = dataclasses.replace(spec, navigation=msgspec.structs.replace(nav, seed=nav.seed + SEED_STRIDE * run))
         vehicles.append(spec)
-    return dataclasses.replace(scenario, vehicles=tuple(vehicles))
+    link = msgspec.structs.replace(scenario.link, seed=scenario.link.seed + SEED_STRIDE * run)
+    return dataclasses.replace(scenario, vehicles=tuple(vehicles), link=link)
 
 
 def parts(scenario: Scenario) -> list[tuple[float, float]]:
@@ -100,6 +104,9 @@ def measure(scenario: Scenario) -> dict[str, Any]:
         out[spec.id] = rows
         if vlog.health:
             out.setdefault("lost", {})[spec.id] = lost_and_flagged(times, errors, vlog.health)
+    positions = [log.states(v.id)[:, 0:3] for v in scenario.vehicles]
+    out["closest_m"] = min((float(np.min(np.linalg.norm(a - b, axis=1)))
+                            for i, a in enumerate(positions) for b in positions[i + 1:]), default=math.inf)
     return out
 
 
@@ -108,7 +115,7 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
     lines = [f"{scenario.name}: {len(runs)} seeds, worst over them (true states; m)", "",
              "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) |",
              "|---|---|---|---|---|---|"]
-    for vid in (v for v in runs[0] if v != "lost"):
+    for vid in (v for v in runs[0] if v not in ("lost", "closest_m")):
         for i, row in enumerate(runs[0][vid]):
             worst = {key: np.max([run[vid][i][key] for run in runs], axis=0) for key in ("steady", "rms")}
             nav = max((run[vid][i].get("nav", math.nan) for run in runs), default=math.nan)
@@ -120,7 +127,8 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
               if entry["lost"]]
     silent = [(n, vid) for n, vid, entry in losses
               if entry["flagged_after_s"] is None or entry["flagged_after_s"] > FLAG_WITHIN_S]
-    lines += ["", f"followers ending more than {LOST_M:g} m from their slots: {len(losses)}; of them not flagged "
+    lines += ["", f"closest two vehicles came (worst seed): {min(run['closest_m'] for run in runs):.2f} m",
+              "", f"followers ending more than {LOST_M:g} m from their slots: {len(losses)}; of them not flagged "
                   f"within {FLAG_WITHIN_S:g} s of passing it (silent losses): {len(silent)}"
               + (" (" + ", ".join(f"seed {n} {vid}" for n, vid in silent) + ")" if silent else "")]
     return "\n".join(lines)

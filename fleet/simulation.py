@@ -94,7 +94,7 @@ class Simulation:
                     listener.hear_plan(msg)
             else:
                 for node in self.nodes.values():
-                    if not node.is_leader:
+                    if node.hears_formations:
                         node.hear_formation(msg)
 
     def step(self) -> None:

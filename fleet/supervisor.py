@@ -309,6 +309,15 @@ class Supervisor:
         self._tick_sent = time.perf_counter()
         self._clock_wall = time.monotonic()
         self._clock_pub.put(clock)
+        if self.node.water is not None:
+            self._log_link()
+
+    def _log_link(self) -> None:
+        """An acoustic link's records of the packets that went into the water for this clock: each on the log's
+        ``link`` channel at the time it arrived (or would have)."""
+        key = keys.link(self.fleet)
+        for record in self.node.water.take_records():
+            self._backlog.append((key, b"", decode(encode("link", **record), "link"), record["t"]))
 
     def _pace(self, poll: ChildPoll | None) -> None:
         """Lockstep while a vehicle is out or on its way back: no faster than the wall clock, so that the minutes
@@ -437,6 +446,7 @@ class Supervisor:
             "run_time_s": round(run_wall, 3),
             "rtf": round(sim_time / run_wall, 2) if run_wall > 0 and ticks else None,
             "vehicles": vehicles, "not_nominal": self.node.unhealthy(), "faulted": self.node.faulted(),
+            **({} if (link := self.node.link_summary()) is None else {"link": link}),
             "run": None if self.identity is None else self.identity.run,
             "lost": dict(self.node.lost), "events": self.node.events,
             "rejected": self.rejects.as_dict(), "rejected_total": self.rejects.total,

@@ -103,7 +103,7 @@ class VehicleProcess:
         subscriptions = [(self.clock_key, QUEUE), (self.control_key, QUEUE)]
         if node.is_leader:
             subscriptions.append((self.formation_request_key, QUEUE))
-        else:
+        elif node.hears_formations:  # over an acoustic link the leader's packets name the formation
             subscriptions.append((self.formation_key, LATEST))
         self._subscribers = [self.inbox.subscribe(s, k, how) for k, how in subscriptions]
         self._subscribers += [self.inbox.subscribe(s, keys.plan(f, src), CHANNEL, node.hear_plan)
@@ -165,7 +165,7 @@ class VehicleProcess:
         if node.is_leader:  # each role hears only what it subscribed to (_declare)
             while (msg := self.inbox.next_queued_of(self.formation_request_key)) is not None:
                 node.hear_formation_request(msg)
-        else:
+        elif node.hears_formations:
             for msg in self.inbox.take_recent(self.formation_key):
                 node.hear_formation(msg)
         self._publish(node.tick(clock))

@@ -39,6 +39,19 @@ PayloadBytes = Annotated[int, Meta(ge=8, le=1024)]
 _TOLERANCE = 1e-9  # of a tick: a time this close before a tick is at it (floats of slot_s, ts, times)
 
 
+class Silence(Config):
+    """A vehicle whose modem sends nothing from ``from_s`` until ``to_s`` (a fault of the modem, or a quiet period
+    by design): its packets of those times go nowhere."""
+
+    id: Id
+    from_s: NonNegative
+    to_s: Positive
+
+    def check(self) -> None:
+        if self.to_s <= self.from_s:
+            raise ValueError(f"to_s: expected after from_s ({self.from_s:g} s), got {self.to_s:g}")
+
+
 class LinkConfig(Config):
     """A scenario's ``[link]`` table: ``ideal`` (every message at every tick, as the runtime's own transport) or an
     ``acoustic`` channel (module docstring)."""
@@ -55,7 +68,11 @@ class LinkConfig(Config):
     seed: Count = 0  # of the losses
     leader_timeout_s: Positive = 20.0  # s without a leader's packet: the leader counts as silent ...
     leader_lost_s: Positive = 60.0  # ... and as lost
-    prediction_growth_mps: NonNegative = 0.05  # m per s of age: growth of the uncertainty of a predicted state
+    prediction_growth_mps: NonNegative = 0.05  # m per s of age: growth of the uncertainty of the leader predicted
+    # from its packet (it flies the inputs the packet says)
+    neighbour_growth_mps: NonNegative = 0.3  # m per s of age: the same of a neighbour (it manoeuvres to its slot,
+    # which no packet says how)
+    silences: list[Silence] = []  # vehicles whose modems are quiet for a while
 
     def check(self) -> None:
         if self.leader_lost_s <= self.leader_timeout_s:
@@ -102,6 +119,9 @@ class AcousticLink:
         if unknown:
             raise ValueError(f"order: {', '.join(repr(v) for v in dict.fromkeys(unknown))} not a vehicle of the "
                              f"formation ({', '.join(vehicles)})")
+        strangers = [q.id for q in config.silences if q.id not in vehicles]
+        if strangers:
+            raise ValueError(f"silences: {', '.join(repr(v) for v in strangers)} not a vehicle of the formation")
         silent = [v for v in vehicles if v not in order]
         if silent:
             raise ValueError(f"order: {', '.join(repr(v) for v in silent)} without a slot: every vehicle needs one "
@@ -112,6 +132,10 @@ class AcousticLink:
         self.followers = list(followers)
         self.order = order
         self._index = {v: i for i, v in enumerate(vehicles)}
+
+    def silenced(self, vid: str, t: float) -> bool:
+        """Whether ``vid``'s modem is quiet at time t (a ``silences`` entry holds it)."""
+        return any(q.id == vid and q.from_s <= t < q.to_s for q in self.config.silences)
 
     @property
     def cycle_s(self) -> float:

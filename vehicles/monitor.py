@@ -19,7 +19,8 @@ once a tick, at what the follower itself knows (:class:`Observation`):
 Any of these puts the follower in mode ``degraded``: it goes on flying its formation, and says so. A follower
 that cannot trust what it flies by (``uncertain`` or ``leader_silent`` for ``safe_after_s`` seconds) turns to its
 declared safe behaviour, mode ``safe`` (``vehicles/control/hold.py``: hold depth and heading, loiter, or surface,
-as the scenario chooses, keeping clear of the others). Off its slot with good information it stays ``degraded``
+as the scenario chooses, keeping clear of the others). With ``leader_lost_s`` set (an acoustic link's rule,
+vehicles/link.py), a silent leader counts only by its age: safe once nothing has come from it for that long. Off its slot with good information it stays ``degraded``
 and keeps closing: holding a course would only take it farther from a formation it can still rejoin. With every
 cause clear for ``recover_s``
 seconds the follower is ``nominal`` again; in ``safe`` it drifts from its slot by design, so only the other causes
@@ -53,12 +54,19 @@ class MonitorConfig(Config):
     stuck_s: Positive = 60.0  # ... over this long: off_slot
     leader_age_s: Positive = 10.0  # the leader's newest information older than this: leader_silent
     safe_after_s: NonNegative = 30.0  # uncertain or leader_silent this long: the safe behaviour
+    leader_lost_s: Positive | None = None  # the leader's newest information older than this: the safe behaviour
+    # (leader_silent then no longer counts toward safe_after_s)
     recover_s: NonNegative = 10.0  # every cause clear this long: nominal again
     safe_speed: Positive | None = None  # m/s through the water in the safe behaviour (None: the speed it has then)
     safe_behaviour: Literal["hold", "loiter", "surface"] = "hold"  # vehicles/control/hold.py
     loiter_radius_m: Positive = 30.0  # loiter: the radius flown at the safe speed (every follower turns as fast)
     ascent_mps: Positive = 0.25  # surface: the rate of rise
     surface_depth_m: NonNegative = 0.5  # surface: the depth it rises to
+
+    def check(self) -> None:
+        if self.leader_lost_s is not None and self.leader_lost_s <= self.leader_age_s:
+            raise ValueError(f"leader_lost_s: expected more than leader_age_s ({self.leader_age_s:g} s), got "
+                             f"{self.leader_lost_s:g}")
 
 
 @dataclass(frozen=True)
@@ -102,7 +110,8 @@ class Monitor:
             causes.append("off_slot")
         if not seen.leader_age_s <= c.leader_age_s:
             causes.append("leader_silent")
-        self._advance(seen.t, causes)
+        lost = c.leader_lost_s is not None and not seen.leader_age_s <= c.leader_lost_s
+        self._advance(seen.t, causes, lost)
         return Health(self.mode, tuple(causes))
 
     def _off_slot(self, seen: Observation) -> bool:
@@ -126,15 +135,18 @@ class Monitor:
         t0, e0 = far[0]
         return t - t0 >= c.stuck_s and e0 - error < c.closing_mps * (t - t0)
 
-    def _advance(self, t: float, causes: list[Cause]) -> None:
+    def _advance(self, t: float, causes: list[Cause], lost: bool = False) -> None:
         c = self.config
-        blind = any(cause != "off_slot" for cause in causes)
+        counted = ("off_slot",) if c.leader_lost_s is None else ("off_slot", "leader_silent")
+        blind = any(cause not in counted for cause in causes)
         if not blind:
             self._blind_since = None
         elif self._blind_since is None:
             self._blind_since = t
+        if lost:
+            self.mode = "safe"
         if self.mode == "safe":  # holding its course, it drifts from its slot: only the other causes keep it here
-            if blind:
+            if blind or (c.leader_lost_s is not None and "leader_silent" in causes):
                 self._clear_since = None
                 return
             if self._clear_since is None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, Mapping
 
@@ -27,12 +27,14 @@ from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import TRANSITIONS, FormationSchedule, Phase, ScheduleError
 from vehicles.limits import MAX_OFFSETS, MAX_PHASES, MAX_VEHICLES
+from vehicles.link import AcousticLink, LinkConfig
 from vehicles.mission import Mission, MissionError, MissionTable, build_mission
 from vehicles.metrics import POOL_DEPTH_TOLERANCE_M, POOL_HEADING_TOLERANCE_DEG
 from vehicles.models import VehicleModel, get_model
 from vehicles.models.base import ENV_LIMITS, PlantFactorError
 from vehicles.monitor import MonitorConfig
 from vehicles.navigation import NavigationConfig
+from vehicles.peers import MAX_FORMATIONS, MAX_PACKET_PHASES, STATE_LAYOUT, leader_layout
 from vehicles.plant import PlantTable, plant_model
 from vehicles.plan_policy import PlanPolicy
 from vehicles.schema import BIG, BridgeTable, Config, Finite, Id, NonNegative, Positive, decode
@@ -175,6 +177,8 @@ class ScenarioFile(Config, kw_only=True):
     environment: EnvironmentTable = msgspec.field(default_factory=EnvironmentTable)
     formation: FormationTable
     plans: PlanPolicy = msgspec.field(default_factory=PlanPolicy)
+    link: LinkConfig = msgspec.field(default_factory=LinkConfig)  # what carries vehicle-to-vehicle messages
+    formations: list[FormationTable] = []  # the preloaded set a change may choose from (after [formation])
     pool: PoolTable | None = None
     # at most what the supervisor's clock message can name
     vehicles: Annotated[list[VehicleTable], Meta(min_length=1, max_length=MAX_VEHICLES)]
@@ -265,6 +269,13 @@ class Scenario:
     clock: str = "lockstep"  # how the fleet's clock runs: "lockstep" (as fast as all vehicles) or "realtime"
     fleet_id: str | None = None  # the ``fleet`` field
     description: str = ""
+    link: LinkConfig = LinkConfig()  # what carries vehicle-to-vehicle messages (vehicles/link.py)
+    formations: tuple[FormationSchedule, ...] = ()  # the preloaded set: the schedule first, then [[formations]]
+
+    @property
+    def acoustic(self) -> bool:
+        """Whether the vehicles hear each other only through an acoustic link's packets."""
+        return self.link.kind == "acoustic"
 
     @property
     def leader(self) -> VehicleSpec:
@@ -316,11 +327,8 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         proximity = ProximityForce(p.max_force, p.cutoff, p.saturation, p.enabled)
     except ValueError as exc:
         raise r.error("environment", exc) from None
-    try:
-        phases = tuple(Phase(ph.t, {k: tuple(v) for k, v in ph.offsets.items()}) for ph in top.formation.phases)
-        schedule = FormationSchedule(phases, top.formation.transition, top.formation.blend_time)
-    except ScheduleError as exc:
-        raise r.error("formation", exc) from None
+    schedule = _schedule(r, top.formation, "formation")
+    preloaded = [_schedule(r, table, f"formations[{i}]") for i, table in enumerate(top.formations)]
     raw_vehicles = data["vehicles"]
     vehicles = [_vehicle(r, v, raw_vehicles[i], f"vehicles[{i}]", top) for i, v in enumerate(top.vehicles)]
     followers = sorted(v.id for v in vehicles if v.role == "follower")
@@ -330,8 +338,58 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
     _check_environment_limits(r, current, proximity, len(vehicles))
     _check_controllers(r, vehicles, schedule)
     pool = _pool(r, top.pool, vehicles) if top.pool is not None else None
+    formations = (schedule, *preloaded)
+    for i, other in enumerate(preloaded):
+        if other.followers != schedule.followers:
+            raise ScenarioError(f"{source}: formations[{i}]: names followers {other.followers}, the fleet has "
+                                f"{schedule.followers}")
+    if top.link.kind == "acoustic":
+        vehicles = _acoustic(r, top, vehicles, formations)
     return Scenario(top.name, top.duration, top.ts, top.dt, Environment(current, proximity), schedule,
-                    tuple(vehicles), source, dict(data), pool, top.plans, top.clock, top.fleet, top.description)
+                    tuple(vehicles), source, dict(data), pool, top.plans, top.clock, top.fleet, top.description,
+                    top.link, formations)
+
+
+def _schedule(r: _Source, table: FormationTable, path: str) -> FormationSchedule:
+    try:
+        phases = tuple(Phase(ph.t, {k: tuple(v) for k, v in ph.offsets.items()}) for ph in table.phases)
+        return FormationSchedule(phases, table.transition, table.blend_time)
+    except ScheduleError as exc:
+        raise r.error(path, exc) from None
+
+
+def _acoustic(r: _Source, top: ScenarioFile, vehicles: list[VehicleSpec],
+              formations: tuple[FormationSchedule, ...]) -> list[VehicleSpec]:
+    """An acoustic link's checks (its slots, packets that fit its payload, what the packets can name) and its
+    rules for the followers' monitors: the leader silent for ``leader_timeout_s`` is a cause, and for
+    ``leader_lost_s`` the safe behaviour."""
+    link = top.link
+    leader = next(v for v in vehicles if v.role == "leader")
+    try:
+        AcousticLink(link, top.ts, leader.id, [v.id for v in vehicles if v.role == "follower"])
+    except ValueError as exc:
+        raise r.error("link", exc) from None
+    size = leader_layout(leader.model).size
+    if size > link.payload_bytes or STATE_LAYOUT.size > link.payload_bytes:
+        raise r.fail("link.payload_bytes", f"at least {max(size, STATE_LAYOUT.size)} bytes: the leader's packet "
+                                           f"({leader.model.name}, {leader.model.n_input} inputs) is {size} bytes, "
+                                           f"a follower's {STATE_LAYOUT.size}", link.payload_bytes)
+    if len(formations) > MAX_FORMATIONS:
+        raise r.fail("formations", f"at most {MAX_FORMATIONS - 1} preloaded formations beside [formation] (a "
+                                   f"packet names one by 4 bits)", len(formations) - 1)
+    for i, schedule in enumerate(formations):
+        if len(schedule.phases) > MAX_PACKET_PHASES:
+            where = "formation" if i == 0 else f"formations[{i - 1}]"
+            raise r.fail(f"{where}.phases", f"at most {MAX_PACKET_PHASES} phases over an acoustic link",
+                         len(schedule.phases))
+    for i, v in enumerate(vehicles):
+        if v.camera is not None:
+            raise r.fail(f"vehicles[{i}].camera", "no camera-guided follower over an acoustic link (its camera "
+                                                  "reads the leader's true position, which no packet carries)",
+                         "a camera table")
+    rules = {"leader_age_s": link.leader_timeout_s, "leader_lost_s": link.leader_lost_s}
+    return [v if v.role == "leader" else replace(v, monitor=msgspec.structs.replace(v.monitor, **rules))
+            for v in vehicles]
 
 
 def _check_environment_limits(r: _Source, current: Current, proximity: ProximityForce, n_vehicles: int) -> None:

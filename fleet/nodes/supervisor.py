@@ -18,11 +18,13 @@ import numpy as np
 
 from fleet.identity import Identity
 from fleet.messages import MessageError, RejectCounter, encode, encode_clock, state_vector
+from vehicles.link import AcousticLink, Delivery
 from vehicles.metrics import percentiles
 from vehicles.monitor import MODES
 from vehicles.scenario import Scenario
 
-UNORDERED = ("state", "formation_request", "control")  # kinds that account() takes without a sender's order
+UNORDERED = ("state", "formation_request", "control", "link")  # kinds that account() takes without a sender's order
+MAX_TRANSITIONS = 200  # mode changes kept per follower for the summary (the log has every health message)
 LOG_LEAD_S = 3600.0  # s: a message dated further ahead of the tick it arrived in is logged at that tick
 
 
@@ -62,9 +64,11 @@ class SupervisorNode:
         self.late_inputs: dict[str, int] = {vid: 0 for vid in self.ids}  # real time: each vehicle's own count
         self.faulted_ticks: dict[str, int] = {vid: 0 for vid in self.ids}  # a bridged vehicle's ticks under a fault
         self.health_ticks: dict[str, dict[str, int]] = {}  # by monitored follower: ticks per mode
+        self.transitions: dict[str, list[dict[str, Any]]] = {}  # by monitored follower: each change of its mode
         # the water's geometry for simulated relative fixes: the clock carries the leader's position if any uses it
         self._leader_for_fixes = any(v.navigation is not None and v.navigation.relative_fix is not None
                                      for v in scenario.followers)
+        self.water = AcousticWater(scenario) if scenario.acoustic else None  # carries the vehicles' packets
 
     # --- what comes in ------------------------------------------------------------------------------------------
     def accept(self, key: str, payload: bytes) -> dict[str, Any] | None:
@@ -93,11 +97,24 @@ class SupervisorNode:
         vid = state["id"]
         self.states[vid] = state
         self._name_plan(msg, state)
+        packet = None if msg["kind"] == "state" else msg["parts"].get("packet")
+        if packet is not None:  # into the water at once: the next clock delivers what has arrived by then (its
+            # tick is its state's, which was just taken in order)
+            self._take_packet(packet)
         joins = self._joining.get(vid)
         if joins is not None and state["k"] >= joins:
             del self._joining[vid]
             self._event("rejoined", vid, f"{vid} is back in the barrier from tick {joins}")
         return True
+
+    def _take_packet(self, packet: Mapping[str, Any]) -> None:
+        """A vehicle's acoustic packet, into the water; refused and counted without an acoustic link, or out of
+        its sender's slots (a modem that talks out of turn is heard by no one)."""
+        if self.water is not None and self.water.send(packet):
+            return
+        self.rejects.add(MessageError("value", f"packet of {packet['id']!r} of tick {packet['k']}: "
+                                      + ("no acoustic link in the scenario" if self.water is None
+                                         else "not in one of its slots of the link"), "packet"))
 
     # --- who flies: admission, losses (fleet/identity.py) --------------------------------------------------------
     def _admitted(self, msg: Mapping[str, Any], state: Mapping[str, Any]) -> str:
@@ -194,10 +211,16 @@ class SupervisorNode:
         elif kind == "health":
             modes = self.health_ticks.setdefault(vid, dict.fromkeys(MODES, 0))
             modes[msg["mode"]] += 1
+            changes = self.transitions.setdefault(vid, [])
+            before = changes[-1]["to"] if changes else "nominal"
+            if msg["mode"] != before and len(changes) < MAX_TRANSITIONS:
+                changes.append({"t": msg["t"], "from": before, "to": msg["mode"], "causes": list(msg["causes"])})
         elif kind == "cmd":
             self.last_cmd[vid] = msg["u"]
         elif kind == "formation":
             self.last_formation = msg
+        elif kind == "packet" and not (self.water is not None and self.water.in_slot(msg)):
+            return None  # refused and counted when its tick was taken (take_state)
         elif kind == "status":
             self.solve_ms[vid].append(msg["solve_ms"])
             if "cpu_ms" in msg:
@@ -243,8 +266,9 @@ class SupervisorNode:
         if self.identity is not None:
             identity = {**self.identity.fields(), "instances": [
                 "" if vid in self.out else self.instances.get(vid, "") for vid in self.ids]}
+        packets = None if self.water is None else self.water.deliveries(k, self._positions())
         clock = encode_clock(k, t, dict(zip(self.ids, self.scenario.environment.envs_for(etas))),
-                             {vid: min(self.plan_k.get(vid, 0), k) for vid in self.ids}, leader, identity)
+                             {vid: min(self.plan_k.get(vid, 0), k) for vid in self.ids}, leader, identity, packets)
         for vid, joins in self._joining.items():
             if joins is None:  # named in this clock: it serves it, and the barrier waits for its next state
                 self._joining[vid] = k + 1
@@ -263,6 +287,7 @@ class SupervisorNode:
             out["late_inputs"] = self.late_inputs[vid]
         if vid in self.health_ticks:
             out["health_s"] = {mode: n * self.scenario.ts for mode, n in self.health_ticks[vid].items()}
+            out["transitions"] = self.transitions.get(vid, [])
         out["faulted_s"] = self.faulted_ticks[vid] * self.scenario.ts
         return out
 
@@ -275,7 +300,15 @@ class SupervisorNode:
         not hold its formation throughout, whatever its solver said."""
         return [vid for vid, modes in self.health_ticks.items() if modes["degraded"] or modes["safe"]]
 
+    def link_summary(self) -> dict[str, Any] | None:
+        """An acoustic link's packets (vehicles/link.py), for the run's summary; None without one."""
+        return None if self.water is None else self.water.summary()
+
     # --- inside ------------------------------------------------------------------------------------------------
+    def _positions(self) -> dict[str, np.ndarray]:
+        """Each vehicle's newest NED position, as the water between them sees it."""
+        return {vid: np.asarray(self.states[vid]["eta"])[0:3] for vid in self.ids if vid in self.states}
+
     def _out_of_time(self, msg: Mapping[str, Any], state: Mapping[str, Any]) -> bool:
         """A state (alone or in a tick) that its vehicle cannot be at is refused and counted: one of a tick no
         vehicle can have reached yet would stand for that vehicle at every barrier and deadline to come, whatever
@@ -326,3 +359,81 @@ class SupervisorNode:
                                                    f"{self.plan_k[vid]} already named", msg["kind"]))
             return
         self.plan_k[vid] = named
+
+
+class AcousticWater:
+    """The water between the vehicles as an acoustic link carries it (vehicles/link.py): each packet a vehicle
+    hands over in its slot goes to every other vehicle after the sound's travel and the modem's latency, or is lost
+    with the link's probability at that range, or goes nowhere while the link silences its sender. Every outcome is
+    a record (``take_records``: the log's ``link`` messages) and counted (``summary``)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.ids = [v.id for v in scenario.vehicles]
+        self.index = {vid: i for i, vid in enumerate(self.ids)}
+        self.link = AcousticLink(scenario.link, scenario.ts, scenario.leader.id, [v.id for v in scenario.followers])
+        self._sent: list[Mapping[str, Any]] = []  # packets handed over, not yet in the water
+        self._numbers: dict[str, int] = {}  # by sender: packets sent so far (each packet's own draw of the loss)
+        self._due: dict[int, list[dict[str, Any]]] = {}  # by delivery tick: the packets that arrive by then
+        self.records: list[dict[str, Any]] = []
+        self._taken = 0
+        self.counts: dict[str, dict[str, dict[str, int]]] = {}  # sender -> recipient -> outcome -> n
+        self.delays: list[float] = []
+
+    def in_slot(self, msg: Mapping[str, Any]) -> bool:
+        """Whether a packet's tick opens one of its sender's slots."""
+        return self.link.sends(msg["id"], msg["k"])
+
+    def send(self, msg: Mapping[str, Any]) -> bool:
+        """A vehicle's packet, handed over; False (refused) unless its tick opens one of its sender's slots."""
+        if not self.in_slot(msg):
+            return False
+        self._sent.append(msg)
+        return True
+
+    def deliveries(self, k: int, positions: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+        """The packets that arrive by tick k, for clock k (indices into the clock's ids). The packets handed over
+        since the last clock go into the water first, each at its sender's and its recipients' newest positions
+        (those of its own tick: the clock of a tick comes when every state of that tick is in)."""
+        ts, sent, self._sent = self.scenario.ts, self._sent, []
+        for msg in sorted(sent, key=lambda m: (m["k"], self.index[m["id"]])):
+            src = msg["id"]
+            if src not in positions:
+                continue
+            number = self._numbers.get(src, 0)
+            self._numbers[src] = number + 1
+            ranges = {vid: float(np.linalg.norm(positions[vid] - positions[src]))
+                      for vid in self.ids if vid != src and vid in positions}
+            silenced = self.link.silenced(src, msg["k"] * ts)
+            for d in self.link.propagate(src, msg["k"] * ts, number, ranges):
+                outcome = "silenced" if silenced else "lost" if d.lost else "delivered"
+                self._record(d, msg, outcome)
+                if outcome == "delivered":
+                    self._due.setdefault(max(self.link.delivery_tick(d.arrival_t), k + 1), []).append(
+                        {"to": self.index[d.recipient], "sender": self.index[src], "k": msg["k"],
+                         "data": msg["data"]})
+        return self._due.pop(k, [])
+
+    def _record(self, d: Delivery, msg: Mapping[str, Any], outcome: str) -> None:
+        self.records.append({"t": d.arrival_t, "sender": d.sender, "to": d.recipient, "k": msg["k"],
+                             "sent_t": d.sent_t, "outcome": outcome, "range_m": d.range_m, "delay_s": d.delay_s,
+                             "size": len(msg["data"])})
+        by_outcome = self.counts.setdefault(d.sender, {}).setdefault(d.recipient, {})
+        by_outcome[outcome] = by_outcome.get(outcome, 0) + 1
+        if outcome == "delivered":
+            self.delays.append(d.delay_s)
+
+    def take_records(self) -> list[dict[str, Any]]:
+        """The records since the last call (the process logs them as ``link`` messages)."""
+        out = self.records[self._taken:]
+        self._taken = len(self.records)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        totals = {"delivered": 0, "lost": 0, "silenced": 0}
+        for by_recipient in self.counts.values():
+            for by_outcome in by_recipient.values():
+                for outcome, n in by_outcome.items():
+                    totals[outcome] += n
+        return {"kind": "acoustic", **totals, "delay_s": percentiles(self.delays or [0.0]),
+                "packets": self.counts}

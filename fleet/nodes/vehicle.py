@@ -34,15 +34,19 @@ from fleet.backend import Backend
 from fleet.identity import Identity
 from fleet.messages import (MessageError, RejectCounter, clock_env, clock_instances, clock_plan_k, decode_schedule,
                             encode, encode_formation, encode_tick, state_fields)
-from vehicles.agent import TickResult, VehicleAgent
+from vehicles.agent import PLAN_HORIZON, TickResult, VehicleAgent
 from vehicles.arrays import all_finite
 from vehicles.control.mpc import safe_command
 from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule
 from vehicles.frames import moved_on
 from vehicles.models import make_env
+from vehicles.control.leader import LeaderController
+from vehicles.link import AcousticLink
 from vehicles.navigation import NavEstimate, Navigator
 from vehicles.navigation.navigator import COUNT_NAMES
+from vehicles.packets import LEADER, STATE, PacketError
+from vehicles.peers import LeaderReplica, Peers, leader_layout, start_packet
 from vehicles.scenario import Scenario
 
 log = logging.getLogger("fleet.vehicle")
@@ -98,8 +102,11 @@ class VehicleNode:
         self.rejects = rejects if rejects is not None else RejectCounter()
         self.agent = VehicleAgent(self.spec, scenario)
         self.leader_id = scenario.leader.id
-        # whose plans a tick needs: a follower's leader and neighbours; the leader needs none
-        self.plan_sources: tuple[str, ...] = () if self.is_leader else (self.leader_id, *self.agent.neighbour_ids)
+        self.peers = self._peers() if scenario.acoustic else None  # an acoustic link: the others from their packets
+        # whose plans a tick needs: a follower's leader and neighbours; the leader needs none, and over an acoustic
+        # link no vehicle hears another's plans (only its packets, which the clocks deliver)
+        self.plan_sources: tuple[str, ...] = () if self.is_leader or self.peers is not None \
+            else (self.leader_id, *self.agent.neighbour_ids)
         self._plans = {src: collections.deque(maxlen=PLAN_HISTORY) for src in self.plan_sources}
         self._built: dict[str, tuple[Mapping[str, Any], Plan]] = {}  # by sender: the last message built, its plan
         self._formations: collections.deque[Mapping[str, Any]] = collections.deque(maxlen=FORMATION_HISTORY)
@@ -137,6 +144,30 @@ class VehicleNode:
     def is_leader(self) -> bool:
         return self.agent.is_leader
 
+    @property
+    def hears_formations(self) -> bool:
+        """Whether formation announcements reach this vehicle over Zenoh: a follower's, unless the link is acoustic
+        (the leader's packets then say which formation of the preloaded set is in force)."""
+        return not self.is_leader and self.peers is None
+
+    def _peers(self) -> Peers:
+        """What this vehicle knows of the others through an acoustic link: at first, where the scenario starts
+        them (vehicles/peers.py)."""
+        sc, leader = self.scenario, self.scenario.leader
+        link = AcousticLink(sc.link, sc.ts, leader.id, [v.id for v in sc.followers])
+        program = leader.program if leader.controller not in ("mission", "piloted") else None
+        replica = LeaderReplica(leader.model, sc.ts, PLAN_HORIZON, program, leader.announce)
+        peers = Peers(self.id, link, sc.link, sc.ts, leader.id, leader_layout(leader.model), replica,
+                      self.agent.neighbour_ids, sc.formations)
+        if not self.is_leader:
+            start_inputs = leader.model.command_holding(leader.x0[leader.model.actuator_slice])
+            if program is not None:
+                start_inputs = leader.model.clip_input(program.at(0.0))
+            peers.know(leader.id, start_packet(LEADER, 0, leader.x0, start_inputs))
+            for src in self.agent.neighbour_ids:
+                peers.know(src, start_packet(STATE, 0, sc.vehicle(src).x0, np.zeros(0)))
+        return peers
+
     def _resume(self, resume: Resume) -> None:
         """Take over at tick ``resume.k``: the command it had (for the periods missed before its first clock) and
         the formation in force, with its sequence number (the leader counts on from it)."""
@@ -150,6 +181,9 @@ class VehicleNode:
                 return
             self.agent.set_schedule(schedule)
             self.formation_seq = int(resume.formation["seq"])
+            if self.peers is not None:
+                self.peers.formation_index = self.scenario.formations.index(schedule)
+                self.peers.formation_seq = self.formation_seq
 
     def sender(self) -> dict[str, str]:
         """What this process's ticks say of it: its instance and the run's identity (fleet/identity.py)."""
@@ -220,6 +254,8 @@ class VehicleNode:
             flying = clock_instances(clock)
             if flying is not None:
                 self._flying = flying
+            if self.peers is not None:
+                self._hear_packets(clock)
             return True
         later = " or later, up to now" if self.realtime else ""
         self.rejects.add(MessageError("value", f"clock of tick {k} at {t!r} s is out of sequence (expected tick "
@@ -279,12 +315,14 @@ class VehicleNode:
 
     # --- what goes out ------------------------------------------------------------------------------------------
     def ready(self) -> Outgoing:
-        """The state of tick 0, alone in a tick message: the supervisor starts the clock when every vehicle has
-        sent it."""
+        """The state of tick 0, alone in a tick message (with its acoustic packet, if tick 0 opens one of its
+        slots): the supervisor starts the clock when every vehicle has sent it."""
         k = self.last_k + 1  # 0, or the tick a restart takes over at
+        x = self.backend.state()
+        packet = self._packet(k, x, self.last_command)  # an acoustic link's, when tick k opens a slot of its
         return Outgoing("tick", encode_tick(self.id, sender=self.sender(),
-                                            state={"k": k, "t": k * self.scenario.ts,
-                                                   **state_fields(self.backend.state())}))
+                                            state={"k": k, "t": k * self.scenario.ts, **state_fields(x)},
+                                            **({} if packet is None else {"packet": packet})))
 
     def opening(self, clock: Mapping[str, Any]) -> list[Outgoing]:
         """At the first tick served: the leader's formation and the vehicle's first plan; later, nothing."""
@@ -306,12 +344,18 @@ class VehicleNode:
         caught_up = bool(self._missed)
         out = self._catch_up(clock) + self._take_formations()
         x_true = self.backend.state()
-        neighbours = [self._as_obstacle(src, p, t) for src in self.agent.neighbour_ids
-                      if (p := self._plan_of(src, k)) is not None]
         leader_plan, leader_age = None, 0.0
-        if not self.is_leader:
-            leader_plan = self._plan_of(self.leader_id, k)
-            leader_age = self._age_of(self.leader_id, k, t)
+        if self.peers is not None:
+            if not self.is_leader:
+                leader_plan = self.peers.leader_plan(t)
+                leader_age = self.peers.age(self.leader_id, t)
+            neighbours = self.peers.neighbour_plans(t, PLAN_HORIZON, leader_plan, self.agent.schedule)
+        else:
+            neighbours = [self._as_obstacle(src, p, t) for src in self.agent.neighbour_ids
+                          if (p := self._plan_of(src, k)) is not None]
+            if not self.is_leader:
+                leader_plan = self._plan_of(self.leader_id, k)
+                leader_age = self._age_of(self.leader_id, k, t)
         x, sigma = self._navigate(t, clock, x_true, leader_plan)
         if not self.is_leader and leader_plan is None:  # real time, the leader's plan late: hold the own motion
             leader_plan = self.agent.own_motion(t, x)
@@ -344,7 +388,7 @@ class VehicleNode:
         # every run, to the bit
         if plan is not None:
             out.append(plan)
-        out.append(self._tick_message(k, t, command, result, status, x_next))
+        out.append(self._tick_message(k, t, command, result, status, x_next, self._packet(k + 1, own, command)))
         return out
 
     def prepare(self) -> None:
@@ -428,6 +472,53 @@ class VehicleNode:
                 self.rejects.add(MessageError("value", f"{src}: the plan of tick {named} that the clock of tick {k} "
                                                        f"names is not held, a newer one is", "plan"))
 
+    def _hear_packets(self, clock: Mapping[str, Any]) -> None:
+        """The acoustic packets this clock delivers to this vehicle, from its leader and neighbours (the water
+        delivers every vehicle's to every other; the rest are not its business). One it cannot read is refused and
+        counted."""
+        ids = clock.get("ids")
+        packets = clock.get("packets")
+        if not ids or not packets or self.id not in ids:
+            return
+        me = ids.index(self.id)
+        for p in packets:
+            if p["to"] != me:
+                continue
+            src = ids[p["sender"]]
+            if src != self.leader_id and src not in self.peers.neighbour_ids or self.is_leader:
+                continue
+            try:
+                self.peers.hear(src, p["k"], p["data"])
+            except PacketError as exc:
+                self.rejects.add(MessageError("value", f"packet of {src}: {exc}", "packet"))
+
+    def _packet(self, k: int, x: np.ndarray, command: np.ndarray | None) -> dict[str, Any] | None:
+        """This vehicle's acoustic packet of its state of tick k, when tick k opens one of its slots of the link
+        (vehicles/link.py); else None. The leader's carries the input its plan holds from t_k (its program's, or
+        the command it flies) and the formation in force; a follower's its state alone. A state the packet cannot
+        carry (vehicles/packets.py: a position beyond its range) is counted and nothing is sent."""
+        peers = self.peers
+        if peers is None or not peers.link.sends(self.id, k):
+            return None
+        t = k * self.scenario.ts
+        kind, inputs = STATE, np.zeros(0)
+        if self.is_leader:
+            kind = LEADER
+            controller = self.agent.controller
+            if isinstance(controller, LeaderController):
+                inputs = self.model.clip_input(controller.program.at(t))
+            elif command is not None:
+                inputs = np.asarray(command, dtype=float)
+            else:
+                inputs = self.model.command_holding(np.asarray(x, dtype=float)[self.model.actuator_slice])
+        phase = min(self.agent.schedule.phase_index(t), 63)
+        try:
+            data = peers.own_packet(kind, k, x, inputs, phase)
+        except PacketError as exc:
+            self.rejects.add(MessageError("value", f"own packet of tick {k} not sent: {exc}", "packet"))
+            return None
+        return {"k": k, "t": t, "data": data}
+
     def _env(self, clock: Mapping[str, Any]) -> np.ndarray:
         """This vehicle's environment from the tick's clock; still water if the clock carries none for it (a
         supervisor with another scenario: counted as a rejected clock)."""
@@ -459,8 +550,14 @@ class VehicleNode:
                 return []
             self.agent.set_schedule(chosen)
             self.formation_seq += 1
+            if self.peers is not None:
+                self.peers.formation_index = self.scenario.formations.index(chosen)
+                self.peers.formation_seq = self.formation_seq
             log.info("%s: formation changed (seq %d)", self.id, self.formation_seq)
             return [self._formation_message()]
+        if self.peers is not None:
+            self._take_formation_heard()
+            return []
         heard = sorted(self._formations, key=lambda m: m["seq"])
         self._formations.clear()
         for msg in heard:
@@ -489,11 +586,30 @@ class VehicleNode:
         self.formation_seq = seq
         self.agent.set_schedule(schedule)
 
+    def _take_formation_heard(self) -> None:
+        """Over an acoustic link, a follower takes the formation the leader's newest packet names, when it is newer
+        than the one it holds (vehicles/peers.py); one it cannot take is refused and counted."""
+        try:
+            news = self.peers.formation_news()
+        except PacketError as exc:
+            self.rejects.add(MessageError("value", str(exc), "packet"))
+            return
+        if news is None:
+            return
+        self.agent.set_schedule(self.peers.take_formation(*news))
+        self.formation_seq = self.peers.formation_seq
+        log.info("%s: formation %d of the preloaded set heard (seq %d)", self.id, news[0], self.formation_seq)
+
     def _fitting(self, schedule: FormationSchedule, what: str) -> FormationSchedule:
-        """A schedule for this fleet's followers, or MessageError: a slot for every follower, and for no other."""
+        """A schedule for this fleet's followers, or MessageError: a slot for every follower, and for no other.
+        Over an acoustic link, also one of the preloaded set: a packet carries only its number."""
         if schedule.followers != self.agent.schedule.followers:
             raise MessageError("value", f"{what} names followers {schedule.followers}, the fleet has "
                                         f"{self.agent.schedule.followers}", "formation")
+        if self.peers is not None and schedule not in self.scenario.formations:
+            raise MessageError("value", f"{what} is none of the scenario's {len(self.scenario.formations)} preloaded "
+                                        f"formations ([formation], [[formations]]): an acoustic link carries only a "
+                                        f"preloaded formation's number", "formation")
         return schedule
 
     # --- messages -----------------------------------------------------------------------------------------------
@@ -512,7 +628,7 @@ class VehicleNode:
                                                       self._instance_field().get("instance")))
 
     def _tick_message(self, k: int, t: float, command: np.ndarray, result: TickResult, status: str,
-                      x_next: np.ndarray) -> Outgoing:
+                      x_next: np.ndarray, packet: Mapping[str, Any] | None = None) -> Outgoing:
         """cmd(k), status(k), a follower's health(k) and nav(k), and state(k+1) in one message (docs/messages.md);
         its state is the supervisor's sign that this vehicle is done with tick k. ``status``: the controller's, or
         what went wrong with its command (``unusable_command``, ``backend_failed``); a bridge's fault comes first."""
@@ -532,6 +648,8 @@ class VehicleNode:
             nav = self.last_nav.plain()
             extra_parts["nav"] = {"k": k, "t": t, **{name: nav[name] for name in NAV_FIELDS},
                                   "counts": {name: nav[name] for name in COUNT_NAMES}}
+        if packet is not None:
+            extra_parts["packet"] = packet
         return Outgoing("tick", encode_tick(
             self.id, plan_k=self.plan_k, sender=self.sender(), cmd={"k": k, "t": t, "u": command},
             status={"k": k, "t": t, "solve_ms": float(out.solve_ms), "cpu_ms": float(out.cpu_ms),

@@ -33,6 +33,9 @@ SAMPLES = {
     "clock": dict(k=10, t=1.0, stop=False, ids=["auv0", "auv1"], env=np.arange(24.0).reshape(2, 12) / 4,
                   plans=[10, 7]),
     "control": dict(command="stop"),
+    "packet": dict(id="auv1", k=12, t=1.2, data=bytes(range(32))),
+    "link": dict(t=3.5, sender="auv0", to="auv1", k=3, sent_t=3.0, outcome="delivered", range_m=12.5, delay_s=0.508,
+                 size=32),
 }
 ARRAY_FIELDS = {"eta", "nu", "act", "u", "times", "env", "position_cov"}
 
@@ -401,9 +404,9 @@ def test_a_clock_naming_the_same_ids_again_is_still_checked_whole():
 
 # Payloads as this version writes them (v6), byte for byte: what any build of this version must read as it is
 GOLDEN = {
-    "cmd": "86a17606a46b696e64a3636d64a26964a461757631a16b04a174cb3fd999999999999aa17593cb4097700000000000cb3fb99999"
+    "cmd": "86a17607a46b696e64a3636d64a26964a461757631a16b04a174cb3fd999999999999aa17593cb4097700000000000cb3fb99999"
            "9999999acbbfb999999999999a",
-    "clock": "88a17606a46b696e64a5636c6f636ba16b0aa174cb3ff0000000000000a473746f70c2a369647392a461757630a461757631"
+    "clock": "88a17607a46b696e64a5636c6f636ba16b0aa174cb3ff0000000000000a473746f70c2a369647392a461757630a461757631"
              "a3656e76c4c0" + np.arange(24.0).__truediv__(4).astype("<f8").tobytes().hex() + "a5706c616e73920a07",
 }
 
@@ -462,9 +465,28 @@ def test_text_is_not_taken_for_packed_bytes(text):
 def test_a_ticks_parts_come_in_one_order_whichever_way_they_were_sent():
     wire = msgpack.unpackb(m.encode_tick("auv1", state=_part("state"), status=_part("status", k=11),
                                          health=_part("health", k=11), nav=_part("nav", k=11),
-                                         cmd=_part("cmd", k=11)))
+                                         cmd=_part("cmd", k=11), packet=_part("packet")))
     wire["parts"] = dict(reversed(list(wire["parts"].items())))
     assert list(m.decode(msgpack.packb(wire), "tick")["parts"]) == list(m.TICK_PARTS)
+
+
+def test_a_clock_delivers_acoustic_packets_to_vehicles_it_names():
+    packets = [{"to": 1, "sender": 0, "k": 9, "data": b"\x01\x02"}]
+    clock = m.decode(m.encode_clock(10, 10.0, {"auv0": np.zeros(12), "auv1": np.zeros(12)}, packets=packets), "clock")
+    assert clock["packets"] == packets
+    for bad, why in (({"to": 2, "sender": 0, "k": 9, "data": b"\x01"}, "clock.packets"),  # no vehicle 2
+                     ({"to": 1, "sender": 0, "k": 11, "data": b"\x01"}, "clock.packets"),  # sent after the clock
+                     ({"to": 1, "sender": 0, "k": 9, "data": b""}, "data")):  # empty
+        with pytest.raises(m.MessageError, match=why):
+            m.encode_clock(10, 10.0, {"auv0": np.zeros(12), "auv1": np.zeros(12)}, packets=[bad])
+
+
+def test_a_packet_in_a_tick_is_of_its_states_tick():
+    state = _part("state", k=12)
+    assert m.decode(m.encode_tick("auv1", state=state, packet=_part("packet", k=12)), "tick")["parts"]["packet"]["k"] \
+        == 12
+    with pytest.raises(m.MessageError, match="different ticks"):
+        m.encode_tick("auv1", state=state, packet=_part("packet", k=11))
 
 
 def test_trailing_or_missing_bytes_are_not_msgpack():

@@ -18,7 +18,8 @@ def test_each_run_moves_every_navigating_vehicles_seed_on_and_measures_the_truth
     scenario = _navigating(60.0)
     assert [v.navigation.seed for v in reseeded(scenario, 2).followers] == [1 + 2 * 1009, 2 + 2 * 1009]
     first, second = measure(reseeded(scenario, 0)), measure(reseeded(scenario, 1))
-    assert set(first) == {"auv1", "auv2", "lost"} and len(first["auv1"]) == len(parts(scenario)) == 1
+    assert set(first) == {"auv1", "auv2", "lost", "closest_m"} and len(first["auv1"]) == len(parts(scenario)) == 1
+    assert 0.0 < first["closest_m"] < 100.0
     row = first["auv1"][0]
     assert row["part"] == [0.0, 60.0] and len(row["steady"]) == len(row["rms"]) == 3 and row["not_nominal_s"] == 0
     assert 0.0 < row["nav"] < 1.0 and row["nav"] != second["auv1"][0]["nav"]  # another seed, another noise
