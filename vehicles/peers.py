@@ -5,8 +5,8 @@ the leader's state and current inputs every few seconds, late by the sound's tra
 at all (vehicles/packets.py). The leader flies piecewise-constant inputs, so a packet determines its plan: the
 follower rolls the leader's own model forward from the packet's state under those inputs (and the part of the
 leader's program the leader announces), in the water as the leader's packets show it: each packet that follows
-one of the same inputs says where the earlier one's prediction went wrong, and a fraction ``CURRENT_GAIN`` of
-that miss over the time between them corrects the current the predictions are made in (the follower's own
+one of the same inputs says where the earlier one's prediction went wrong, and a fraction ``CURRENT_GAIN`` of the
+correction that miss asks for corrects the current the predictions are made in (the follower's own
 estimate of the water would not do: it absorbs the follower's own errors, and centimetres a second of it are
 decimetres at the slot). Between packets that
 prediction stands, its ``spread`` growing with its age (``prediction_growth_mps``), so that the follower's controller
@@ -47,7 +47,8 @@ from vehicles.packets import LEADER, STATE, CompactState, PacketError, PacketLay
 
 CLOSING_S = 20.0  # s: how fast a neighbour is predicted to close on its slot (the followers' MPCs take tens of s)
 PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
-CURRENT_GAIN = 0.5  # of a prediction's miss per second, taken into the current the leader is predicted in
+CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
+SENSITIVITY_STEP_MPS = 0.01  # m/s: the nudge of the current by which a miss's sensitivity to it is measured
 LEARN_WITHIN_S = 30.0  # s: two packets further apart than this teach nothing of the current
 SEQ_MODULUS = 16  # the formation's sequence number travels modulo this
 MAX_FORMATIONS = 16  # a packet names a formation of the preloaded set by 4 bits
@@ -168,14 +169,31 @@ class Peers:
 
     def _learn_current(self, before: Heard, now: Heard) -> None:
         """Correct the leader's current by where the prediction from the packet ``before`` missed the packet
-        ``now`` (module docstring), when both are of the same inputs and close enough in time."""
+        ``now`` (module docstring), when both are of the same inputs and close enough in time. The miss is not
+        the current's error times the time between them (the packet's velocity already holds the current, which the
+        model only slowly forgets), so the step is the miss over its sensitivity to the current, found by two more
+        predictions."""
         span = now.t - before.t
         if not 0 < span <= LEARN_WITHIN_S or not np.array_equal(before.state.inputs, now.state.inputs):
             return
-        plan = self.replica.plan(before, now.t, self.leader_current, 0.0)
-        miss = now.state.eta[0:2] - plan.sample(np.array([now.t]))[0, 0:2]
-        if all_finite(miss):
-            self.leader_current[0:2] += CURRENT_GAIN * miss / span
+        at = np.array([now.t])
+
+        def position(current: np.ndarray) -> np.ndarray:
+            return self.replica.plan(before, now.t, current, 0.0).sample(at)[0, 0:2]
+
+        guess = position(self.leader_current)
+        miss = now.state.eta[0:2] - guess
+        sensitivity = np.empty((2, 2))
+        for axis in range(2):
+            nudged = self.leader_current.copy()
+            nudged[axis] += SENSITIVITY_STEP_MPS
+            sensitivity[:, axis] = (position(nudged) - guess) / SENSITIVITY_STEP_MPS
+        try:
+            step = np.linalg.solve(sensitivity, miss)
+        except np.linalg.LinAlgError:
+            return
+        if all_finite(step):
+            self.leader_current[0:2] += CURRENT_GAIN * step
 
     def age(self, src: str, t: float) -> float:
         """Seconds since the state of the newest packet of ``src`` (infinite: nothing known)."""
