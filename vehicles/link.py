@@ -70,7 +70,7 @@ class LinkConfig(Config):
     leader_lost_s: Positive = 60.0  # ... and as lost
     prediction_growth_mps: NonNegative = 0.05  # m per s of age: growth of the uncertainty of the leader predicted
     # from its packet (it flies the inputs the packet says)
-    neighbour_growth_mps: NonNegative = 0.3  # m per s of age: the same of a neighbour (it manoeuvres to its slot,
+    neighbour_growth_mps: NonNegative = 0.8  # m per s of age: the same of a neighbour (it manoeuvres to its slot,
     # which no packet says how)
     silences: list[Silence] = []  # vehicles whose modems are quiet for a while
 

@@ -17,7 +17,9 @@ A neighbour's packet is its compact state. A follower flies to its slot, which e
 and the leader as predicted), so a neighbour is predicted closing on its slot from where its packet put it: its
 offset from its slot at the packet's time shrinks with the time constant ``CLOSING_S``. During an exchange of sides
 that says where it goes, which its motion held would not. The prediction carries a clearance that grows with the
-packet's age, for the separation constraints.
+packet's age, for the separation constraints, in proportion to how far off its slot the neighbour is predicted to
+be (up to ``SETTLED_GAP_M``): a neighbour settled in its slot flies where its slot is, however old its packet, and
+the room kept from it must not push its neighbours off theirs (in line astern, slots are 8 m apart).
 
 Before any packet, every vehicle is where the scenario starts it (loaded before the dive, like the formation
 schedule): that is the first thing a vehicle knows of the others, at tick 0.
@@ -45,6 +47,7 @@ from vehicles.models import VehicleModel, make_env
 from vehicles.models.dynamics import rollout
 from vehicles.packets import LEADER, STATE, CompactState, PacketError, PacketLayout
 
+SETTLED_GAP_M = 2.0  # m off its slot over the horizon: a neighbour this far or farther gets the whole clearance
 CLOSING_S = 20.0  # s: how fast a neighbour is predicted to close on its slot (the followers' MPCs take tens of s)
 PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
 CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
@@ -224,18 +227,21 @@ class Peers:
             if held is None:
                 continue
             s = held.state
+            share = 1.0
             if leader_plan is None or src not in schedule.phases[0].offsets:
                 plan = Plan.from_state(held.t, s.eta, s.nu, (t - held.t) + n_p * self.ts, self.ts)
             else:
-                plan = self._closing(held, t, n_p, leader_plan, schedule, src)
-            plans.append(replace(plan, clearance=self.config.neighbour_growth_mps * (t - held.t)))
+                plan, gap = self._closing(held, t, n_p, leader_plan, schedule, src)
+                share = min(1.0, gap / SETTLED_GAP_M)
+            plans.append(replace(plan, clearance=self.config.neighbour_growth_mps * (t - held.t) * share))
         return plans
 
     def _closing(self, held: Heard, t: float, n_p: int, leader_plan: Plan, schedule: FormationSchedule,
-                 src: str) -> Plan:
+                 src: str) -> tuple[Plan, float]:
         """A neighbour closing on its slot from where its packet put it (module docstring): its offset from the
         leader, in the leader's level frame, follows the schedule's offset as a first-order lag from the packet's
-        time on, so that a change of phase moves it over tens of seconds, as a follower flies it."""
+        time on, so that a change of phase moves it over tens of seconds, as a follower flies it. With the plan,
+        how far off its slot it is predicted to be at most, from its packet's time to the horizon's end."""
         steps = int(round((t - held.t) / self.ts)) + n_p
         times = held.t + horizon_steps(self.ts, steps)
         leader = leader_plan.sample(times)
@@ -248,7 +254,8 @@ class Peers:
         eta = np.tile(held.state.eta, (len(times), 1))
         eta[:, 0:3] = offsets_to_ned(np.ascontiguousarray(leader), np.cos(leader[:, 5]), np.sin(leader[:, 5]), offset)
         first = len(times) - (n_p + 1)
-        return Plan(times[first:], eta[first:], np.tile(held.state.nu, (n_p + 1, 1)))
+        gap = float(np.max(np.linalg.norm(offset - target, axis=1)))
+        return Plan(times[first:], eta[first:], np.tile(held.state.nu, (n_p + 1, 1))), gap
 
     def formation_news(self) -> tuple[int, int] | None:
         """(index, steps ahead) when the newest leader packet names a newer formation than the one held; None

@@ -118,7 +118,12 @@ def test_a_neighbour_is_predicted_closing_on_its_slot_over_tens_of_seconds_after
     moved = [20.0 * (1 - np.exp(-s / 20.0)) for s in (1.0, 21.0)]  # the sides swap at 60 s: a second of it by
     assert east[0] == pytest.approx(-10.0 + moved[0], abs=0.05)  # the first sample, 65 % of the way 20 s on
     assert east[1] == pytest.approx(-10.0 + moved[1], abs=0.05)
-    assert plan.clearance == pytest.approx(0.3 * 4.0)  # the packet is 4 s old
+    assert plan.clearance == pytest.approx(0.8 * 4.0)  # the packet is 4 s old
+    settled = _peers()
+    settled.hear("auv2", 36, settled.own_packet(STATE, 36, REMUS.initial_state(
+        [*SCHEDULE.desired_position("auv2", 36.0, leader.sample(np.array([36.0]))[0]), 0, 0, 0]), np.zeros(0), 0))
+    (calm,) = settled.neighbour_plans(40.0, 15, leader, SCHEDULE)  # in its slot, no change of phase ahead: no
+    assert calm.clearance < 0.01  # room kept beyond the separation, however old its packet
     (held,) = peers.neighbour_plans(60.0, 40, None, SCHEDULE)  # no leader known: its motion held
     assert held.sample(np.array([64.0]))[0, 0] == pytest.approx(slot_before[0] + 1.5 * 8.0, abs=0.01)
 
