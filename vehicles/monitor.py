@@ -20,9 +20,9 @@ Any of these puts the follower in mode ``degraded``: it goes on flying its forma
 that cannot trust what it flies by (``uncertain`` or ``leader_silent`` for ``safe_after_s`` seconds) turns to its
 declared safe behaviour, mode ``safe`` (``vehicles/control/hold.py``: hold depth and heading, loiter, or surface,
 as the scenario chooses, keeping clear of the others). With ``leader_lost_s`` set (an acoustic link's rule,
-vehicles/link.py), a silent leader counts only by its age: safe once nothing has come from it for that long. Off its slot with good information it stays ``degraded``
-and keeps closing: holding a course would only take it farther from a formation it can still rejoin. With every
-cause clear for ``recover_s``
+vehicles/link.py), a silent leader counts only by its age: safe once nothing has come from it for that long, and
+safe while nothing comes. Off its slot with good information it stays ``degraded`` and keeps closing: holding a
+course would only take it farther from a formation it can still rejoin. With every cause clear for ``recover_s``
 seconds the follower is ``nominal`` again; in ``safe`` it drifts from its slot by design, so only the other causes
 hold it there: with those clear for ``recover_s`` it rejoins, ``degraded`` until it holds its slot again.
 Pure state machine: the agent feeds it and acts on its mode.

@@ -128,11 +128,12 @@ class Peers:
     """What vehicle ``vid`` knows of its leader and neighbours from their packets; builds its own packets too."""
 
     def __init__(self, vid: str, link: AcousticLink, config: LinkConfig, ts: float, leader: str,
-                 leader_layout_: PacketLayout, replica: LeaderReplica, neighbour_ids: Sequence[str],
+                 layout: PacketLayout, replica: LeaderReplica, neighbour_ids: Sequence[str],
                  formations: Sequence[FormationSchedule]) -> None:
+        """``layout``: the leader's packets'; ``formations``: the preloaded set, the scenario's schedule first."""
         self.id, self.link, self.config, self.ts = vid, link, config, ts
         self.leader = leader
-        self.layouts = {leader: leader_layout_}
+        self.layouts = {leader: layout}
         self.replica = replica
         self.neighbour_ids = tuple(neighbour_ids)
         self.formations = tuple(formations)

@@ -10,11 +10,14 @@ Per tick k (the timing rule of vehicles/agent.py):
 2. ``opening(clock)``: at the first tick, the vehicle's first plan (and the leader's formation): every vehicle has
    subscribed by then, so none of them is lost;
 3. the plans the clock names arrive (``hear_plan``; ``missing_plans`` says which are still awaited) with any
-   formation (``hear_formation``) or formation request (``hear_formation_request``);
+   formation (``hear_formation``) or formation request (``hear_formation_request``); over an acoustic link no plan
+   comes (docs/link.md): the clock delivers the others' packets, from which the vehicle's ``peers`` make the
+   leader's plan and the neighbours' predictions, and the leader's packets name the formation in force;
 4. ``tick(clock)``: the command from the own state at t_k (a navigating follower's: its navigation estimate,
    vehicles/navigation), checked (finite, within bounds) and applied for one period by the backend; out go
    plan(k+1) when it is due and one ``tick`` message with cmd(k), status(k), a follower's health(k) and nav(k),
-   state(k+1) (the truth, for a simulated vehicle) and the tick of the newest plan sent;
+   state(k+1) (the truth, for a simulated vehicle), its acoustic packet of k+1 when tick k+1 opens one of its
+   slots, and the tick of the newest plan sent;
 5. ``prepare()``: the controller's preparation for the next tick, once the tick's messages are out.
 
 Everything refused (a clock out of sequence, a plan the clock names that cannot come any more, a formation that is
