@@ -17,9 +17,12 @@ A neighbour's packet is its compact state. A follower flies to its slot, which e
 and the leader as predicted), so a neighbour is predicted closing on its slot from where its packet put it: its
 offset from its slot at the packet's time shrinks with the time constant ``CLOSING_S``. During an exchange of sides
 that says where it goes, which its motion held would not. The prediction carries a clearance that grows with the
-packet's age, for the separation constraints, in proportion to how far off its slot the neighbour is predicted to
-be (up to ``SETTLED_GAP_M``): a neighbour settled in its slot flies where its slot is, however old its packet, and
-the room kept from it must not push its neighbours off theirs (in line astern, slots are 8 m apart).
+packet's age, for the separation constraints, up to ``MAX_CLEARANCE_M``, in proportion to how far off its slot the
+neighbour is predicted to be (up to ``SETTLED_GAP_M``): a neighbour settled in its slot flies where its slot is, however old its packet, and
+the room kept from it must not push its neighbours off theirs (in line astern, slots are 8 m apart). And two
+followers that keep clear of each other alike do the same thing at once (both dive under the leader they cross
+behind): the right of way is the follower's whose id sorts first, which keeps no room beyond the separation from
+the others, while they keep it from it.
 
 Before any packet, every vehicle is where the scenario starts it (loaded before the dive, like the formation
 schedule): that is the first thing a vehicle knows of the others, at tick 0.
@@ -41,14 +44,17 @@ from vehicles.arrays import all_finite
 from vehicles.control.leader import LeaderProgram
 from vehicles.control.reference import Plan, horizon_steps
 from vehicles.formation import FormationSchedule
-from vehicles.frames import ned_to_level, offsets_to_ned
+from vehicles.frames import ned_to_level, offsets_to_ned, rzyx
 from vehicles.link import AcousticLink, LinkConfig
 from vehicles.models import VehicleModel, make_env
 from vehicles.models.dynamics import rollout
 from vehicles.packets import LEADER, STATE, CompactState, PacketError, PacketLayout
 
+MAX_CLEARANCE_M = 5.0  # m: the most room kept from a neighbour beyond the separation (more would push followers off
+# slots that are farther apart than that, as an old packet of a neighbour in a turn did)
 SETTLED_GAP_M = 2.0  # m off its slot over the horizon: a neighbour this far or farther gets the whole clearance
-CLOSING_S = 20.0  # s: how fast a neighbour is predicted to close on its slot (the followers' MPCs take tens of s)
+CLOSING_S = 20.0
+MANOEUVRE_S = 5.0  # s: how long a neighbour is predicted to keep the motion its packet shows beyond the lag's  # s: how fast a neighbour is predicted to close on its slot (the followers' MPCs take tens of s)
 PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
 CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
 SENSITIVITY_STEP_MPS = 0.01  # m/s: the nudge of the current by which a miss's sensitivity to it is measured
@@ -234,7 +240,10 @@ class Peers:
             else:
                 plan, gap = self._closing(held, t, n_p, leader_plan, schedule, src)
                 share = min(1.0, gap / SETTLED_GAP_M)
-            plans.append(replace(plan, clearance=self.config.neighbour_growth_mps * (t - held.t) * share))
+            if src > self.id:  # right of way: the one whose id sorts first keeps its course, the other keeps clear
+                share = 0.0
+            clearance = min(self.config.neighbour_growth_mps * (t - held.t) * share, MAX_CLEARANCE_M)
+            plans.append(replace(plan, clearance=clearance))
         return plans
 
     def _closing(self, held: Heard, t: float, n_p: int, leader_plan: Plan, schedule: FormationSchedule,
@@ -250,8 +259,18 @@ class Peers:
         offset = np.empty_like(target)
         offset[0] = ned_to_level(float(leader[0, 5]), held.state.eta[0:3] - leader[0, 0:3])
         keep = math.exp(-self.ts / CLOSING_S)
+        # the motion the packet shows beyond what the lag says at its time (a neighbour diving under the leader, or
+        # turning away from another) goes on, fading over MANOEUVRE_S, and the lag brings it back to its slot: one
+        # follower's manoeuvre shows in the others' predictions
+        eta0 = held.state.eta
+        own = rzyx(float(eta0[3]), float(eta0[4]), float(eta0[5])) @ held.state.nu[0:3]
+        leader_velocity = (leader[1, 0:3] - leader[0, 0:3]) / self.ts
+        seen = ned_to_level(float(leader[0, 5]), own - leader_velocity)
+        extra = seen - (target[1] - offset[0]) * (1.0 - keep) / self.ts  # beyond the lag's first step
+        fade = math.exp(-self.ts / MANOEUVRE_S)
         for i in range(1, len(times)):
-            offset[i] = target[i] + (offset[i - 1] - target[i]) * keep
+            offset[i] = target[i] + (offset[i - 1] + extra * self.ts - target[i]) * keep
+            extra = extra * fade
         eta = np.tile(held.state.eta, (len(times), 1))
         eta[:, 0:3] = offsets_to_ned(np.ascontiguousarray(leader), np.cos(leader[:, 5]), np.sin(leader[:, 5]), offset)
         first = len(times) - (n_p + 1)

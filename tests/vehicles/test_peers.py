@@ -23,7 +23,8 @@ OTHER = FormationSchedule((Phase(0.0, {"auv1": (0.0, 20.0, 0.0), "auv2": (0.0, -
 def _peers(vid="auv1", schedules=(SCHEDULE, OTHER), config=LinkConfig(kind="acoustic")):
     link = AcousticLink(config, TS, "auv0", ["auv1", "auv2"])
     replica = LeaderReplica(REMUS, TS, 40, PROGRAM)
-    return Peers(vid, link, config, TS, "auv0", leader_layout(REMUS), replica, ["auv2"], schedules)
+    neighbours = ["auv1"] if vid == "auv2" else ["auv2"]
+    return Peers(vid, link, config, TS, "auv0", leader_layout(REMUS), replica, neighbours, schedules)
 
 
 def _leader_states(current, seconds=40):
@@ -107,25 +108,48 @@ def test_a_newer_formation_named_by_the_leader_is_taken_and_an_older_or_unknown_
 
 
 def test_a_neighbour_is_predicted_closing_on_its_slot_over_tens_of_seconds_after_a_phase_change():
-    peers = _peers()
     x0 = REMUS.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [896.0, 0.0, 0.0])
     leader = Plan.from_state(50.0, x0[0:6] + [75.0, 0, 0, 0, 0, 0], x0[6:12], 200.0, TS)
-    slot_before = SCHEDULE.desired_position("auv2", 56.0, leader.sample(np.array([56.0]))[0])
-    neighbour = REMUS.initial_state([*slot_before, 0, 0, 0], [1.5, 0, 0, 0, 0, 0])
-    peers.hear("auv2", 56, peers.own_packet(STATE, 56, neighbour, np.zeros(0), 0))
+    slot_before = SCHEDULE.desired_position("auv1", 56.0, leader.sample(np.array([56.0]))[0])
+    neighbour = REMUS.initial_state([*slot_before, 0, 0, 0], [1.5, 0, 0, 0, 0, 0])  # in its slot, as the leader
+    peers = _peers("auv2")
+    peers.hear("auv1", 56, peers.own_packet(STATE, 56, neighbour, np.zeros(0), 0))
     (plan,) = peers.neighbour_plans(60.0, 40, leader, SCHEDULE)
     east = plan.sample(np.array([60.0, 80.0, 100.0]))[:, 1]
     moved = [20.0 * (1 - np.exp(-s / 20.0)) for s in (1.0, 21.0)]  # the sides swap at 60 s: a second of it by
-    assert east[0] == pytest.approx(-10.0 + moved[0], abs=0.05)  # the first sample, 65 % of the way 20 s on
-    assert east[1] == pytest.approx(-10.0 + moved[1], abs=0.05)
-    assert plan.clearance == pytest.approx(0.8 * 4.0)  # the packet is 4 s old
-    settled = _peers()
-    settled.hear("auv2", 36, settled.own_packet(STATE, 36, REMUS.initial_state(
-        [*SCHEDULE.desired_position("auv2", 36.0, leader.sample(np.array([36.0]))[0]), 0, 0, 0]), np.zeros(0), 0))
+    assert east[0] == pytest.approx(10.0 - moved[0], abs=0.05)  # the first sample, 65 % of the way 20 s on
+    assert east[1] == pytest.approx(10.0 - moved[1], abs=0.05)
+    assert plan.clearance == pytest.approx(0.8 * 4.0)  # the packet is 4 s old, the neighbour has the right of way
+    mine = _peers("auv1")
+    mine.hear("auv2", 56, mine.own_packet(STATE, 56, REMUS.initial_state(
+        [*SCHEDULE.desired_position("auv2", 56.0, leader.sample(np.array([56.0]))[0]), 0, 0, 0],
+        [1.5, 0, 0, 0, 0, 0]), np.zeros(0), 0))
+    (given_way,) = mine.neighbour_plans(60.0, 40, leader, SCHEDULE)
+    assert given_way.clearance == 0.0  # auv1 has the right of way: auv2 keeps clear of it, not it of auv2
+    settled = _peers("auv2")
+    settled.hear("auv1", 36, settled.own_packet(STATE, 36, REMUS.initial_state(
+        [*SCHEDULE.desired_position("auv1", 36.0, leader.sample(np.array([36.0]))[0]), 0, 0, 0],
+        [1.5, 0, 0, 0, 0, 0]), np.zeros(0), 0))
     (calm,) = settled.neighbour_plans(40.0, 15, leader, SCHEDULE)  # in its slot, no change of phase ahead: no
     assert calm.clearance < 0.01  # room kept beyond the separation, however old its packet
     (held,) = peers.neighbour_plans(60.0, 40, None, SCHEDULE)  # no leader known: its motion held
     assert held.sample(np.array([64.0]))[0, 0] == pytest.approx(slot_before[0] + 1.5 * 8.0, abs=0.01)
+
+
+def test_a_neighbour_keeps_for_a_while_the_manoeuvre_its_packet_shows():
+    x0 = REMUS.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [896.0, 0.0, 0.0])
+    leader = Plan.from_state(0.0, x0[0:6], x0[6:12], 200.0, TS)
+    slot = SCHEDULE.desired_position("auv1", 10.0, leader.sample(np.array([10.0]))[0])
+    pitch = -0.3  # nose down: diving at 1.5 sin(0.3) = 0.44 m/s, which the schedule does not ask
+    diving = REMUS.initial_state([*slot, 0, pitch, 0], [1.5, 0, 0, 0, 0, 0])
+    peers = _peers("auv2")
+    peers.hear("auv1", 10, peers.own_packet(STATE, 10, diving, np.zeros(0), 0))
+    (plan,) = peers.neighbour_plans(10.0, 40, leader, SCHEDULE)
+    down = plan.sample(np.array([10.0, 15.0, 50.0]))[:, 2] - 20.0
+    rate = 1.5 * np.sin(0.3)
+    assert down[0] == pytest.approx(0.0, abs=0.03)
+    assert rate * 5.0 * (1 - np.exp(-1.0)) * 0.7 < down[1] < rate * 5.0  # the dive goes on, fading over 5 s
+    assert 0.0 < down[2] < 0.5 * down[1]  # and its slot brings it back
 
 
 def test_before_any_packet_a_vehicle_knows_the_others_where_the_scenario_starts_them():
