@@ -12,6 +12,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from fleet import keys
+from fleet.report.link import LinkFigures, link_section
 from fleet.report.log import ReportError, RunLog, Track, eta_at
 from fleet.report.navigation import (HealthData, NavData, health_data, health_part, nav_data, nav_part,
                                      slot_horizontal_rms)
@@ -132,6 +133,7 @@ class Analysis:
     navigation: dict[str, NavData] = field(default_factory=dict)  # the followers with a nav topic
     health: dict[str, HealthData] = field(default_factory=dict)  # the followers with a health topic
     survey: SurveyData | None = None  # a mission's survey lines and their coverage, when the leader flew any
+    link: LinkFigures | None = None  # an acoustic link's leader information ages, when the log has link messages
 
 
 def follower_data(log: RunLog, ctx: Context, schedules: Schedules, vid: str) -> FollowerData:
@@ -186,6 +188,14 @@ def _topic(fleet: str | None, vid: str, kind: str = "status") -> str:
         return keys.vehicle_key(str(fleet), vid, kind)
     except ValueError:
         return f"the {kind} of {vid}"
+
+
+def _fleet_topic(fleet: str | None, kind: str) -> str:
+    """The topic of the fleet's ``kind`` messages (``link``), for warnings."""
+    try:
+        return getattr(keys, kind)(str(fleet))
+    except ValueError:
+        return f"the {kind} messages"
 
 
 def _navigation(analysis: Analysis, summary: dict[str, Any]) -> None:
@@ -268,6 +278,9 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M,
     summary["solve"] = solve_times(log.statuses, followers, ctx.warnings, lambda vid: _topic(log.fleet, vid))
     analysis = Analysis(log, ctx, phases, part_list, data, tolerance)
     _navigation(analysis, summary)
+    analysis.link, summary["link"] = link_section(
+        log.links, log.packets, {vid: log.states[vid].t for vid in followers}, ctx.leader, analysis.health, ctx.raw,
+        ctx.ts, _fleet_topic(log.fleet, "link"), ctx.warnings)
     analysis.survey, summary["mission"] = mission_figures(log.states, ctx.leader, data, ctx.mission, swath,
                                                           PLAN_HORIZON * ctx.ts)
     summary["pool"] = None

@@ -1,5 +1,6 @@
 """Reading a run's MCAP log into arrays: each vehicle's states, commands and status, the formation messages, the
-scenario attachment and the metadata; a follower's navigation estimates and health messages as logged.
+scenario attachment and the metadata; a follower's navigation estimates and health messages as logged; an acoustic
+link's messages and how many packets each vehicle sent.
 
 The log is the only input of ``fleet report``: a file that is not MCAP, is truncated or holds messages this
 runtime does not write is refused with a ``ReportError`` naming the file and what is wrong. A truncated log (one
@@ -20,8 +21,9 @@ import numpy as np
 from fleet import keys
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_WANTED = ("state", "cmd", "status", "formation", "nav", "health")
-_LENIENT = ("nav", "health")  # a bad message of these kinds is kept as None, skipped later with a warning
+_WANTED = ("state", "cmd", "status", "formation", "nav", "health", "link", "packet")
+_LENIENT = ("nav", "health", "link", "packet")  # a bad message of these kinds is kept as None, skipped later with a
+# warning
 
 
 class ReportError(ValueError):
@@ -54,6 +56,8 @@ class RunLog:
     navs: dict[str, list[Any]] = field(default_factory=dict)  # id -> its nav messages, in log order (None: not JSON)
     healths: dict[str, list[Any]] = field(default_factory=dict)  # id -> its health messages, likewise
     last_time_s: float | None = None  # the latest log time of any message in the log (simulation s)
+    links: list[Any] = field(default_factory=list)  # the acoustic link's messages, one per packet per recipient
+    packets: dict[str, int] = field(default_factory=dict)  # id -> packets it sent (messages on its packet topic)
 
 
 def _mcap_path(path: str | Path) -> Path:
@@ -194,7 +198,8 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
         raise ReportError(f"{mcap}: malformed status message ({exc!r})") from None
     return RunLog(mcap, fleet, states, cmds, statuses, formations, scenario_text, metadata, truncated,
                   stale_states={vid: n for vid, n in stale.items() if n},
-                  navs=raw["nav"], healths=raw["health"], last_time_s=None if last_ns is None else last_ns / 1e9)
+                  navs=raw["nav"], healths=raw["health"], last_time_s=None if last_ns is None else last_ns / 1e9,
+                  links=raw["link"].get(None, []), packets={vid: len(msgs) for vid, msgs in raw["packet"].items()})
 
 
 def log_limit(metadata: dict[str, dict[str, str]]) -> dict[str, Any] | None:

@@ -72,6 +72,48 @@ def _navigation(summary: Mapping[str, Any]) -> list[str]:
     return [*text, "", *_table(header, rows)]
 
 
+MAX_TRANSITIONS_SHOWN = 20  # per follower in report.md (summary.json has them all)
+
+
+def _link(link: Mapping[str, Any] | None) -> list[str]:
+    """The acoustic link section: packets by sender and recipient, the delivered packets' delay, per follower the
+    age of the leader's information and its mode transitions."""
+    if not link:
+        return []
+    lines = ["", "## Acoustic link", "",
+             f"{link['messages']} packet deliveries (one per packet per recipient): {link['delivered']} delivered, "
+             f"{link['lost']} lost, {link['silenced']} silenced (the sender's modem quiet).", ""]
+    rows = []
+    for sender, entry in link["packets"].items():
+        for i, (to, c) in enumerate(entry["to"].items()):
+            rows.append([sender, _fmt(entry["sent"]) if i == 0 else "", to, str(c["delivered"]), str(c["lost"]),
+                         str(c["silenced"]), f"{100 * c['delivered_fraction']:.0f}%"])
+    lines += _table(["sender", "sent", "recipient", "delivered", "lost", "silenced", "delivered share"], rows)
+    delay = link.get("delay_s")
+    if delay:
+        lines += ["", f"Delay of the delivered packets (modem latency and the sound's travel): p50 "
+                      f"{_fmt(delay['p50'], 3)} s, p99 {_fmt(delay['p99'], 3)} s, max {_fmt(delay['max'], 3)} s."]
+    lines += ["", f"Age of the leader's information: at each of the follower's ticks, the time since the state of "
+                  f"the newest leader packet it had by then (the start state before any). Above "
+                  f"{link['leader_timeout_s']:g} s (leader_timeout_s) the leader counts as silent, above "
+                  f"{link['leader_lost_s']:g} s (leader_lost_s) as lost.", ""]
+    rows = [[vid, _fmt(a["max_s"], 1), _fmt(a["t_max_s"], 1), _fmt(a["p50_s"], 1), _fmt(a["p95_s"], 1),
+             _fmt(a["above_timeout_s"], 0), _fmt(a["above_lost_s"], 0)]
+            for vid, a in ((vid, f["leader_age"]) for vid, f in link["followers"].items())]
+    lines += _table(["follower", "max (s)", "at (s)", "p50 (s)", "p95 (s)",
+                     f"above {link['leader_timeout_s']:g} s (s)", f"above {link['leader_lost_s']:g} s (s)"], rows)
+    rows = []
+    for vid, f in link["followers"].items():
+        changes = f["transitions"] or []
+        rows += [[vid, _fmt(c["t"], 1), c["from"], c["to"], ", ".join(c["causes"]) or "-"]
+                 for c in changes[:MAX_TRANSITIONS_SHOWN]]
+        if len(changes) > MAX_TRANSITIONS_SHOWN:
+            rows.append([vid, "...", f"{len(changes) - MAX_TRANSITIONS_SHOWN} more in summary.json", "", ""])
+    if rows:
+        lines += ["", "Health mode transitions:", "", *_table(["follower", "t (s)", "from", "to", "causes"], rows)]
+    return lines
+
+
 def _mission(mission: Mapping[str, Any] | None) -> list[str]:
     """The mission section: per straight leg the leader's cross-track error, how close it came to the leg's end and
     the followers' errors; per turn the largest errors and the closest two vehicles; a survey's sonar coverage."""
@@ -113,8 +155,8 @@ def _mission(mission: Mapping[str, Any] | None) -> list[str]:
 
 
 def markdown(summary: Mapping[str, Any]) -> str:
-    """The report as markdown: tracking per part, navigation and health, constraints, separation, solve times,
-    pool, figures."""
+    """The report as markdown: tracking per part, navigation and health, the acoustic link, constraints,
+    separation, solve times, pool, figures."""
     src, settings = summary["source"], summary["settings"]
     lines = [f"# Run report: {src.get('scenario') or src['mcap']}", "",
              f"Log `{src['mcap']}`, fleet `{src['fleet']}`, leader `{summary['vehicles']['leader']}`, "
@@ -137,6 +179,7 @@ def markdown(summary: Mapping[str, Any]) -> str:
     lines += _table(["follower", "phase", "part", "t (s)", "steady state (m)", "max abs (m)", "settling (s)",
                      "RMS (m)"], rows)
     lines += _navigation(summary)
+    lines += _link(summary.get("link"))
     lines += ["", "## Constraints", "",
               "Logged samples beyond a hard limit, worst value in brackets. Actuators: commands outside the bounds "
               "and rates between consecutive commands. Sensor cone: bearing to the leader outside +-cone of own "

@@ -65,10 +65,10 @@ HEALTH_FIELDS: dict[str, Callable[[Any], Any]] = {
     "t": finite_number, "mode": lambda v: v if isinstance(v, str) and v in MODES else None, "causes": _causes}
 
 
-def _rows(msgs: Sequence[Any], fields: Mapping[str, Callable[[Any], Any]], topic: str,
-          warnings: list[str]) -> list[dict[str, Any]]:
+def valid_rows(msgs: Sequence[Any], fields: Mapping[str, Callable[[Any], Any]], topic: str, warnings: list[str],
+               effect: str = "the navigation and health figures are of the rest") -> list[dict[str, Any]]:
     """The messages whose every field parses; the others are left out, with one warning naming the topic and, per
-    field, in how many messages it is missing or not what this runtime writes."""
+    field, in how many messages it is missing or not what this runtime writes, and ``effect``."""
     rows, bad, skipped = [], {}, 0
     for msg in msgs:
         if not isinstance(msg, Mapping):
@@ -86,13 +86,13 @@ def _rows(msgs: Sequence[Any], fields: Mapping[str, Callable[[Any], Any]], topic
     if skipped:
         warnings.append(f"{topic}: {skipped} of {len(msgs)} message(s) skipped, a field missing or not what this "
                         f"runtime writes (" + ", ".join(f"{name} in {n}" for name, n in bad.items())
-                        + "); the navigation and health figures are of the rest")
+                        + f"); {effect}")
     return rows
 
 
 def nav_data(msgs: Sequence[Any], truth: Track, topic: str, warnings: list[str]) -> NavData:
     """A follower's estimates (sorted by time, the last of equal times) and their errors against ``truth``."""
-    rows = _rows(msgs, NAV_FIELDS, topic, warnings)
+    rows = valid_rows(msgs, NAV_FIELDS, topic, warnings)
     t = np.array([r["t"] for r in rows], dtype=float)
     position = np.array([r["eta"][0:3] for r in rows], dtype=float).reshape(-1, 3)
     cov = np.array([r["position_cov"] for r in rows], dtype=float).reshape(-1, 6)
@@ -103,7 +103,7 @@ def nav_data(msgs: Sequence[Any], truth: Track, topic: str, warnings: list[str])
 
 def health_data(msgs: Sequence[Any], topic: str, warnings: list[str]) -> HealthData:
     """A follower's health messages, sorted by time (the last of equal times)."""
-    rows = _rows(msgs, HEALTH_FIELDS, topic, warnings)
+    rows = valid_rows(msgs, HEALTH_FIELDS, topic, warnings)
     t = np.array([r["t"] for r in rows], dtype=float)
     index = sorted_unique(t)
     return HealthData(t[index], np.array([rows[i]["mode"] for i in index], dtype=object),
