@@ -1,5 +1,6 @@
 """The report's PNG figures, drawn like the paper's: trajectories, velocities, and position errors per follower;
-a navigating follower's navigation error; a survey's plan view with the sonar's coverage.
+a navigating follower's navigation error; the age of the leader's information over an acoustic link; a survey's
+plan view with the sonar's coverage.
 
 Drawn with matplotlib's object API (``Figure``, Agg canvas): no pyplot state, no display needed. Only this module
 imports matplotlib, and ``fleet.report`` imports it only when figures are drawn, so a report without figures
@@ -193,6 +194,32 @@ def navigation(analysis: "Analysis", out: Path) -> list[str]:
     return names
 
 
+def link_age(analysis: "Analysis", out: Path) -> list[str]:
+    """An acoustic link's run: per follower, the age of the leader's information against time with the
+    leader_timeout_s and leader_lost_s levels, the leader's packets to it that were lost (x) or silenced (|) where
+    they would have arrived, its degraded and safe spans shaded."""
+    link = analysis.link
+    if link is None or not link.ages:
+        return []
+    fig = Figure(figsize=(9, 1.2 + 2.4 * len(link.ages)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(link.ages), 1, sharex=True, squeeze=False)[:, 0])
+    for ax, (vid, a) in zip(axes, link.ages.items()):
+        ax.plot(a.t, a.age, color=LEADER_COLOUR, lw=1.1, drawstyle="steps-post", label="age")
+        ax.axhline(link.timeout_s, color="C1", lw=1.0, ls="--", label=f"leader_timeout_s {link.timeout_s:g} s")
+        ax.axhline(link.lost_s, color="C3", lw=1.0, ls="--", label=f"leader_lost_s {link.lost_s:g} s")
+        ax.plot(a.lost_t, np.zeros(len(a.lost_t)), "x", color="0.3", ms=4, label="lost packet")
+        ax.plot(a.silenced_t, np.zeros(len(a.silenced_t)), "|", color="0.5", ms=7, label="silenced packet")
+        _health((ax,), analysis, vid)
+        _boundaries(ax, analysis)
+        ax.set_ylim(bottom=-0.05 * max(link.lost_s, float(np.max(a.age, initial=0.0))))
+        ax.set_ylabel(f"{vid}: age (s)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", fontsize=7, ncol=2)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"Age of {analysis.ctx.leader}'s information at each follower (acoustic link)")
+    return [_save(fig, out, "link_age.png")]
+
+
 def pool(analysis: "Analysis", out: Path) -> list[str]:
     """Pool runs: depth and heading error against time, with when each was acquired."""
     if analysis.pool is None:
@@ -251,6 +278,6 @@ def survey(analysis: "Analysis", out: Path) -> list[str]:
 def draw_all(analysis: "Analysis", out: Path) -> list[str]:
     """Every figure into ``out``; returns the file names (relative to ``out``)."""
     names: list[str] = []
-    for draw in (trajectories, velocities, errors, navigation, pool, survey):
+    for draw in (trajectories, velocities, errors, navigation, link_age, pool, survey):
         names += draw(analysis, out)
     return names
