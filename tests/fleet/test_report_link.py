@@ -174,9 +174,10 @@ def _mode(age: int) -> tuple[str, list[str]]:
     return ("safe", ["leader_silent"]) if age > 6 else ("degraded", ["leader_silent"]) if age > 3 else ("nominal", [])
 
 
-def _synthetic(path: Path) -> Path:
+def _synthetic(path: Path, extra_links: tuple[dict, ...] = ()) -> Path:
     """A leader and its follower 10 m astern at 1 Hz for 0-20 s, the leader's packets as LEADER_PACKETS (one
-    packet more sent at 18 s, not yet in the water at the end), one follower packet, health as the ages say."""
+    packet more sent at 18 s, not yet in the water at the end), one follower packet, health as the ages say, then
+    ``extra_links`` on the link topic."""
     with McapLogger(path, "syn", SCENARIO, "synthetic") as log:
         log.log(keys.formation("syn"), m.decode(m.encode(
             "formation", seq=0, transition="instant", blend_time=60.0,
@@ -196,6 +197,8 @@ def _synthetic(path: Path) -> Path:
             if outcome is not None:
                 log.log(keys.link("syn"), _link("auv0", "auv1", sent_t, outcome, t), t)
         log.log(keys.link("syn"), _link("auv1", "auv0", 2.0, "delivered", 2.5), 2.5)
+        for msg in extra_links:
+            log.log(keys.link("syn"), msg, 20.0)
         log.close({"outcome": "degraded"})
     return path
 
@@ -230,3 +233,12 @@ def test_leader_info_age_takes_the_newest_packet_not_the_last_to_arrive():
     assert leader_info_age(np.array([4.0, 6.0, 8.0]), np.array([7.0, 5.5]), np.array([3.0, 5.0])).tolist() == [
         4.0, 1.0, 3.0]
     assert leader_info_age(np.array([0.0, 5.0]), np.array([]), np.array([])).tolist() == [0.0, 5.0]
+
+
+def test_a_link_message_not_as_this_runtime_writes_is_skipped_with_a_warning(tmp_path):
+    bad = {**_link("auv0", "auv1", 18.0, "delivered", 18.5), "outcome": "arrived", "sent_t": None}
+    s = build_report(_synthetic(tmp_path / "run.mcap", (bad,)), tmp_path / "report", figures=False)
+    assert s["link"]["messages"] == 10 and s["link"]["packets"]["auv0"]["to"]["auv1"]["total"] == 9
+    assert s["link"]["followers"]["auv1"]["leader_age"]["above_timeout_s"] == 7.0  # with it, 6 (20 s: 2 old)
+    (warning,) = [w for w in s["warnings"] if w.startswith("fleet/syn/link")]
+    assert "1 of 11 message(s) skipped" in warning and "sent_t in 1" in warning and "outcome in 1" in warning
