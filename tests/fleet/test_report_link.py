@@ -28,7 +28,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def silent(tmp_path_factory) -> Path:
     """480 s of case2-acoustic-silent through ``fleet run``: the supervisor, a router, one process per vehicle."""
     out = tmp_path_factory.mktemp("silent")
-    done = run_fleet(out, "--duration", "480", scenario=SILENT, timeout=120)
+    done = run_fleet(out, "--duration", "480", scenario=SILENT)
     assert done.returncode == 3, done.stderr  # degraded: the followers left nominal while the leader was silent
     assert json.loads((out / "summary.json").read_text())["outcome"] == "degraded"
     return out
@@ -127,7 +127,7 @@ def test_markdown_section_and_figure(silent, silent_report):
 
 
 def test_a_run_without_a_link_has_no_link_section(tmp_path):
-    done = run_fleet(tmp_path, "--duration", "20", scenario=CASE1, timeout=60)
+    done = run_fleet(tmp_path, "--duration", "20", scenario=CASE1)
     assert done.returncode == 0, done.stderr
     s = build_report(tmp_path)
     assert s["link"] is None and "link_age.png" not in s["figures"]
