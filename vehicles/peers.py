@@ -50,11 +50,11 @@ from vehicles.models import VehicleModel, make_env
 from vehicles.models.dynamics import rollout
 from vehicles.packets import LEADER, STATE, CompactState, PacketError, PacketLayout
 
-MAX_CLEARANCE_M = 5.0  # m: the most room kept from a neighbour beyond the separation (more would push followers off
+MAX_CLEARANCE_M = 8.0  # m: the most room kept from a neighbour beyond the separation (more would push followers off
 # slots that are farther apart than that, as an old packet of a neighbour in a turn did)
 SETTLED_GAP_M = 2.0  # m off its slot over the horizon: a neighbour this far or farther gets the whole clearance
-CLOSING_S = 20.0
-MANOEUVRE_S = 5.0  # s: how long a neighbour is predicted to keep the motion its packet shows beyond the lag's  # s: how fast a neighbour is predicted to close on its slot (the followers' MPCs take tens of s)
+CLOSING_S = 12.0  # s: how fast a neighbour is predicted to close on its slot (measured: about this in an exchange)
+MANOEUVRE_S = 5.0  # s: how long a neighbour is predicted to keep the motion its packet shows beyond the lag's
 PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
 CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
 SENSITIVITY_STEP_MPS = 0.01  # m/s: the nudge of the current by which a miss's sensitivity to it is measured

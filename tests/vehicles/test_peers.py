@@ -116,8 +116,8 @@ def test_a_neighbour_is_predicted_closing_on_its_slot_over_tens_of_seconds_after
     peers.hear("auv1", 56, peers.own_packet(STATE, 56, neighbour, np.zeros(0), 0))
     (plan,) = peers.neighbour_plans(60.0, 40, leader, SCHEDULE)
     east = plan.sample(np.array([60.0, 80.0, 100.0]))[:, 1]
-    moved = [20.0 * (1 - np.exp(-s / 20.0)) for s in (1.0, 21.0)]  # the sides swap at 60 s: a second of it by
-    assert east[0] == pytest.approx(10.0 - moved[0], abs=0.05)  # the first sample, 65 % of the way 20 s on
+    moved = [20.0 * (1 - np.exp(-s / 12.0)) for s in (1.0, 21.0)]  # the sides swap at 60 s: a second of it by
+    assert east[0] == pytest.approx(10.0 - moved[0], abs=0.05)  # the first sample, 83 % of the way 20 s on
     assert east[1] == pytest.approx(10.0 - moved[1], abs=0.05)
     assert plan.clearance == pytest.approx(0.8 * 4.0)  # the packet is 4 s old, the neighbour has the right of way
     mine = _peers("auv1")
