@@ -6,7 +6,8 @@ at all (vehicles/packets.py). The leader flies piecewise-constant inputs, so a p
 follower rolls the leader's own model forward from the packet's state under those inputs (and the part of the
 leader's program the leader announces), in the water as the leader's packets show it: each packet that follows
 one of the same inputs says where the earlier one's prediction went wrong, and a fraction ``CURRENT_GAIN`` of the
-correction that miss asks for corrects the current the predictions are made in (the follower's own
+correction that miss asks for corrects the current the predictions are made in, and a body-fixed yaw moment for
+what the leader's hull and fins do that its model does not (a leader that turns wider than its model) (the follower's own
 estimate of the water would not do: it absorbs the follower's own errors, and centimetres a second of it are
 decimetres at the slot). Between packets that
 prediction stands, its ``spread`` growing with its age (``prediction_growth_mps``), so that the follower's controller
@@ -44,7 +45,7 @@ from vehicles.arrays import all_finite
 from vehicles.control.leader import LeaderProgram
 from vehicles.control.reference import Plan, horizon_steps
 from vehicles.formation import FormationSchedule
-from vehicles.frames import ned_to_level, offsets_to_ned, rzyx
+from vehicles.frames import ned_to_level, offsets_to_ned, rzyx, wrap_angle
 from vehicles.link import AcousticLink, LinkConfig
 from vehicles.models import VehicleModel, make_env
 from vehicles.models.dynamics import rollout
@@ -58,6 +59,7 @@ MANOEUVRE_S = 5.0  # s: how long a neighbour is predicted to keep the motion its
 PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
 CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
 SENSITIVITY_STEP_MPS = 0.01  # m/s: the nudge of the current by which a miss's sensitivity to it is measured
+MOMENT_STEP_NM = 0.5  # N m: the same of the yaw moment
 LEARN_WITHIN_S = 30.0  # s: two packets further apart than this teach nothing of the current
 SEQ_MODULUS = 16  # the formation's sequence number travels modulo this
 MAX_FORMATIONS = 16  # a packet names a formation of the preloaded set by 4 bits
@@ -105,9 +107,11 @@ class LeaderReplica:
             x[self.model.actuator_slice] = s.inputs
         return x
 
-    def plan(self, heard: Heard, until: float, current: np.ndarray, growth_mps: float) -> Plan:
+    def plan(self, heard: Heard, until: float, current: np.ndarray, growth_mps: float,
+             yaw_moment: float = 0.0) -> Plan:
         """The predicted trajectory from the packet's time to at least ``until``, in a uniform ``current`` (NED,
-        m/s), its spread growing by ``growth_mps`` per second of age."""
+        m/s) and under a body-fixed ``yaw_moment`` (N m: what the leader's hull and fins do that its model does
+        not), its spread growing by ``growth_mps`` per second of age."""
         t0, x = heard.t, self.state_of(heard.state)
         n = max(self.n_p, int(math.ceil((until - t0) / self.ts - 1e-9)))
         times = t0 + horizon_steps(self.ts, n)
@@ -115,7 +119,7 @@ class LeaderReplica:
             plan = Plan.from_state(t0, x[0:6], x[6:12], n * self.ts, self.ts)
         else:
             inputs = np.array([self._input_at(heard, s) for s in times[:-1]])
-            envs = np.tile(make_env(current), (n, 1))
+            envs = np.tile(make_env(current, tau_ext=(0.0, 0.0, 0.0, 0.0, 0.0, yaw_moment)), (n, 1))
             states = rollout(self.model.model_id, x, inputs, envs, self.model.params, self.ts, PLAN_STEP_S)
             if not all_finite(states):
                 plan = Plan.from_state(t0, x[0:6], x[6:12], n * self.ts, self.ts)
@@ -149,6 +153,7 @@ class Peers:
         self.formation_seq = 0  # the leader's: counted on by the follower from what the leader's packets say
         self._plan_cache: tuple[int, float, Plan] | None = None  # (packet tick, until, plan)
         self.leader_current = np.zeros(3)  # NED, m/s: the water the leader is predicted in, learnt from its packets
+        self.leader_moment = 0.0  # N m, body-fixed yaw: what the leader turns by beyond its model, learnt likewise
 
     def layout(self, src: str) -> PacketLayout:
         return self.layouts.get(src, STATE_LAYOUT)
@@ -178,32 +183,43 @@ class Peers:
         return s
 
     def _learn_current(self, before: Heard, now: Heard) -> None:
-        """Correct the leader's current by where the prediction from the packet ``before`` missed the packet
-        ``now`` (module docstring), when both are of the same inputs and close enough in time. The miss is not
-        the current's error times the time between them (the packet's velocity already holds the current, which the
-        model only slowly forgets), so the step is the miss over its sensitivity to the current, found by two more
-        predictions."""
+        """Correct the water the leader is predicted in (the current, and a body-fixed yaw moment for what its
+        hull and fins do that its model does not) by where the prediction from the packet ``before`` missed the
+        packet ``now`` (module docstring), in north, east and heading, when both are close enough in time. The
+        miss is not the error times the time between them (the packet's velocity already holds the current, which
+        the model only slowly forgets), so the step is the miss over its sensitivity, found by three more
+        predictions. A change of inputs starts the moment afresh (another rudder, another moment), and teaches
+        nothing."""
         span = now.t - before.t
-        if not 0 < span <= LEARN_WITHIN_S or not np.array_equal(before.state.inputs, now.state.inputs):
+        if not np.array_equal(before.state.inputs, now.state.inputs):
+            self.leader_moment = 0.0
+            return
+        if not 0 < span <= LEARN_WITHIN_S:
             return
         at = np.array([now.t])
 
-        def position(current: np.ndarray) -> np.ndarray:
-            return self.replica.plan(before, now.t, current, 0.0).sample(at)[0, 0:2]
+        def pose(water: np.ndarray) -> np.ndarray:
+            eta = self.replica.plan(before, now.t, np.array([water[0], water[1], 0.0]), 0.0, float(water[2]))
+            return eta.sample(at)[0, [0, 1, 5]]
 
-        guess = position(self.leader_current)
-        miss = now.state.eta[0:2] - guess
-        sensitivity = np.empty((2, 2))
-        for axis in range(2):
-            nudged = self.leader_current.copy()
-            nudged[axis] += SENSITIVITY_STEP_MPS
-            sensitivity[:, axis] = (position(nudged) - guess) / SENSITIVITY_STEP_MPS
+        water = np.array([self.leader_current[0], self.leader_current[1], self.leader_moment])
+        guess = pose(water)
+        miss = now.state.eta[[0, 1, 5]] - guess
+        miss[2] = wrap_angle(float(miss[2]))
+        sensitivity = np.empty((3, 3))
+        for axis, nudge in enumerate((SENSITIVITY_STEP_MPS, SENSITIVITY_STEP_MPS, MOMENT_STEP_NM)):
+            nudged = water.copy()
+            nudged[axis] += nudge
+            change = pose(nudged) - guess
+            change[2] = wrap_angle(float(change[2]))
+            sensitivity[:, axis] = change / nudge
         try:
             step = np.linalg.solve(sensitivity, miss)
         except np.linalg.LinAlgError:
             return
         if all_finite(step):
-            self.leader_current[0:2] += CURRENT_GAIN * step
+            self.leader_current[0:2] += CURRENT_GAIN * step[0:2]
+            self.leader_moment += CURRENT_GAIN * float(step[2])
 
     def age(self, src: str, t: float) -> float:
         """Seconds since the state of the newest packet of ``src`` (infinite: nothing known)."""
@@ -220,7 +236,8 @@ class Peers:
         if cache is not None and cache[0] == held.state.k and cache[1] >= until:
             return cache[2]
         until = max(until, t + 2 * self.replica.n_p * self.ts)  # rolled further than needed: not every tick
-        plan = self.replica.plan(held, until, self.leader_current, self.config.prediction_growth_mps)
+        plan = self.replica.plan(held, until, self.leader_current, self.config.prediction_growth_mps,
+                                 self.leader_moment)
         self._plan_cache = (held.state.k, until, plan)
         return plan
 

@@ -27,11 +27,12 @@ def _peers(vid="auv1", schedules=(SCHEDULE, OTHER), config=LinkConfig(kind="acou
     return Peers(vid, link, config, TS, "auv0", leader_layout(REMUS), replica, neighbours, schedules)
 
 
-def _leader_states(current, seconds=40):
-    """A leader's true states each second: its model under its program, in a uniform current."""
+def _leader_states(current, seconds=40, yaw_moment=0.0, program=PROGRAM):
+    """A leader's true states each second: its model under its program, in a uniform current, with a body-fixed
+    yaw moment its model does not have (a hull or fins that differ from it)."""
     x0 = REMUS.initial_state([0, 0, 20, 0, 0, 0], [1.5, 0, 0, 0, 0, 0], [896.0, 0.0, 0.0])
-    inputs = np.array([PROGRAM.at(float(k)) for k in range(seconds)])
-    envs = np.tile(make_env(current), (seconds, 1))
+    inputs = np.array([program.at(float(k)) for k in range(seconds)])
+    envs = np.tile(make_env(current, tau_ext=(0, 0, 0, 0, 0, yaw_moment)), (seconds, 1))
     return rollout(REMUS.model_id, x0, inputs, envs, REMUS.params, TS, 0.25)
 
 
@@ -63,6 +64,25 @@ def test_the_current_the_leader_is_predicted_in_is_learnt_from_its_packets():
     assert np.abs(peers.leader_current[0:2] - current[0:2]).max() < 0.015
     plan = peers.leader_plan(36.0)
     assert np.linalg.norm(plan.sample(np.array([39.0]))[0, 0:3] - states[39][0:3]) < 0.02
+
+
+def test_a_leader_that_turns_otherwise_than_its_model_is_predicted_by_the_moment_learnt_from_its_packets():
+    turning = LeaderProgram((0.0,), ((896.0, np.radians(4.0), 0.0),))
+    states = _leader_states(np.array([0.0, 0.1, 0.0]), 90, yaw_moment=-3.0, program=turning)  # turns less
+    link = AcousticLink(LinkConfig(kind="acoustic"), TS, "auv0", ["auv1", "auv2"])
+    peers = Peers("auv1", link, LinkConfig(kind="acoustic"), TS, "auv0", leader_layout(REMUS),
+                  LeaderReplica(REMUS, TS, 40, turning), ["auv2"], (SCHEDULE,))
+    for k in range(0, 80, 4):
+        peers.hear("auv0", k, peers.own_packet(LEADER, k, states[k], np.array(turning.at(float(k))), 0))
+    assert peers.leader_moment == pytest.approx(-3.0, abs=0.3)
+    plan = peers.leader_plan(76.0)
+    miss = [np.linalg.norm(plan.sample(np.array([float(t)]))[0, 0:3] - states[t][0:3]) for t in (80, 89)]
+    assert max(miss) < 0.1  # 4 and 13 s ahead in the turn
+    blind = Peers("auv1", link, LinkConfig(kind="acoustic"), TS, "auv0", leader_layout(REMUS),
+                  LeaderReplica(REMUS, TS, 40, turning), ["auv2"], (SCHEDULE,))
+    blind.hear("auv0", 76, blind.own_packet(LEADER, 76, states[76], np.array(turning.at(76.0)), 0))
+    off = np.linalg.norm(blind.leader_plan(76.0).sample(np.array([89.0]))[0, 0:3] - states[89][0:3])
+    assert off > 5 * max(miss)  # without it, the model's tighter turn
 
 
 def test_a_change_of_inputs_teaches_nothing_of_the_current():
