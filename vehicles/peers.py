@@ -51,7 +51,7 @@ from vehicles.models import VehicleModel, make_env
 from vehicles.models.dynamics import rollout
 from vehicles.packets import LEADER, STATE, CompactState, PacketError, PacketLayout
 
-MAX_CLEARANCE_M = 8.0  # m: the most room kept from a neighbour beyond the separation (more would push followers off
+MAX_CLEARANCE_M = 5.0  # m: the most room kept from a neighbour beyond the separation (more would push followers off
 # slots that are farther apart than that, as an old packet of a neighbour in a turn did)
 SETTLED_GAP_M = 2.0  # m off its slot over the horizon: a neighbour this far or farther gets the whole clearance
 CLOSING_S = 12.0  # s: how fast a neighbour is predicted to close on its slot (measured: about this in an exchange)
