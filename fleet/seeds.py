@@ -9,7 +9,9 @@ in process (fleet/simulation.py: the nodes and messages of the distributed runti
 * ``steady``: the mean |error| per axis over the last quarter of the part (the paper's steady state);
 * ``rms``: the RMS error per axis over the part's last half;
 * ``nav``: the RMS of the navigation error (estimate less truth, horizontal) over the part, when it navigates;
-* the seconds out of mode ``nominal`` (vehicles/monitor.py);
+* the seconds out of mode ``nominal`` (vehicles/monitor.py), and (``--json``) the follower's mode transitions;
+* ``settled_s``: the time from which the error stays within ``SETTLED_M`` on every axis to the part's end (None:
+  not by its end);
 * the closest any two vehicles came, over the whole run;
 * per follower, whether it ended more than ``LOST_M`` from its slot, and if so how long after it last passed that
   distance its monitor first said so (a loss it did not flag within ``FLAG_WITHIN_S`` is a silent loss).
@@ -36,6 +38,7 @@ from vehicles.process import prepare
 from vehicles.scenario import Scenario, ScenarioError, load_scenario_file
 
 LOST_M = 5.0  # m from the slot at the end: the follower lost its formation
+SETTLED_M = 0.5  # m, every axis: within this to the part's end, the follower has settled
 FLAG_WITHIN_S = 10.0  # s after passing LOST_M: the latest its monitor may say so
 SEED_STRIDE = 1009  # between the seeds of two runs (prime: no run shares a stream with another vehicle's)
 
@@ -63,6 +66,16 @@ def parts(scenario: Scenario) -> list[tuple[float, float]]:
     return list(zip(edges[:-1], edges[1:]))
 
 
+def settled_at(times: np.ndarray, errors: np.ndarray, start: float, end: float) -> float | None:
+    """The first time in [start, end) from which |error| <= SETTLED_M on every axis up to the part's end."""
+    span = (times >= start) & (times < end)
+    t, outside = times[span], np.any(~(np.abs(errors[span]) <= SETTLED_M), axis=1)
+    if not len(t) or outside[-1]:
+        return None
+    late = np.flatnonzero(outside)
+    return float(t[late[-1] + 1]) if late.size else float(t[0])
+
+
 def lost_and_flagged(times: np.ndarray, errors: np.ndarray, health: list[str]) -> dict[str, Any]:
     """Whether the follower ended more than LOST_M from its slot and, if so, the seconds from its last passing of
     LOST_M to the first tick its monitor was not nominal (None: never after it)."""
@@ -77,7 +90,8 @@ def lost_and_flagged(times: np.ndarray, errors: np.ndarray, health: list[str]) -
 
 def measure(scenario: Scenario) -> dict[str, Any]:
     """One run in process: per follower, per part, its figures, and whether it was lost (module docstring)."""
-    log = Simulation(scenario).run()
+    sim = Simulation(scenario)
+    log = sim.run()
     times = log.times
     leader = log.states(scenario.leader.id)[:, 0:6]
     out: dict[str, list[dict[str, Any]]] = {}
@@ -90,7 +104,8 @@ def measure(scenario: Scenario) -> dict[str, Any]:
             late = steady_window(times, start, end, 0.5)
             row = {"part": [start, end],
                    "steady": steady_state_error(times, errors, start, end).tolist(),
-                   "rms": np.sqrt(np.mean(errors[late] ** 2, axis=0)).tolist()}
+                   "rms": np.sqrt(np.mean(errors[late] ** 2, axis=0)).tolist(),
+                   "settled_s": settled_at(times, errors, start, end)}
             if vlog.nav:
                 estimate = np.array(vlog.nav)  # estimates at t_0 .. t_N-1; the truth at the same ticks
                 span = (times[:-1] >= start) & (times[:-1] < end)
@@ -104,6 +119,7 @@ def measure(scenario: Scenario) -> dict[str, Any]:
         out[spec.id] = rows
         if vlog.health:
             out.setdefault("lost", {})[spec.id] = lost_and_flagged(times, errors, vlog.health)
+            out.setdefault("transitions", {})[spec.id] = sim.supervisor.vehicle_summary(spec.id, False)["transitions"]
     positions = [log.states(v.id)[:, 0:3] for v in scenario.vehicles]
     out["closest_m"] = min((float(np.min(np.linalg.norm(a - b, axis=1)))
                             for i, a in enumerate(positions) for b in positions[i + 1:]), default=math.inf)
@@ -113,22 +129,36 @@ def measure(scenario: Scenario) -> dict[str, Any]:
 def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> str:
     """The worst over the runs of each figure, per follower and part, as Markdown."""
     lines = [f"{scenario.name}: {len(runs)} seeds, worst over them (true states; m)", "",
-             "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) |",
-             "|---|---|---|---|---|---|"]
-    for vid in (v for v in runs[0] if v not in ("lost", "closest_m")):
+             "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) | settled by (s) |",
+             "|---|---|---|---|---|---|---|"]
+    for vid in (v for v in runs[0] if v not in ("lost", "closest_m", "transitions")):
         for i, row in enumerate(runs[0][vid]):
             worst = {key: np.max([run[vid][i][key] for run in runs], axis=0) for key in ("steady", "rms")}
             nav = max((run[vid][i].get("nav", math.nan) for run in runs), default=math.nan)
             idle = max(run[vid][i].get("not_nominal_s", 0.0) for run in runs)
             start, end = row["part"]
+            settled = [run[vid][i]["settled_s"] for run in runs]
+            latest = "never" if any(v is None for v in settled) else f"{max(settled):g}"
             lines.append(f"| {vid} | {start:g}-{end:g} | {_three(worst['steady'])} | {_three(worst['rms'])} | "
-                         f"{'-' if math.isnan(nav) else f'{nav:.3f}'} | {idle:g} |")
+                         f"{'-' if math.isnan(nav) else f'{nav:.3f}'} | {idle:g} | {latest} |")
     losses = [(n, vid, entry) for n, run in enumerate(runs) for vid, entry in run.get("lost", {}).items()
               if entry["lost"]]
     silent = [(n, vid) for n, vid, entry in losses
               if entry["flagged_after_s"] is None or entry["flagged_after_s"] > FLAG_WITHIN_S]
+    changes: dict[str, set[float]] = {}
+    for run in runs:
+        for entries in run.get("transitions", {}).values():
+            for c in entries:
+                changes.setdefault(f"{c['from']} -> {c['to']}", set()).add(c["t"])
+    settled = [row["settled_s"] for run in runs for vid in run if vid not in ("lost", "closest_m", "transitions")
+               for row in run[vid]]
+    unsettled = sum(1 for s in settled if s is None)
     lines += ["", f"closest two vehicles came (worst seed): {min(run['closest_m'] for run in runs):.2f} m",
-              "", f"followers ending more than {LOST_M:g} m from their slots: {len(losses)}; of them not flagged "
+              "", f"parts not settled within {SETTLED_M:g} m by their end: {unsettled} of {len(settled)}",
+              *([""] + [f"mode changes {what}: at {', '.join(f'{t:g}' for t in sorted(ts)[:12])} s"
+                        + (" ..." if len(ts) > 12 else "") for what, ts in sorted(changes.items())]
+                if changes else [])]
+    lines += ["", f"followers ending more than {LOST_M:g} m from their slots: {len(losses)}; of them not flagged "
                   f"within {FLAG_WITHIN_S:g} s of passing it (silent losses): {len(silent)}"
               + (" (" + ", ".join(f"seed {n} {vid}" for n, vid in silent) + ")" if silent else "")]
     return "\n".join(lines)

@@ -1,7 +1,7 @@
 import numpy as np
 
 from fleet.cases import case1
-from fleet.seeds import lost_and_flagged, main, measure, parts, reseeded
+from fleet.seeds import lost_and_flagged, main, measure, parts, reseeded, settled_at
 from vehicles.scenario import load_scenario
 
 NAV = {"seed": 1, "relative_fix": {}}
@@ -18,12 +18,23 @@ def test_each_run_moves_every_navigating_vehicles_seed_on_and_measures_the_truth
     scenario = _navigating(60.0)
     assert [v.navigation.seed for v in reseeded(scenario, 2).followers] == [1 + 2 * 1009, 2 + 2 * 1009]
     first, second = measure(reseeded(scenario, 0)), measure(reseeded(scenario, 1))
-    assert set(first) == {"auv1", "auv2", "lost", "closest_m"} and len(first["auv1"]) == len(parts(scenario)) == 1
+    assert set(first) == {"auv1", "auv2", "lost", "closest_m", "transitions"}
+    assert len(first["auv1"]) == len(parts(scenario)) == 1 and first["transitions"]["auv1"] == []
     assert 0.0 < first["closest_m"] < 100.0
     row = first["auv1"][0]
     assert row["part"] == [0.0, 60.0] and len(row["steady"]) == len(row["rms"]) == 3 and row["not_nominal_s"] == 0
     assert 0.0 < row["nav"] < 1.0 and row["nav"] != second["auv1"][0]["nav"]  # another seed, another noise
     assert measure(reseeded(scenario, 0))["auv1"] == first["auv1"]  # the same seed, the same run
+
+
+def test_a_part_is_settled_from_the_time_its_error_stays_within_half_a_metre_to_its_end():
+    times = np.arange(10.0)
+    errors = np.zeros((10, 3))
+    errors[:4, 1] = [3.0, 1.0, 0.6, 0.4]
+    assert settled_at(times, errors, 0.0, 10.0) == 3.0
+    errors[9, 2] = -0.7  # out again at the end: not settled
+    assert settled_at(times, errors, 0.0, 10.0) is None
+    assert settled_at(times, errors, 0.0, 9.0) == 3.0 and settled_at(times, np.zeros((10, 3)), 2.0, 6.0) == 2.0
 
 
 def test_the_parts_are_cut_at_program_changes_and_phase_starts():
