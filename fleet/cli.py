@@ -6,6 +6,7 @@ import argparse
 import importlib.util
 import logging
 import math
+import shlex
 import sys
 import tomllib
 from pathlib import Path
@@ -53,12 +54,37 @@ def _fleet_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _session_args(p: argparse.ArgumentParser, listen: bool = False) -> None:
+def _session_args(p: argparse.ArgumentParser, listen: bool = False, login: bool = True) -> None:
     p.add_argument("--connect", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-config", type=_zenoh_config, metavar="FILE",
                    help="a Zenoh JSON5 configuration file, or a shipped one: " + ", ".join(resources.zenoh_configs()))
+    p.add_argument("--certs", type=Path, metavar="DIR",
+                   help="the fleet's certificates (fleet certs): TLS with client certificates, needed beyond loopback")
+    p.add_argument("--insecure", action="store_true",
+                   help="no authentication and no access control (a run records the choice in its summary)")
+    if login:
+        p.add_argument("--credentials", type=Path, metavar="FILE",
+                       help="this identity's login, from a run's OUT/credentials/ (loopback)")
     if listen:
         p.add_argument("--listen", metavar="ENDPOINT", help="host the router here (default: a free loopback port)")
+        p.add_argument("--router-name", type=_fleet_name, metavar="NAME",
+                       help="with --certs: the hosted router's identity (its certificate router-NAME)")
+
+
+def _vehicle_endpoint(text: str) -> tuple[str, str]:
+    """--vehicle-connect ID=ENDPOINT."""
+    vid, sep, endpoint = text.partition("=")
+    if not sep or not vid or not endpoint:
+        raise argparse.ArgumentTypeError(f"expected ID=ENDPOINT, got {text!r}")
+    return vid, endpoint
+
+
+def _router_hosts(text: str) -> tuple[str, list[str]]:
+    """--router NAME=HOST[,HOST...]."""
+    name, sep, hosts = text.partition("=")
+    if not sep or not hosts:
+        raise argparse.ArgumentTypeError(f"expected NAME=HOST[,HOST...], got {text!r}")
+    return _fleet_name(name), [h for h in hosts.split(",") if h]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -86,7 +112,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="restarts of a lost vehicle before it fails the run (default 3; 0: none)")
         p.add_argument("--restart-backoff", type=float, default=0.5, metavar="S",
                        help="s before a vehicle's first restart, doubling with each (default 0.5)")
-        _session_args(p, listen=True)
+        p.add_argument("--vehicle-connect", type=_vehicle_endpoint, action="append", default=[],
+                       metavar="ID=ENDPOINT", help="the router vehicle ID connects to (default: the supervisor's)")
+        p.add_argument("--vehicle-prefix", metavar="COMMAND",
+                       help="start each vehicle through COMMAND, {id} replaced (e.g. 'ip netns exec auv-{id}')")
+        _session_args(p, listen=True, login=False)
 
     veh = sub.add_parser("vehicle", help="one vehicle's process (the launcher starts these)")
     veh.add_argument("scenario", type=_scenario)
@@ -102,7 +132,22 @@ def _parser() -> argparse.ArgumentParser:
     sup.add_argument("--out", type=Path, default=Path("."))
     sup.add_argument("--clock", choices=("lockstep", "realtime"), default=None, help=CLOCK_HELP)
     sup.add_argument("--duration", type=_duration)
-    _session_args(sup, listen=True)
+    _session_args(sup, listen=True, login=False)
+
+    certs = sub.add_parser("certs", help="make a fleet's CA and its certificates (TLS beyond loopback)")
+    certs.add_argument("folder", type=Path, help="where to write them (a CA already there is kept)")
+    certs.add_argument("scenario", type=_scenario, help="the scenario whose vehicles get one each")
+    certs.add_argument("--router", type=_router_hosts, action="append", default=[], metavar="NAME=HOST[,HOST]",
+                       help="a router's certificate, for the addresses it is reached at")
+    certs.add_argument("--days", type=int, default=365, help="validity in days (default 365)")
+
+    router = sub.add_parser("router", help="a router of a fleet (a ship's), with the fleet's access-control policy")
+    router.add_argument("scenario", type=_scenario)
+    router.add_argument("--name", required=True, type=_fleet_name, help="its identity: router-NAME")
+    router.add_argument("--listen", action="append", required=True, metavar="ENDPOINT")
+    router.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="another router")
+    router.add_argument("--certs", type=Path, metavar="DIR", help="the fleet's certificates (fleet certs)")
+    router.add_argument("--insecure", action="store_true", help="no authentication and no access control")
 
     sub.add_parser("report", help="measure a run from its log: errors, constraints, separation, solve times, figures",
                    add_help=False)
@@ -114,19 +159,21 @@ def _parser() -> argparse.ArgumentParser:
     form = sub.add_parser("formation", help="change a running fleet's formation (the leader checks it)")
     form.add_argument("file", type=Path, help="a TOML file with a [formation] table, as in a scenario")
     form.add_argument("--fleet", required=True, type=_fleet_name)
-    _session_args(form)
+    _session_args(form)  # as the operator: --credentials OUT/credentials/operator.json, or --certs DIR
     return parser
 
 
-def _config(args: argparse.Namespace, what: str):
-    from fleet.session import client_config, file_config, router_config
+def _config(args: argparse.Namespace, what: str, identity: str):
+    """A client's configuration from its options: the user's file, or ``--connect`` with the login of ``identity``
+    (fleet/profile.py: --credentials, --certs or --insecure)."""
+    from fleet.profile import client_parts
+    from fleet.session import client_config, file_config
 
     if args.zenoh_config is not None:
         return file_config(args.zenoh_config)
-    if getattr(args, "listen", None):
-        return router_config(args.listen)
     if args.connect:
-        return client_config(args.connect)
+        return client_config(args.connect, client_parts(getattr(args, "credentials", None), args.certs, identity,
+                                                        args.insecure))
     raise SystemExit(f"fleet {what}: give --connect ENDPOINT or --zenoh-config FILE")
 
 
@@ -153,12 +200,16 @@ def _vehicle(args: argparse.Namespace) -> int:
         return 2
     options = VehicleOptions(clock=args.clock or scenario.clock, identity=Identity(args.run, fingerprint(text)),
                              resume=resume)
-    return serve(scenario, args.id, _config(args, "vehicle"), options)
+    from fleet.security import vehicle_identity
+
+    return serve(scenario, args.id, _config(args, "vehicle", vehicle_identity(args.id)), options)
 
 
 def _supervisor(args: argparse.Namespace) -> int:
     import signal
 
+    from fleet.profile import run_profile
+    from fleet.security import SUPERVISOR
     from fleet.session import free_loopback_endpoint, open_session, router_config
     from fleet.supervisor import DEGRADED_EXIT, FleetError, Supervisor, SupervisorOptions
     from vehicles.scenario import load_scenario_file
@@ -166,9 +217,15 @@ def _supervisor(args: argparse.Namespace) -> int:
     scenario, text = load_scenario_file(args.scenario)
     if not (args.zenoh_config or args.connect or args.listen):
         args.listen = free_loopback_endpoint()
-    config = _config(args, "supervisor") if not args.listen else router_config(args.listen)
+    if args.listen:  # hosting the router: the run's profile (fresh credentials in OUT/credentials on loopback)
+        profile = run_profile([v.id for v in scenario.vehicles], scenario.leader.id, scenario.fleet, [args.listen],
+                              args.out / "credentials", args.insecure, args.certs, args.router_name)
+        config = router_config(args.listen, profile.router_extra)
+        kind = profile.kind
+    else:
+        config, kind = _config(args, "supervisor", SUPERVISOR), "client"
     print(f"fleet supervisor: {scenario.name}, fleet {scenario.fleet}"
-          + (f", router on {args.listen}" if args.listen else ""), file=sys.stderr, flush=True)
+          + (f", router on {args.listen} ({kind})" if args.listen else ""), file=sys.stderr, flush=True)
     session = open_session(config, "the supervisor")
     try:
         supervisor = Supervisor(scenario, text, args.out, session,
@@ -202,13 +259,28 @@ def _formation(args: argparse.Namespace) -> int:
     except (OSError, tomllib.TOMLDecodeError, KeyError, ScheduleError, MessageError) as exc:
         print(f"fleet formation: {args.file}: expected a [formation] table with phases: {exc}", file=sys.stderr)
         return 2
-    session = open_session(_config(args, "formation"), "the formation request")
+    from fleet.security import OPERATOR
+
+    session = open_session(_config(args, "formation", OPERATOR), "the formation request")
     try:
         session.put(keys.formation_request(args.fleet), request)
     finally:
         session.close()
     print(f"fleet formation: sent to fleet {args.fleet}; the leader checks it and republishes the schedule",
           file=sys.stderr)
+    return 0
+
+
+def _certs(args: argparse.Namespace) -> int:
+    from fleet.certs import make_certs
+    from fleet.security import identities
+    from vehicles.scenario import load_scenario_file
+
+    scenario, _ = load_scenario_file(args.scenario)
+    written = make_certs(args.folder, identities([v.id for v in scenario.vehicles]), dict(args.router),
+                         days=args.days)
+    print(f"fleet certs: {len(written)} certificates and the CA in {args.folder} (keep ca.key with whoever makes "
+          "certificates; give each process its own .pem and .key with ca.pem)", file=sys.stderr)
     return 0
 
 
@@ -246,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from vehicles.scenario import ScenarioError
+    from fleet.security import SecurityError
     from fleet.session import SessionError
 
     try:
@@ -259,12 +332,21 @@ def main(argv: list[str] | None = None) -> int:
                                                   log_plans=not args.no_plans, plan_log_every=args.plan_every,
                                                   spawn=args.spawn, progress=args.progress,
                                                   restarts=args.restarts, restart_backoff_s=args.restart_backoff,
-                                                  log_limit_mb=args.log_limit_mb))
+                                                  log_limit_mb=args.log_limit_mb, insecure=args.insecure,
+                                                  certs=args.certs, router_name=args.router_name,
+                                                  vehicle_connect=dict(args.vehicle_connect),
+                                                  vehicle_prefix=shlex.split(args.vehicle_prefix or "")))
         if args.command == "vehicle":
             return _vehicle(args)
         if args.command == "supervisor":
             return _supervisor(args)
+        if args.command == "certs":
+            return _certs(args)
+        if args.command == "router":
+            from fleet.router import serve_router
+
+            return serve_router(args.scenario, args.name, args.listen, args.connect, args.certs, args.insecure)
         return _formation(args)
-    except (ScenarioError, SessionError, KeyError) as exc:
+    except (ScenarioError, SessionError, SecurityError, KeyError) as exc:
         print(f"fleet {args.command}: {exc}", file=sys.stderr)
         return 2

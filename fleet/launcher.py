@@ -13,7 +13,12 @@ newest state and command, the formation in force). The fleet flies on meanwhile;
 gives up, and the outcome then names the vehicle and why.
 
 It shows progress, stops cleanly on Ctrl-C or SIGTERM (every child ended, the MCAP file finished) and exits
-non-zero with a message naming the vehicle when one fails. Exit codes: 0 completed, 1 a vehicle or the run
+non-zero with a message naming the vehicle when one fails.
+
+The run is secure unless ``--insecure`` is chosen (fleet/profile.py): its router admits only the run's identities
+and lets each say only what its role says; the summary records the profile. Vehicles may run elsewhere: each
+started through ``--vehicle-prefix`` (``ip netns exec auv-{id}``, ``ssh {id}.fleet``) and connected to its own
+router (``--vehicle-connect ID=ENDPOINT``), restarts included. Exit codes: 0 completed, 1 a vehicle or the run
 failed, 2 bad input (scenario, configuration, a busy port, another supervisor of the fleet on the router),
 3 degraded (flown to the end, but a follower left its slot or a vehicle was lost), 130 interrupted by SIGINT,
 143 by SIGTERM.
@@ -30,11 +35,13 @@ import subprocess
 import sys
 import time
 import traceback
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Callable
 
 from fleet.identity import Identity, fingerprint, new_token
+from fleet.profile import Profile, run_profile
+from fleet.security import SUPERVISOR, SecurityError, vehicle_identity
 from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
     router_config
 from fleet.supervisor import DEGRADED_EXIT, FleetError, Supervisor, SupervisorOptions
@@ -59,6 +66,11 @@ class RunOptions:
     log_limit_mb: float | None = 2048.0  # MiB of log, past which only states are logged (None: no limit)
     restarts: int = 3  # restarts per vehicle before a lost vehicle fails the run (0: none)
     restart_backoff_s: float = 0.5  # s before the first restart of a vehicle, doubling with each
+    insecure: bool = False  # no authentication, no access control (recorded in the summary)
+    certs: Path | None = None  # the fleet's certificates (fleet certs): TLS with client certificates
+    router_name: str | None = None  # with certs and the embedded router: its identity's name (router-<name>)
+    vehicle_connect: dict[str, str] = field(default_factory=dict)  # by vehicle: its router, if not the supervisor's
+    vehicle_prefix: list[str] = field(default_factory=list)  # a command that starts each vehicle ({id} replaced)
 
 
 def _name_process(name: str) -> None:
@@ -110,16 +122,19 @@ class Children:
         self._due: dict[str, tuple[float, list[str]]] = {}  # restarts to start: (when, arguments), by vehicle
         self._logs: dict[str, IO[bytes]] = {}
         self.stopping = False
+        self.prefix: list[str] = []  # the command every vehicle is started through (RunOptions.vehicle_prefix)
         self._go_read, self._go_write = os.pipe()
 
-    def start(self, vid: str, args: list[str], append: bool = False) -> None:
-        """A fresh interpreter running ``fleet ARGS``; ``append``: after a lost process's output (a restart)."""
+    def start(self, vid: str, args: list[str], append: bool = False, prefix: list[str] = ()) -> None:
+        """A fresh interpreter running ``fleet ARGS`` (through the command ``prefix``, ``{id}`` replaced by the
+        vehicle's); ``append``: after a lost process's output (a restart)."""
         if vid in self._logs:
             self._logs[vid].close()
         log = open(self.log_dir / f"{vid}.log", "ab" if append else "wb")
         self._logs[vid] = log
         env = limit_threads(dict(os.environ))  # one thread per numerical library, unless the user set one
-        self.procs[vid] = subprocess.Popen([sys.executable, "-m", "fleet", *args], stdout=log,
+        wrap = [part.replace("{id}", vid) for part in prefix]
+        self.procs[vid] = subprocess.Popen([*wrap, sys.executable, "-m", "fleet", *args], stdout=log,
                                            stderr=subprocess.STDOUT, env=env, start_new_session=True)
 
     def fork(self, vid: str, body: Callable[[], int]) -> None:
@@ -169,7 +184,7 @@ class Children:
         for vid, (due, args) in list(self._due.items()):
             if now >= due:
                 del self._due[vid]
-                self.start(vid, args, append=True)
+                self.start(vid, args, append=True, prefix=self.prefix)
         for vid, proc in list(self.procs.items()):
             code = proc.poll()
             if code is not None:
@@ -249,11 +264,12 @@ def _warm_up(scenario) -> None:
     gc.freeze()  # the children's garbage collector then leaves these pages alone, and they stay shared
 
 
-def _vehicle_body(scenario, vid: str, endpoint: str, clock: str, identity: Identity) -> Callable[[], int]:
+def _vehicle_body(scenario, vid: str, endpoint: str, clock: str, identity: Identity,
+                  login: dict) -> Callable[[], int]:
     def body() -> int:
         from fleet.vehicle import VehicleOptions, serve
 
-        return serve(scenario, vid, client_config(endpoint), VehicleOptions(clock=clock, identity=identity))
+        return serve(scenario, vid, client_config(endpoint, login), VehicleOptions(clock=clock, identity=identity))
     return body
 
 
@@ -303,22 +319,18 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
     if options.spawn not in ("fork", "exec"):
         print(f"fleet run: --spawn must be fork or exec, not {options.spawn!r}", file=sys.stderr)
         return 2
+    unknown = sorted(set(options.vehicle_connect) - {v.id for v in scenario.vehicles})
+    if unknown:
+        print(f"fleet run: --vehicle-connect names {', '.join(unknown)}, not vehicles of {scenario.name}",
+              file=sys.stderr)
+        return 2
     try:
-        if options.zenoh_config is not None:
-            config = file_config(options.zenoh_config)
-            endpoint = options.connect
-            if endpoint is None:
-                print("fleet run: with --zenoh-config, give --connect: the endpoint the vehicles connect to",
-                      file=sys.stderr)
-                return 2
-        elif options.connect is not None:
-            config, endpoint = client_config(options.connect), options.connect
-        else:
-            endpoint = options.listen or free_loopback_endpoint()
-            config = router_config(endpoint)
-    except SessionError as exc:
+        config, endpoint, profile = _supervisor_session(scenario, options, Path(out_dir))
+    except (SessionError, SecurityError) as exc:
         print(f"fleet run: {exc}", file=sys.stderr)
         return 2
+    if options.vehicle_prefix:  # a vehicle started elsewhere is a fresh interpreter there
+        options = replace(options, spawn="exec")
 
     if options.restarts < 0 or not options.restart_backoff_s >= 0:
         print("fleet run: --restarts and --restart-backoff must be >= 0", file=sys.stderr)
@@ -328,11 +340,14 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
     if options.spawn == "fork":  # before any Zenoh session exists in this process
         _warm_up(scenario)
         for v in scenario.vehicles:
-            children.fork(v.id, _vehicle_body(scenario, v.id, endpoint, options.clock, identity))
+            children.fork(v.id, _vehicle_body(scenario, v.id, options.vehicle_connect.get(v.id, endpoint),
+                                              options.clock, identity, profile.client(vehicle_identity(v.id))))
+    children.prefix = list(options.vehicle_prefix)
 
     def vehicle_args(vid: str) -> list[str]:
-        return ["vehicle", str(scenario_path), "--id", vid, "--connect", endpoint, "--clock", options.clock,
-                "--run", identity.run]
+        return ["vehicle", str(Path(scenario_path).resolve()), "--id", vid,
+                "--connect", options.vehicle_connect.get(vid, endpoint), "--clock", options.clock,
+                "--run", identity.run, *profile.args(vehicle_identity(vid))]
 
     restart = RestartPolicy(children, options.restarts, options.restart_backoff_s, vehicle_args,
                             Path(out_dir) / "logs")
@@ -364,13 +379,14 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
     update, finish_progress = _progress_printer(show)
     try:
         print(f"fleet run: {scenario.name} ({len(scenario.vehicles)} vehicles, {options.clock}), "
-              f"router {endpoint}, log {out_dir}/run.mcap", file=sys.stderr, flush=True)
+              f"router {endpoint} ({profile.kind}), log {out_dir}/run.mcap", file=sys.stderr, flush=True)
         if options.spawn == "fork":
             children.go()
         else:
             for v in scenario.vehicles:
-                children.start(v.id, vehicle_args(v.id))
+                children.start(v.id, vehicle_args(v.id), prefix=children.prefix)
         summary = supervisor.run(options.duration, poll=children.poll, progress=update, launched=launched)
+        _record_security(summary, profile, Path(out_dir))
     finally:
         finish_progress()
         children.stop()
@@ -381,6 +397,42 @@ def run_fleet(scenario_path: str | Path, options: RunOptions) -> int:
             for s, handler in previous.items():
                 signal.signal(s, handler)
     return _report(summary, children, received, Path(out_dir))
+
+
+def _supervisor_session(scenario, options: RunOptions, out_dir: Path) -> tuple:
+    """The supervisor's Zenoh configuration, the endpoint its vehicles connect to, and the run's profile: the
+    embedded router (secured by the profile), a client of another router (``--connect``), or the user's own file
+    (``--zenoh-config``, which holds its own security; the vehicles' logins come from the profile)."""
+    ids, leader = [v.id for v in scenario.vehicles], scenario.leader.id
+    if options.zenoh_config is not None or options.connect is not None:
+        if options.connect is None:
+            raise SessionError("with --zenoh-config, give --connect: the endpoint the vehicles connect to")
+        if not (options.insecure or options.certs):
+            raise SecurityError("a supervisor that connects to another router needs the fleet's certificates "
+                                "(--certs DIR, made by `fleet certs`) or --insecure")
+        endpoints = [options.connect, *options.vehicle_connect.values()]
+        profile = run_profile(ids, leader, scenario.fleet, endpoints, out_dir / "credentials", options.insecure,
+                              options.certs)
+        if options.zenoh_config is not None:
+            return file_config(options.zenoh_config), options.connect, profile
+        return client_config(options.connect, profile.client(SUPERVISOR)), options.connect, profile
+    endpoint = options.listen or free_loopback_endpoint()
+    if options.certs and not options.router_name and not options.insecure:
+        raise SecurityError("with --certs the embedded router needs --router-name NAME (its certificate "
+                            "router-NAME, made by `fleet certs --router NAME=HOST`)")
+    profile = run_profile(ids, leader, scenario.fleet, [endpoint, *options.vehicle_connect.values()],
+                          out_dir / "credentials", options.insecure, options.certs, options.router_name)
+    return router_config(endpoint, profile.router_extra), endpoint, profile
+
+
+def _record_security(summary: dict, profile: Profile, out_dir: Path) -> None:
+    """The profile in the run's summary (and in summary.json, which the supervisor has written)."""
+    summary["security"] = profile.summary()
+    path = out_dir / "summary.json"
+    if path.exists():
+        on_disk = json.loads(path.read_text())
+        on_disk["security"] = summary["security"]
+        path.write_text(json.dumps(on_disk, indent=2) + "\n")
 
 
 def _report(summary: dict, children: Children, received: list[int], out_dir: Path) -> int:

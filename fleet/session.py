@@ -38,16 +38,30 @@ def _base(mode: str) -> dict:
                           "shared_memory": {"enabled": False}}}
 
 
-def router_config(listen: str) -> zenoh.Config:
+def merged(base: dict, extra: dict) -> dict:
+    """``base`` with ``extra``'s entries laid over it, nested tables merged (credentials, TLS, access control)."""
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def router_config(listen: str | list[str], extra: dict | None = None, connect: list[str] = ()) -> zenoh.Config:
+    """A router listening on ``listen`` (and linked to the routers at ``connect``); ``extra``: the secure
+    profile's parts (fleet/security.py, fleet/certs.py)."""
+    endpoints = [listen] if isinstance(listen, str) else list(listen)
     conf = _base("router")
-    conf["listen"] = {"endpoints": [listen]}
-    return _from_json(conf, f"listen endpoint {listen!r}")
+    conf["listen"] = {"endpoints": endpoints}
+    if connect:
+        conf["connect"] = {"endpoints": list(connect)}
+    return _from_json(merged(conf, extra or {}), f"listen endpoint {', '.join(map(repr, endpoints))}")
 
 
-def client_config(connect: str) -> zenoh.Config:
+def client_config(connect: str, extra: dict | None = None) -> zenoh.Config:
+    """A client of the router at ``connect``; ``extra``: its login or certificate (fleet/security.py)."""
     conf = _base("client")
     conf["connect"] = {"endpoints": [connect]}
-    return _from_json(conf, f"connect endpoint {connect!r}")
+    return _from_json(merged(conf, extra or {}), f"connect endpoint {connect!r}")
 
 
 def _from_json(conf: dict, what: str) -> zenoh.Config:
