@@ -132,7 +132,7 @@ def _parser() -> argparse.ArgumentParser:
     sup.add_argument("--out", type=Path, default=Path("."))
     sup.add_argument("--clock", choices=("lockstep", "realtime"), default=None, help=CLOCK_HELP)
     sup.add_argument("--duration", type=_duration)
-    _session_args(sup, listen=True, login=False)
+    _session_args(sup, listen=True)
 
     certs = sub.add_parser("certs", help="make a fleet's CA and its certificates (TLS beyond loopback)")
     certs.add_argument("folder", type=Path, help="where to write them (a CA already there is kept)")

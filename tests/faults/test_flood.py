@@ -1,6 +1,8 @@
 """A flood of replayed and copied genuine messages (10,000 a second from a process of its own, tests/faults/
 flooder.py): refused by their order per sender and counted, never logged twice, never changing what the fleet
-does, and never keeping the supervisor from a signal."""
+does, and never keeping the supervisor from a signal. The fleets run --insecure, so that every copy reaches the
+checks of order (the access control of the default profile would refuse most of them before: tests/fleet/
+test_security.py)."""
 
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ def _sent(flooder: subprocess.Popen) -> int:
 
 
 def _fly(out: Path, flooded: bool, *args: str) -> tuple[subprocess.Popen, int]:
-    launcher, endpoint = start_fleet(out, *args)
+    launcher, endpoint = start_fleet(out, "--insecure", *args)
     flooder = None
     try:
         if flooded:
@@ -62,7 +64,7 @@ def test_a_flooded_fleet_flies_as_a_clean_one_and_logs_nothing_twice(tmp_path):
 
 
 def test_a_flooded_supervisor_honours_sigterm_within_a_second(tmp_path):
-    launcher, endpoint = start_fleet(tmp_path, "--duration", "100000")
+    launcher, endpoint = start_fleet(tmp_path, "--insecure", "--duration", "100000")
     flooder = None
     try:
         wait_for(lambda: (tmp_path / "run.mcap").exists(), 60, "the fleet")

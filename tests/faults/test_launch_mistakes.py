@@ -1,6 +1,8 @@
 """Mistakes at launch, made while a fleet flies: a second process with a vehicle's id, a vehicle started with
 another scenario file, a second supervisor of the fleet, a second launch on the router's port. Each is refused
-with a message that names it, releases nothing, and the running fleet flies exactly as a clean one."""
+with a message that names it, releases nothing, and the running fleet flies exactly as a clean one. Each comes
+with the credentials of the identity it claims (the run's, in OUT/credentials/): the mistakes the access control
+lets through, which the admission of processes refuses."""
 
 from __future__ import annotations
 
@@ -24,11 +26,15 @@ def test_mistakes_at_launch_are_refused_and_the_fleet_flies_on(tmp_path):
     try:
         wait_for(lambda: len(psutil.Process(launcher.pid).children()) >= 3 and (tmp_path / "run" / "run.mcap").exists(),
                  60, "the fleet")
-        twin = _attempt("vehicle", str(CASE1), "--id", "auv1", "--connect", endpoint)
+        creds = tmp_path / "run" / "credentials"
+        twin = _attempt("vehicle", str(CASE1), "--id", "auv1", "--connect", endpoint,
+                        "--credentials", str(creds / "vehicle-auv1.json"))
         other = tmp_path / "case1-edited.toml"
         other.write_text(CASE1.read_text().replace("duration = 800.0", "duration = 900.0"))
-        foreign = _attempt("vehicle", str(other), "--id", "auv2", "--connect", endpoint)
-        second = _attempt("supervisor", str(CASE1), "--connect", endpoint, "--out", str(tmp_path / "second"))
+        foreign = _attempt("vehicle", str(other), "--id", "auv2", "--connect", endpoint,
+                           "--credentials", str(creds / "vehicle-auv2.json"))
+        second = _attempt("supervisor", str(CASE1), "--connect", endpoint, "--out", str(tmp_path / "second"),
+                          "--credentials", str(creds / "supervisor.json"))
         busy = _attempt("run", str(CASE1), "--listen", endpoint, "--out", str(tmp_path / "busy"), "--no-progress")
         running = launcher.poll() is None
         _, stderr = launcher.communicate(timeout=300)

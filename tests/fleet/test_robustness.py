@@ -54,9 +54,10 @@ def every_key(fleet: str) -> list[str]:
 
 def test_malformed_payloads_on_every_key_are_rejected_and_change_nothing(tmp_path):
     """Also: a plain Zenoh session with msgpack alone (no project code) decodes the fleet's states (each inside its
-    vehicle's tick message)."""
+    vehicle's tick message). The fleet runs --insecure: the payloads reach the checks behind the access control
+    (which, by default, refuses them on every key but a sender's own: tests/fleet/test_security.py)."""
     duration = 300
-    proc, endpoint = start_fleet(tmp_path, "--duration", str(duration))
+    proc, endpoint = start_fleet(tmp_path, "--insecure", "--duration", str(duration))
     states: list[dict] = []
     lock = threading.Lock()
 
@@ -155,7 +156,8 @@ def test_the_formation_of_a_running_fleet_changes_from_the_command_line(tmp_path
     bad = tmp_path / "bad.toml"
     bad.write_text('[formation]\n[[formation.phases]]\nt = 0.0\noffsets = { auv1 = [0.0, 5.0, 0.0] }\n')
     for f in (bad, swap):
-        sent = subprocess.run(fleet_command("formation", str(f), "--fleet", "case1", "--connect", endpoint),
+        sent = subprocess.run(fleet_command("formation", str(f), "--fleet", "case1", "--connect", endpoint,
+                                            "--credentials", str(tmp_path / "credentials" / "operator.json")),
                               capture_output=True, text=True, env=ENV, timeout=60)
         assert sent.returncode == 0, sent.stderr
     _, stderr = proc.communicate(timeout=300)
