@@ -117,7 +117,7 @@ class CertStore:
         cert, key = self.check(name)
         return {"transport": {"link": {"tls": {"root_ca_certificate": str(self.folder / f"{CA}.pem"),
                                                 "connect_certificate": str(cert), "connect_private_key": str(key),
-                                                "verify_name_on_connect": True}}}}
+                                                "enable_mtls": True, "verify_name_on_connect": True}}}}
 
     def router(self, name: str) -> dict:
         """The part of a router's configuration for TLS links with client certificates required (mutual TLS); its

@@ -209,7 +209,7 @@ def _supervisor(args: argparse.Namespace) -> int:
     import signal
 
     from fleet.profile import run_profile
-    from fleet.security import SUPERVISOR
+    from fleet.security import SUPERVISOR, router_identity
     from fleet.session import free_loopback_endpoint, open_session, router_config
     from fleet.supervisor import DEGRADED_EXIT, FleetError, Supervisor, SupervisorOptions
     from vehicles.scenario import load_scenario_file
@@ -219,7 +219,8 @@ def _supervisor(args: argparse.Namespace) -> int:
         args.listen = free_loopback_endpoint()
     if args.listen:  # hosting the router: the run's profile (fresh credentials in OUT/credentials on loopback)
         profile = run_profile([v.id for v in scenario.vehicles], scenario.leader.id, scenario.fleet, [args.listen],
-                              args.out / "credentials", args.insecure, args.certs, args.router_name)
+                              args.out / "credentials", args.insecure, args.certs,
+                              router_identity(args.router_name) if args.router_name else None)
         config = router_config(args.listen, profile.router_extra)
         kind = profile.kind
     else:

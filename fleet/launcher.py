@@ -41,7 +41,7 @@ from typing import IO, Callable
 
 from fleet.identity import Identity, fingerprint, new_token
 from fleet.profile import Profile, run_profile
-from fleet.security import SUPERVISOR, SecurityError, vehicle_identity
+from fleet.security import SUPERVISOR, SecurityError, router_identity, vehicle_identity
 from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
     router_config
 from fleet.supervisor import DEGRADED_EXIT, FleetError, Supervisor, SupervisorOptions
@@ -411,17 +411,20 @@ def _supervisor_session(scenario, options: RunOptions, out_dir: Path) -> tuple:
             raise SecurityError("a supervisor that connects to another router needs the fleet's certificates "
                                 "(--certs DIR, made by `fleet certs`) or --insecure")
         endpoints = [options.connect, *options.vehicle_connect.values()]
+        client_config(options.connect)  # an endpoint Zenoh cannot read is named as such
         profile = run_profile(ids, leader, scenario.fleet, endpoints, out_dir / "credentials", options.insecure,
                               options.certs)
         if options.zenoh_config is not None:
             return file_config(options.zenoh_config), options.connect, profile
         return client_config(options.connect, profile.client(SUPERVISOR)), options.connect, profile
     endpoint = options.listen or free_loopback_endpoint()
+    router_config(endpoint)  # an endpoint Zenoh cannot read is named as such, before any profile is made
     if options.certs and not options.router_name and not options.insecure:
         raise SecurityError("with --certs the embedded router needs --router-name NAME (its certificate "
                             "router-NAME, made by `fleet certs --router NAME=HOST`)")
     profile = run_profile(ids, leader, scenario.fleet, [endpoint, *options.vehicle_connect.values()],
-                          out_dir / "credentials", options.insecure, options.certs, options.router_name)
+                          out_dir / "credentials", options.insecure, options.certs,
+                          router_identity(options.router_name) if options.router_name else None)
     return router_config(endpoint, profile.router_extra), endpoint, profile
 
 
