@@ -163,9 +163,9 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config(args: argparse.Namespace, what: str, identity: str):
+def _config(args: argparse.Namespace, what: str, identity: str, wait: bool = False):
     """A client's configuration from its options: the user's file, or ``--connect`` with the login of ``identity``
-    (fleet/profile.py: --credentials, --certs or --insecure)."""
+    (fleet/profile.py: --credentials, --certs or --insecure); ``wait``: for the router to be there."""
     from fleet.profile import client_parts
     from fleet.session import client_config, file_config
 
@@ -173,7 +173,7 @@ def _config(args: argparse.Namespace, what: str, identity: str):
         return file_config(args.zenoh_config)
     if args.connect:
         return client_config(args.connect, client_parts(getattr(args, "credentials", None), args.certs, identity,
-                                                        args.insecure))
+                                                        args.insecure), wait=wait)
     raise SystemExit(f"fleet {what}: give --connect ENDPOINT or --zenoh-config FILE")
 
 
@@ -202,7 +202,7 @@ def _vehicle(args: argparse.Namespace) -> int:
                              resume=resume)
     from fleet.security import vehicle_identity
 
-    return serve(scenario, args.id, _config(args, "vehicle", vehicle_identity(args.id)), options)
+    return serve(scenario, args.id, _config(args, "vehicle", vehicle_identity(args.id), wait=True), options)
 
 
 def _supervisor(args: argparse.Namespace) -> int:

@@ -269,7 +269,8 @@ def _vehicle_body(scenario, vid: str, endpoint: str, clock: str, identity: Ident
     def body() -> int:
         from fleet.vehicle import VehicleOptions, serve
 
-        return serve(scenario, vid, client_config(endpoint, login), VehicleOptions(clock=clock, identity=identity))
+        return serve(scenario, vid, client_config(endpoint, login, wait=True),
+                     VehicleOptions(clock=clock, identity=identity))
     return body
 
 

@@ -57,10 +57,12 @@ def router_config(listen: str | list[str], extra: dict | None = None, connect: l
     return _from_json(merged(conf, extra or {}), f"listen endpoint {', '.join(map(repr, endpoints))}")
 
 
-def client_config(connect: str, extra: dict | None = None) -> zenoh.Config:
-    """A client of the router at ``connect``; ``extra``: its login or certificate (fleet/security.py)."""
+def client_config(connect: str, extra: dict | None = None, wait: bool = False) -> zenoh.Config:
+    """A client of the router at ``connect``; ``extra``: its login or certificate (fleet/security.py). ``wait``:
+    opening waits until the router is there (a vehicle started before its router, or restarted while its router
+    restarts or its link is cut) rather than failing at once."""
     conf = _base("client")
-    conf["connect"] = {"endpoints": [connect]}
+    conf["connect"] = {"endpoints": [connect], **({"timeout_ms": -1} if wait else {})}
     return _from_json(merged(conf, extra or {}), f"connect endpoint {connect!r}")
 
 
