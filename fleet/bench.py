@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import psutil
 
 from fleet.session import free_loopback_endpoint
@@ -168,13 +169,16 @@ def scenario_of(checkout: Path | None, n: int, duration: float, controller: str,
 
 def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
             controller: str = "mpc", plan_tolerance: float = PLAN_TOLERANCE_M,
-            checkout: Path | None = None) -> dict[str, Any]:
-    """One fleet of n followers for ``duration`` simulated seconds (``checkout``: another checkout's), measured."""
+            checkout: Path | None = None, security: str = "secure") -> dict[str, Any]:
+    """One fleet of n followers for ``duration`` simulated seconds (``checkout``: another checkout's; ``security``:
+    the default profile, or --insecure), measured."""
     path = workdir / f"bench-{n}.toml"
     path.write_text(scenario_of(checkout, n, duration, controller, plan_tolerance))
     out = workdir / f"run-{n}-{clock}-{duration:g}"
     cmd = [sys.executable, "-m", "fleet", "run", str(path), "--out", str(out), "--clock", clock,
            "--listen", free_loopback_endpoint(), "--no-progress", "--plan-every", str(plan_every)]
+    if security == "insecure":
+        cmd.append("--insecure")
     started = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=fleet_env(checkout),
                             cwd=checkout)  # the working directory comes first on sys.path: this one's code else
@@ -190,6 +194,7 @@ def run_one(n: int, duration: float, clock: str, workdir: Path, plan_every: int,
                for role, seconds in sampler.cpu_by_role(LEADER_ID).items()}
     return {
         "followers": n, "clock": clock, "controller": controller, "plan_tolerance_m": plan_tolerance,
+        "security": (summary.get("security") or {}).get("profile", security),
         "ticks": summary["ticks"], "rtf": summary["rtf"],
         "step_ms_p50": summary["step_ms"]["p50"], "step_ms_p99": summary["step_ms"]["p99"],
         "step_cpu_ms_p50": summary["step_cpu_ms"]["p50"], "step_cpu_ms_p99": summary["step_cpu_ms"]["p99"],
@@ -280,6 +285,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkout", type=Path, metavar="DIR",
                         help="fly the fleets of another checkout of this project (its fleet package first on "
                              "PYTHONPATH), e.g. an older commit's, to compare codes in one session")
+    parser.add_argument("--security", choices=("secure", "insecure", "alternate"), default="secure",
+                        help="the fleets' profile: the default (password and access control on loopback), "
+                             "--insecure, or alternate: --insecure then secure, --repeat times, each run with the "
+                             "machine's speed measured just before it")
+    parser.add_argument("--repeat", type=int, default=1, metavar="R", help="runs of each size (and profile)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
     sizes = [int(v) for v in args.followers.split(",") if v]
@@ -305,11 +315,18 @@ def main(argv: list[str] | None = None) -> int:
     speed_before = machine_speed()
     print(f"machine speed before: one follower's MPC step p50 {speed_before:.3f} ms in a single process", flush=True)
     with tempfile.TemporaryDirectory(prefix="fleet-bench-") as tmp:
+        profiles = ("insecure", "secure") if args.security == "alternate" else (args.security,)
         for n in sizes:
-            result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every, args.controller,
-                             args.plan_tolerance, args.checkout)
-            runs.append(result)
-            print(_row(result), flush=True)
+            for _ in range(max(1, args.repeat)):
+                for profile in profiles:
+                    speed = machine_speed() if args.security == "alternate" else None
+                    result = run_one(n, args.duration, args.clock, Path(tmp), args.plan_every, args.controller,
+                                     args.plan_tolerance, args.checkout, profile)
+                    result["machine_mpc_step_ms_p50"] = speed
+                    runs.append(result)
+                    print(_row(result) + ("" if speed is None else f", machine speed {speed:.3f} ms"), flush=True)
+            if args.security == "alternate":
+                print(_security_cost(n, [r for r in runs if r["followers"] == n]), flush=True)
     baseline = []
     if args.centralised:
         for n in [int(v) for v in args.centralised.split(",") if v]:
@@ -347,11 +364,23 @@ def _floor(sizes: list[int], ticks: int, json_path: Path | None, plans_per_tick:
     return 0
 
 
+def _security_cost(n: int, runs: list[dict[str, Any]]) -> str:
+    """The secure profile's real-time factor against --insecure's, from runs alternated in one session."""
+    rtf = {p: [r["rtf"] for r in runs if r["security"] == ("password" if p == "secure" else p)]
+           for p in ("secure", "insecure")}
+    med = {p: float(np.median(v)) for p, v in rtf.items() if v}
+    if len(med) < 2:
+        return f"N={n}: too few runs to compare the profiles ({rtf})"
+    return (f"N={n}: real-time factor secure {rtf['secure']} (median {med['secure']:.2f}), insecure "
+            f"{rtf['insecure']} (median {med['insecure']:.2f}): secure costs "
+            f"{100 * (1 - med['secure'] / med['insecure']):.1f} % of it")
+
+
 def _row(r: dict[str, Any]) -> str:
     tick = f"tick p50 {r['tick_ms_p50']:.1f} p99 {r['tick_ms_p99']:.1f} ms" if r["tick_ms_p50"] is not None else ""
     controller = " pid" if r.get("controller") == "pid" else ""
     controller += f", plans sent beyond {r['plan_tolerance_m']} m" if r.get("plan_tolerance_m") else ", every plan"
-    return (f"N={r['followers']:3d} {r['clock']}{controller}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
+    return (f"N={r['followers']:3d} {r['clock']}{controller}, {r.get('security', 'secure')}: rtf {r['rtf']}, step cpu p50 {r['step_cpu_ms_p50']:.2f} "
             f"p99 {r['step_cpu_ms_p99']:.2f} ms (wall p50 {r['step_ms_p50']:.2f} p99 {r['step_ms_p99']:.2f}), {tick}, "
             f"startup {r['startup_s']} s, {r['memory_kind']} "
             f"{r['memory_mb']} MB, cpu {r['cpu_percent']} % ({r['cpu_ms_per_tick']} ms a tick, start-up included), "

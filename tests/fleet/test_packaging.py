@@ -23,7 +23,7 @@ def test_every_package_of_the_sources_is_in_the_distribution():
 def test_the_shipped_files_are_the_clones_deploy_folder():
     assert resources.deploy_dir() == ROOT / "deploy"
     assert list(resources.scenarios()) == sorted(p.stem for p in (ROOT / "deploy" / "scenarios").glob("*.toml"))
-    assert set(resources.zenoh_configs()) == {"client", "router"}
+    assert set(resources.zenoh_configs()) == {"client", "router", "secure-client", "secure-router"}
     assert resources.scenario(resources.DEMO) == ROOT / "deploy" / "scenarios" / "case1.toml"
 
 

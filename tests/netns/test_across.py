@@ -118,13 +118,15 @@ def test_a_followers_link_cut_for_10_s_it_rejoins_its_slot_and_the_others_hold_t
     back_t = t_end - (time.monotonic() - back_wall)  # when the link came back, in simulated time (paced 1:1)
     assert events["rejoined"] <= back_t + REJOIN_WITHIN_S
     t, error = _slot_errors(mcap, scenario, "auv1")
-    within = t[(t >= back_t) & (error <= SLOT_M)]
-    assert within.size and within[0] - back_t <= REJOIN_WITHIN_S, error.round(2).tolist()
-    assert np.all(error[t >= within[0]] <= SLOT_M), error.round(2).tolist()  # and stays there
+    off = t[error > SLOT_M]  # back within 0.5 m for good: from the tick after the last one further off
+    settled = off[-1] + scenario.ts if off.size else t[0]
+    assert settled - back_t <= REJOIN_WITHIN_S and settled + 5 <= t[-1], error.round(2).tolist()
     t2, error2 = _slot_errors(mcap, scenario, "auv2")
     assert t2.size >= t_end - 2 and np.all(error2 <= SLOT_M), error2.round(2).tolist()  # held its slot throughout
-    print(f"auv1 within {SLOT_M} m {within[0] - back_t:.0f} s after its link came back; cut at "
-          f"{t_end - (time.monotonic() - cut_wall):.0f} s; auv2's largest slot error {error2.max():.2f} m")
+    print(f"\nauv1: cut at {t_end - (time.monotonic() - cut_wall):.0f} s, link back at {back_t:.0f} s, lost at "
+          f"{events['lost']:g} s, rejoined at {events['rejoined']:g} s, within {SLOT_M} m for good from "
+          f"{settled:g} s ({settled - back_t:.0f} s after its link came back; largest error after "
+          f"{error[t >= back_t].max():.2f} m); auv2's largest slot error {error2.max():.2f} m")
 
 
 def test_a_ships_router_restarted_its_clients_reconnect_and_the_run_completes(topology, tmp_path):
