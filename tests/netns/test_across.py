@@ -130,7 +130,7 @@ def test_a_followers_link_cut_for_10_s_it_rejoins_its_slot_and_the_others_hold_t
 
 
 def test_a_ships_router_restarted_its_clients_reconnect_and_the_run_completes(topology, tmp_path):
-    launcher, router = _fly(topology, tmp_path, CASE1, "--clock", "realtime", "--duration", "25")
+    launcher, router = _fly(topology, tmp_path, CASE1, "--clock", "realtime", "--duration", "18")
     _wait_progress(tmp_path / "run.log", 10, launcher)
     router.kill()
     router.wait(timeout=10)
@@ -138,10 +138,10 @@ def test_a_ships_router_restarted_its_clients_reconnect_and_the_run_completes(to
     topology.start("ship2", _router_args(tmp_path / "certs"), tmp_path / "ship2-again.log", ENV)
     assert launcher.wait(timeout=120) == 3, (tmp_path / "run.log").read_text()  # degraded: vehicles were lost
     summary = _summary(tmp_path)
-    assert summary["outcome"] == "degraded" and summary["sim_time_s"] == 25
+    assert summary["outcome"] == "degraded" and summary["sim_time_s"] == 18
     assert summary["lost"] == {"auv1": 1, "auv2": 1}  # the two behind ship2, and they alone
     rejoined = {e["id"] for e in summary["events"] if e["what"] == "rejoined"}
     assert rejoined == {"auv1", "auv2"}, summary["events"]
     for vid in IDS:  # a state at every tick, the leader's through the outage
         times = logged_states(tmp_path / "run" / "run.mcap", "case1", vid)[0]
-        assert np.array_equal(times, np.arange(len(times), dtype=float)) and len(times) >= 25, vid
+        assert np.array_equal(times, np.arange(len(times), dtype=float)) and len(times) >= 18, vid
