@@ -52,6 +52,7 @@ def test_a_flooded_fleet_flies_as_a_clean_one_and_logs_nothing_twice(tmp_path):
     dirty = json.loads((tmp_path / "flooded" / "summary.json").read_text())
     tidy = json.loads((tmp_path / "clean" / "summary.json").read_text())
     assert sent >= 30_000, f"the flood did not happen ({sent} sent)"
+    assert dirty["security"] == {"profile": "insecure", "authentication": "none", "access_control": False}
     assert dirty["rejected_total"] >= sent // 2 and tidy["rejected_total"] == 0
     assert set(dirty["rejected"]) == {"plan", "tick"}
     def logged(summary):  # the heartbeats go by the wall clock
