@@ -52,7 +52,7 @@ def make_certs(folder: Path, names: list[str], router_hosts: dict[str, list[str]
     and each router of ``router_hosts`` (identity ``router-<name>`` -> the addresses it is reached at). Returns the
     certificates written."""
     folder.mkdir(parents=True, exist_ok=True)
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
     ca_cert_path, ca_key_path = folder / f"{CA}.pem", folder / f"{CA}.key"
     if ca_cert_path.exists() and ca_key_path.exists():
         ca_key = serialization.load_pem_private_key(ca_key_path.read_bytes(), password=None)

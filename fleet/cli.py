@@ -318,9 +318,9 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from vehicles.scenario import ScenarioError
     from fleet.security import SecurityError
     from fleet.session import SessionError
+    from vehicles.scenario import ScenarioError
 
     try:
         if args.command in ("run", "demo"):

@@ -13,15 +13,15 @@ newest state and command, the formation in force). The fleet flies on meanwhile;
 gives up, and the outcome then names the vehicle and why.
 
 It shows progress, stops cleanly on Ctrl-C or SIGTERM (every child ended, the MCAP file finished) and exits
-non-zero with a message naming the vehicle when one fails.
-
-The run is secure unless ``--insecure`` is chosen (fleet/profile.py): its router admits only the run's identities
-and lets each say only what its role says; the summary records the profile. Vehicles may run elsewhere: each
-started through ``--vehicle-prefix`` (``ip netns exec auv-{id}``, ``ssh {id}.fleet``) and connected to its own
-router (``--vehicle-connect ID=ENDPOINT``), restarts included. Exit codes: 0 completed, 1 a vehicle or the run
+non-zero with a message naming the vehicle when one fails. Exit codes: 0 completed, 1 a vehicle or the run
 failed, 2 bad input (scenario, configuration, a busy port, another supervisor of the fleet on the router),
 3 degraded (flown to the end, but a follower left its slot or a vehicle was lost), 130 interrupted by SIGINT,
 143 by SIGTERM.
+
+The run is secure unless ``--insecure`` is chosen (fleet/profile.py): its router admits only the run's identities
+and lets each say only what its role says; the summary records the profile. Vehicles may run elsewhere: each
+started through ``--vehicle-prefix`` (``ip netns exec auv-{id}``: the same interpreter and files there) and
+connected to its own router (``--vehicle-connect ID=ENDPOINT``), restarts included.
 """
 
 from __future__ import annotations
@@ -42,8 +42,7 @@ from typing import IO, Callable
 from fleet.identity import Identity, fingerprint, new_token
 from fleet.profile import Profile, run_profile
 from fleet.security import SUPERVISOR, SecurityError, router_identity, vehicle_identity
-from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, \
-    router_config
+from fleet.session import SessionError, client_config, file_config, free_loopback_endpoint, open_session, router_config
 from fleet.supervisor import DEGRADED_EXIT, FleetError, Supervisor, SupervisorOptions
 from vehicles.process import limit_threads
 from vehicles.scenario import ScenarioError, load_scenario_file

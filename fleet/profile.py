@@ -16,8 +16,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from fleet.security import (SUPERVISOR, Credentials, SecurityError, acl, identities, is_loopback, load_credentials,
-                            new_credentials, router_usrpwd, write_credentials)
+from fleet.security import (
+    SUPERVISOR,
+    SecurityError,
+    acl,
+    identities,
+    is_loopback,
+    load_credentials,
+    new_credentials,
+    router_usrpwd,
+    write_credentials,
+)
 
 Kind = Literal["password", "tls", "insecure"]
 
@@ -108,5 +117,3 @@ def client_parts(credentials: Path | None, certs: Path | None, name: str, insecu
         return CertStore(Path(certs)).client(name)
     return {}
 
-
-__all__ = ["Credentials", "Profile", "SecurityError", "client_parts", "run_profile"]

@@ -17,8 +17,19 @@ import zenoh
 
 from fleet.messages import VERSION
 from fleet.profile import client_parts, run_profile
-from fleet.security import (OPERATOR, SUPERVISOR, SecurityError, acl, identities, is_loopback, load_credentials,
-                            new_credentials, router_usrpwd, vehicle_identity, write_credentials)
+from fleet.security import (
+    OPERATOR,
+    SUPERVISOR,
+    SecurityError,
+    acl,
+    identities,
+    is_loopback,
+    load_credentials,
+    new_credentials,
+    router_usrpwd,
+    vehicle_identity,
+    write_credentials,
+)
 from fleet.session import client_config, free_loopback_endpoint, router_config
 from fleet.simulation import Simulation
 from tests.fleet.runs import CASE1, logged_states, start_fleet, wait_for
