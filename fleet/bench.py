@@ -372,8 +372,8 @@ def _security_cost(n: int, runs: list[dict[str, Any]]) -> str:
     if len(med) < 2:
         return f"N={n}: too few runs to compare the profiles ({rtf})"
     return (f"N={n}: real-time factor secure {rtf['secure']} (median {med['secure']:.2f}), insecure "
-            f"{rtf['insecure']} (median {med['insecure']:.2f}): secure costs "
-            f"{100 * (1 - med['secure'] / med['insecure']):.1f} % of it")
+            f"{rtf['insecure']} (median {med['insecure']:.2f}): secure at "
+            f"{100 * med['secure'] / med['insecure']:.1f} % of insecure's")
 
 
 def _row(r: dict[str, Any]) -> str:
