@@ -28,6 +28,7 @@ import math
 import re
 import sys
 import threading
+import time
 import types
 from typing import Annotated, Any, Callable, Literal, Mapping, Union, get_args, get_origin
 
@@ -189,13 +190,15 @@ class Formation(_Wire, kw_only=True):
 
 
 class FormationRequest(_Wire, kw_only=True):
-    """A request to the leader for a new schedule."""
+    """A request to the leader for a new schedule; ``seq``: its sender's number of it, growing with each request
+    (the leader refuses one not newer than the last it heard from that sender: a replay)."""
 
     v: Literal[VERSION]
     kind: Literal["formation_request"]
     transition: Transition
     blend_time: Positive
     phases: Phases
+    seq: Count
     sender: Text | UnsetType = field(default=UNSET, name="from")
 
 
@@ -988,9 +991,17 @@ def encode_formation(schedule: FormationSchedule, seq: int, instance: str | None
     return encode("formation", seq=seq, **schedule.to_dict(), **extra)
 
 
-def encode_formation_request(schedule: FormationSchedule, sender: str | None = None) -> bytes:
+_last_request_seq = [0]
+
+
+def encode_formation_request(schedule: FormationSchedule, sender: str | None = None, seq: int | None = None) -> bytes:
+    """A formation request; ``seq`` by default the wall clock's nanoseconds, never less than one more than this
+    process's last (a sender's requests number on across its processes, and a replay of one is refused)."""
+    if seq is None:
+        seq = max(time.time_ns(), _last_request_seq[0] + 1)
+    _last_request_seq[0] = max(_last_request_seq[0], seq)
     extra = {} if sender is None else {"from": sender}
-    return encode("formation_request", **schedule.to_dict(), **extra)
+    return encode("formation_request", **schedule.to_dict(), seq=seq, **extra)
 
 
 def decode_schedule(msg: Mapping[str, Any]) -> FormationSchedule:

@@ -260,8 +260,8 @@ class SupervisorNode:
         from now on the states of tick k + 1 may come. MessageError if the environment cannot be sent (a current
         beyond what a clock may carry)."""
         t = k * self.scenario.ts
-        etas = [np.asarray(self.states[vid]["eta"]) for vid in self.ids]
-        leader = np.asarray(self.states[self.scenario.leader.id]["eta"])[0:3] if self._leader_for_fixes else None
+        etas = [self._eta(vid) for vid in self.ids]
+        leader = self._eta(self.scenario.leader.id)[0:3] if self._leader_for_fixes else None
         identity = None
         if self.identity is not None:
             identity = {**self.identity.fields(), "instances": [
@@ -305,6 +305,12 @@ class SupervisorNode:
         return None if self.water is None else self.water.summary()
 
     # --- inside ------------------------------------------------------------------------------------------------
+    def _eta(self, vid: str) -> np.ndarray:
+        """A vehicle's newest eta, or where the scenario starts it when none is held (a vehicle lost before its
+        first state is out of the barrier, but the water still has it where it was put)."""
+        state = self.states.get(vid)
+        return np.asarray(state["eta"]) if state is not None else self.scenario.vehicle(vid).x0[0:6]
+
     def _positions(self) -> dict[str, np.ndarray]:
         """Each vehicle's newest NED position, as the water between them sees it."""
         return {vid: np.asarray(self.states[vid]["eta"])[0:3] for vid in self.ids if vid in self.states}

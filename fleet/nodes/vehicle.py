@@ -113,6 +113,7 @@ class VehicleNode:
         self._plans = {src: collections.deque(maxlen=PLAN_HISTORY) for src in self.plan_sources}
         self._built: dict[str, tuple[Mapping[str, Any], Plan]] = {}  # by sender: the last message built, its plan
         self._formations: collections.deque[Mapping[str, Any]] = collections.deque(maxlen=FORMATION_HISTORY)
+        self._request_seq: dict[str, int] = {}  # by sender: the number of the newest formation request heard
         self._requests: collections.deque[Mapping[str, Any]] = collections.deque()  # emptied every tick: each
         # request heard is taken or refused and counted, however many came
         self.formation_seq = 0
@@ -222,11 +223,20 @@ class VehicleNode:
         self._formations.append(msg)
 
     def hear_formation_request(self, msg: Mapping[str, Any]) -> None:
-        """A decoded formation request (the leader takes the last good one at its next tick)."""
+        """A decoded formation request (the leader takes the last good one at its next tick). Each sender numbers
+        its requests: one not newer than the last heard from its sender is a replay, refused and counted."""
         if not self.is_leader:
             self.rejects.add(MessageError("value", f"a formation request heard by follower {self.id}",
                                           "formation_request"))
             return
+        sender, seq = msg.get("from", ""), msg["seq"]
+        last = self._request_seq.get(sender)
+        if last is not None and seq <= last:
+            self.rejects.add(MessageError("value", f"formation request of {sender or 'no sender'!r} numbered {seq}, "
+                                                   f"not newer than its request {last} already heard",
+                                          "formation_request"))
+            return
+        self._request_seq[sender] = seq
         self._requests.append(msg)
 
     def accept_clock(self, clock: Mapping[str, Any], since_ready: float = 0.0) -> bool:

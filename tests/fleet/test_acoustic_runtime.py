@@ -116,7 +116,8 @@ def acoustic_in_process():
 
 def _forge(endpoint: str, stop: threading.Event, sent: list[int]) -> None:
     """Publish a leader plan 50 m east of the leader and a formation with the next sequence number, again and
-    again: over an acoustic link no vehicle listens to either."""
+    again, on an open router (--insecure: no access control stops them): over an acoustic link no vehicle listens
+    to either."""
     times = np.arange(0.0, 100.0, 1.0)
     eta = np.zeros((len(times), 6))
     eta[:, 0], eta[:, 1], eta[:, 2] = 1.5 * times, 50.0, 20.0
@@ -146,7 +147,7 @@ def test_a_lockstep_fleet_is_the_in_process_one_and_nothing_on_zenoh_bypasses_th
     clean = tmp_path / "clean"
     assert run_fleet(clean, "--duration", "300", scenario=CASE1_ACOUSTIC).returncode == 0
     attacked = tmp_path / "attacked"
-    proc, endpoint = start_fleet(attacked, "--duration", "300", scenario=CASE1_ACOUSTIC)
+    proc, endpoint = start_fleet(attacked, "--duration", "300", "--insecure", scenario=CASE1_ACOUSTIC)
     stop, sent = threading.Event(), [0]
     forger = threading.Thread(target=_forge, args=(endpoint, stop, sent))
     forger.start()

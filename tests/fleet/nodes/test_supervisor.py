@@ -205,3 +205,35 @@ def test_one_process_flies_each_vehicle_and_a_lost_one_is_replaced_by_a_restart(
     assert clock_instances(decode(node.clock(1), "clock"))["auv1"] == "eeeeeee1"
     assert "auv1" in node.missing(2)  # from then on, it is
     assert [e["what"] for e in node.take_events()] == ["refused"] * 3 + ["lost"]
+
+
+def test_a_vehicle_lost_before_its_first_state_is_in_the_water_where_the_scenario_starts_it():
+    node = SupervisorNode(SCENARIO)
+    for vid in ("auv0", "auv2"):
+        x0 = SCENARIO.vehicle(vid).x0
+        assert take(node, vid, encode_tick(vid, state={"k": 0, "t": 0.0, **state_fields(x0)}))
+    assert node.lose("auv1", "exited before its first state")
+    assert node.missing(0) == []
+    clock = decode(node.clock(0), "clock")  # the others fly on; auv1's water is the one at its start
+    assert clock["ids"] == ["auv0", "auv1", "auv2"] and np.all(np.isfinite(clock["env"]))
+
+
+def test_acoustic_packets_go_into_the_water_in_their_senders_slots_and_out_in_the_clocks():
+    data = tomllib.loads((CASE1.parent / "case1-acoustic.toml").read_text())
+    scenario = load_scenario(data, "case1-acoustic")
+    node = SupervisorNode(scenario)
+    for v in scenario.vehicles:
+        packet = {"packet": {"k": 0, "t": 0.0, "data": bytes(32)}} if v.id == "auv0" else {}
+        assert take(node, v.id, encode_tick(v.id, state={"k": 0, "t": 0.0, **state_fields(v.x0)}, **packet))
+    assert "packets" not in decode(node.clock(0), "clock") or decode(node.clock(0), "clock")["packets"] == []
+    k1 = {v.id: tick(v.id, 0, v.x0) for v in scenario.vehicles}
+    # auv1's slot opens at tick 2: a packet of tick 1 from it is out of turn, refused and counted
+    out_of_turn = tick("auv1", 0, scenario.vehicle("auv1").x0, packet={"k": 1, "t": 1.0, "data": bytes(26)})
+    k1["auv1"] = out_of_turn
+    for vid, payload in k1.items():
+        assert take(node, vid, payload)
+    clock = decode(node.clock(1), "clock")
+    assert node.rejects.as_dict() == {"packet": {"value": 1}}
+    delivered = [(p["sender"], p["to"], p["k"]) for p in clock.get("packets", [])]
+    lost = node.link_summary()["lost"]
+    assert len(delivered) + lost == 2 and all(d[0] == 0 and d[2] == 0 for d in delivered)  # auv0's, to both

@@ -210,6 +210,23 @@ def test_the_leader_announces_one_schedule_a_tick_however_many_requests_came():
     assert sent(serve(node, 1), "formation") == []
 
 
+def test_a_replayed_formation_request_is_refused_by_its_senders_numbers():
+    node = node_of("auv0")
+    wider, other = all_at(lambda vid: [-5.0, 12.0, 0.0]), all_at(lambda vid: [-8.0, 15.0, 0.0])
+    request = encode_formation_request(wider, "operator")
+    node.hear_formation_request(decode(request, "formation_request"))
+    serve(node, 0)
+    assert node.formation_seq == 1
+    node.hear_formation_request(decode(request, "formation_request"))  # the same bytes again
+    node.hear_formation_request(decode(encode_formation_request(other, "operator", seq=5), "formation_request"))
+    serve(node, 1)
+    assert node.formation_seq == 1 and node.agent.schedule.to_dict() == wider.to_dict()
+    assert node.rejects.as_dict() == {"formation_request": {"value": 2}}
+    node.hear_formation_request(decode(encode_formation_request(other, "someone else", seq=5), "formation_request"))
+    serve(node, 2)  # another sender's numbers are its own
+    assert node.formation_seq == 2 and node.agent.schedule.to_dict() == other.to_dict()
+
+
 def test_formations_held_are_taken_in_order():
     node = node_of("auv1")
     first, second = all_at(lambda vid: [-5.0, 12.0, 0.0]), all_at(lambda vid: [-8.0, 15.0, 0.0])
