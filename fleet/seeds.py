@@ -129,7 +129,8 @@ def measure(scenario: Scenario) -> dict[str, Any]:
 def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> str:
     """The worst over the runs of each figure, per follower and part, as Markdown."""
     lines = [f"{scenario.name}: {len(runs)} seeds, worst over them (true states; m)", "",
-             "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) | settled by (s) |",
+             "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) "
+             "| settled by (s) |",
              "|---|---|---|---|---|---|---|"]
     for vid in (v for v in runs[0] if v not in ("lost", "closest_m", "transitions")):
         for i, row in enumerate(runs[0][vid]):

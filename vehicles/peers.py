@@ -4,26 +4,27 @@ Over an acoustic link (vehicles/link.py) a follower never receives the leader's 
 the leader's state and current inputs every few seconds, late by the sound's travel and the modem's latency, or not
 at all (vehicles/packets.py). The leader flies piecewise-constant inputs, so a packet determines its plan: the
 follower rolls the leader's own model forward from the packet's state under those inputs (and the part of the
-leader's program the leader announces), in the water as the leader's packets show it: each packet that follows
-one of the same inputs says where the earlier one's prediction went wrong, and a fraction ``CURRENT_GAIN`` of the
-correction that miss asks for corrects the current the predictions are made in, and a body-fixed yaw moment for
-what the leader's hull and fins do that its model does not (a leader that turns wider than its model) (the follower's own
-estimate of the water would not do: it absorbs the follower's own errors, and centimetres a second of it are
-decimetres at the slot). Between packets that
-prediction stands, its ``spread`` growing with its age (``prediction_growth_mps``), so that the follower's controller
-keeps ever more room from a leader it knows ever less well. A leader that is not flying a program (a mission, a
-pilot) is predicted by its motion held (``Plan.from_state``), as a neighbour is.
+leader's program the leader announces), in the water as the leader's packets show it. Each packet that follows one
+of the same inputs says where the earlier one's prediction went wrong, and a fraction ``CURRENT_GAIN`` of the
+correction that miss asks for goes into the current the predictions are made in and into a body-fixed yaw moment,
+for what the leader's hull and fins do that its model does not (a leader that turns wider than its model). The
+follower's own estimate of the water would not do: it absorbs the follower's own errors, and centimetres a second
+of it are decimetres at the slot. Between packets that prediction stands, its ``spread`` growing with its age
+(``prediction_growth_mps``), so that the follower's controller keeps ever more room from a leader it knows ever
+less well. A leader that is not flying a program (a mission, a pilot) is predicted by its motion held
+(``Plan.from_state``).
 
 A neighbour's packet is its compact state. A follower flies to its slot, which every follower knows (the schedule,
 and the leader as predicted), so a neighbour is predicted closing on its slot from where its packet put it: its
-offset from its slot at the packet's time shrinks with the time constant ``CLOSING_S``. During an exchange of sides
-that says where it goes, which its motion held would not. The prediction carries a clearance that grows with the
-packet's age, for the separation constraints, up to ``MAX_CLEARANCE_M``, in proportion to how far off its slot the
-neighbour is predicted to be (up to ``SETTLED_GAP_M``): a neighbour settled in its slot flies where its slot is, however old its packet, and
-the room kept from it must not push its neighbours off theirs (in line astern, slots are 8 m apart). And two
-followers that keep clear of each other alike do the same thing at once (both dive under the leader they cross
-behind): the right of way is the follower's whose id sorts first, which keeps no room beyond the separation from
-the others, while they keep it from it.
+offset from the leader follows the schedule's with the time constant ``CLOSING_S``, and the motion its packet shows
+beyond that goes on, fading over ``MANOEUVRE_S``. During an exchange of sides that says where it goes, which its
+motion held would not. The prediction carries a clearance that grows with the packet's age, for the separation
+constraints, up to ``MAX_CLEARANCE_M``, in proportion to how far off its slot the neighbour is predicted to be (up
+to ``SETTLED_GAP_M``): a neighbour settled in its slot flies where its slot is, however old its packet, and the
+room kept from it must not push its neighbours off theirs (in line astern, slots are 8 m apart). And two followers
+that keep clear of each other alike do the same thing at once (both dive under the leader they cross behind): the
+right of way is the follower's whose id sorts first, which keeps no room beyond the separation from the others,
+while they keep it from it.
 
 Before any packet, every vehicle is where the scenario starts it (loaded before the dive, like the formation
 schedule): that is the first thing a vehicle knows of the others, at tick 0.
