@@ -32,7 +32,7 @@ def others():
                "status": keys.status(FLEET, "auv1"), "health": keys.health(FLEET, "auv1"),
                "nav": keys.nav(FLEET, "auv1"), "formation": keys.formation(FLEET),
                "formation_request": keys.formation_request(FLEET), "clock": keys.clock(FLEET),
-               "control": keys.control(FLEET)}
+               "control": keys.control(FLEET), "packet": keys.packet(FLEET, "auv1"), "link": keys.link(FLEET)}
     return [(by_kind[kind], msg) for kind, msg in msgs.items()]
 
 
@@ -74,6 +74,7 @@ def test_every_message_matches_its_channel_schema(log_path):
         keys.nav(FLEET, "auv1"): "auvfleet.nav", keys.formation(FLEET): "auvfleet.formation",
         keys.formation_request(FLEET): "auvfleet.formation_request",
         keys.clock(FLEET): "auvfleet.clock", keys.control(FLEET): "auvfleet.control",
+        keys.packet(FLEET, "auv1"): "auvfleet.packet", keys.link(FLEET): "auvfleet.link",
         "/tf": "foxglove.FrameTransform", "/scene": "foxglove.SceneUpdate"}
     assert len(summary.schemas) == len(SAMPLES) + 2  # one schema per kind, not per topic
 
