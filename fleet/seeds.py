@@ -40,6 +40,7 @@ from vehicles.scenario import Scenario, ScenarioError, load_scenario_file
 LOST_M = 5.0  # m from the slot at the end: the follower lost its formation
 SETTLED_M = 0.5  # m, every axis: within this to the part's end, the follower has settled
 FLAG_WITHIN_S = 10.0  # s after passing LOST_M: the latest its monitor may say so
+RUN_KEYS = ("lost", "closest_m", "transitions")  # of a run's figures, those that are not a follower's parts
 SEED_STRIDE = 1009  # between the seeds of two runs (prime: no run shares a stream with another vehicle's)
 
 
@@ -132,7 +133,7 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
              "| follower | part (s) | steady x, y, z | RMS last half x, y, z | nav RMS | not nominal (s) "
              "| settled by (s) |",
              "|---|---|---|---|---|---|---|"]
-    for vid in (v for v in runs[0] if v not in ("lost", "closest_m", "transitions")):
+    for vid in (v for v in runs[0] if v not in RUN_KEYS):
         for i, row in enumerate(runs[0][vid]):
             worst = {key: np.max([run[vid][i][key] for run in runs], axis=0) for key in ("steady", "rms")}
             nav = max((run[vid][i].get("nav", math.nan) for run in runs), default=math.nan)
@@ -151,8 +152,7 @@ def table(scenario: Scenario, runs: list[dict[str, list[dict[str, Any]]]]) -> st
         for entries in run.get("transitions", {}).values():
             for c in entries:
                 changes.setdefault(f"{c['from']} -> {c['to']}", set()).add(c["t"])
-    settled = [row["settled_s"] for run in runs for vid in run if vid not in ("lost", "closest_m", "transitions")
-               for row in run[vid]]
+    settled = [row["settled_s"] for run in runs for vid in run if vid not in RUN_KEYS for row in run[vid]]
     unsettled = sum(1 for s in settled if s is None)
     lines += ["", f"closest two vehicles came (worst seed): {min(run['closest_m'] for run in runs):.2f} m",
               "", f"parts not settled within {SETTLED_M:g} m by their end: {unsettled} of {len(settled)}",

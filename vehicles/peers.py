@@ -43,7 +43,7 @@ from typing import Sequence
 import numpy as np
 
 from vehicles.arrays import all_finite
-from vehicles.control.leader import LeaderProgram
+from vehicles.control.leader import PLAN_STEP_S, LeaderProgram, programmed_input
 from vehicles.control.reference import Plan, horizon_steps
 from vehicles.formation import FormationSchedule
 from vehicles.frames import ned_to_level, offsets_to_ned, rzyx, wrap_angle
@@ -57,7 +57,6 @@ MAX_CLEARANCE_M = 5.0  # m: the most room kept from a neighbour beyond the separ
 SETTLED_GAP_M = 2.0  # m off its slot over the horizon: a neighbour this far or farther gets the whole clearance
 CLOSING_S = 12.0  # s: how fast a neighbour is predicted to close on its slot (measured: about this in an exchange)
 MANOEUVRE_S = 5.0  # s: how long a neighbour is predicted to keep the motion its packet shows beyond the lag's
-PLAN_STEP_S = 0.25  # s: the integration step of a prediction (the leader's own, vehicles/control/leader.py)
 CURRENT_GAIN = 0.5  # of the correction a prediction's miss asks for, taken into the current the leader is predicted in
 SENSITIVITY_STEP_MPS = 0.01  # m/s: the nudge of the current by which a miss's sensitivity to it is measured
 MOMENT_STEP_NM = 0.5  # N m: the same of the yaw moment
@@ -131,7 +130,7 @@ class LeaderReplica:
     def _input_at(self, heard: Heard, s: float) -> np.ndarray:
         """The input the leader flies at time s: the packet's, held, but for what it announces of its program."""
         if self.announce > 0 and s > heard.t and self.program is not None:
-            return self.model.clip_input(self.program.at(min(s, heard.t + self.announce)))
+            return programmed_input(self.model, self.program, min(s, heard.t + self.announce))
         return np.asarray(heard.state.inputs, dtype=float)
 
 
@@ -149,7 +148,6 @@ class Peers:
         self.neighbour_ids = tuple(neighbour_ids)
         self.formations = tuple(formations)
         self.heard: dict[str, Heard] = {}
-        self.packets_heard = 0
         self.formation_index = 0
         self.formation_seq = 0  # the leader's: counted on by the follower from what the leader's packets say
         self._plan_cache: tuple[int, float, Plan] | None = None  # (packet tick, until, plan)
@@ -178,12 +176,11 @@ class Peers:
             return None
         heard = Heard(s, k_sent * self.ts)
         if src == self.leader and held is not None:
-            self._learn_current(held, heard)
+            self._learn_water(held, heard)
         self.heard[src] = heard
-        self.packets_heard += 1
         return s
 
-    def _learn_current(self, before: Heard, now: Heard) -> None:
+    def _learn_water(self, before: Heard, now: Heard) -> None:
         """Correct the water the leader is predicted in (the current, and a body-fixed yaw moment for what its
         hull and fins do that its model does not) by where the prediction from the packet ``before`` missed the
         packet ``now`` (module docstring), in north, east and heading, when both are close enough in time. The

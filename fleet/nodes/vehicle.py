@@ -44,7 +44,7 @@ from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule
 from vehicles.frames import moved_on
 from vehicles.models import make_env
-from vehicles.control.leader import LeaderController
+from vehicles.control.leader import LeaderController, programmed_input
 from vehicles.link import AcousticLink
 from vehicles.navigation import NavEstimate, Navigator
 from vehicles.navigation.navigator import COUNT_NAMES
@@ -159,14 +159,14 @@ class VehicleNode:
         them (vehicles/peers.py)."""
         sc, leader = self.scenario, self.scenario.leader
         link = AcousticLink(sc.link, sc.ts, leader.id, [v.id for v in sc.followers])
-        program = leader.program if leader.controller not in ("mission", "piloted") else None
+        program = leader.program  # a program leader's (None for a mission or a pilot)
         replica = LeaderReplica(leader.model, sc.ts, PLAN_HORIZON, program, leader.announce)
         peers = Peers(self.id, link, sc.link, sc.ts, leader.id, leader_layout(leader.model), replica,
                       self.agent.neighbour_ids, sc.formations)
         if not self.is_leader:
             start_inputs = leader.model.command_holding(leader.x0[leader.model.actuator_slice])
             if program is not None:
-                start_inputs = leader.model.clip_input(program.at(0.0))
+                start_inputs = programmed_input(leader.model, program, 0.0)
             peers.know(leader.id, start_packet(LEADER, 0, leader.x0, start_inputs))
             for src in self.agent.neighbour_ids:
                 peers.know(src, start_packet(STATE, 0, sc.vehicle(src).x0, np.zeros(0)))
@@ -491,14 +491,14 @@ class VehicleNode:
         counted."""
         ids = clock.get("ids")
         packets = clock.get("packets")
-        if not ids or not packets or self.id not in ids:
+        if self.is_leader or not ids or not packets or self.id not in ids:  # the leader flies by no one's
             return
         me = ids.index(self.id)
         for p in packets:
             if p["to"] != me:
                 continue
             src = ids[p["sender"]]
-            if src != self.leader_id and src not in self.peers.neighbour_ids or self.is_leader:
+            if src != self.leader_id and src not in self.peers.neighbour_ids:
                 continue
             try:
                 self.peers.hear(src, p["k"], p["data"])
@@ -519,14 +519,13 @@ class VehicleNode:
             kind = LEADER
             controller = self.agent.controller
             if isinstance(controller, LeaderController):
-                inputs = self.model.clip_input(controller.program.at(t))
+                inputs = programmed_input(self.model, controller.program, t)
             elif command is not None:
                 inputs = np.asarray(command, dtype=float)
             else:
                 inputs = self.model.command_holding(np.asarray(x, dtype=float)[self.model.actuator_slice])
-        phase = min(self.agent.schedule.phase_index(t), 63)
-        try:
-            data = peers.own_packet(kind, k, x, inputs, phase)
+        try:  # the phase fits: over an acoustic link every formation has at most MAX_PACKET_PHASES (the scenario's)
+            data = peers.own_packet(kind, k, x, inputs, self.agent.schedule.phase_index(t))
         except PacketError as exc:
             self.rejects.add(MessageError("value", f"own packet of tick {k} not sent: {exc}", "packet"))
             return None

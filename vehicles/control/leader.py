@@ -52,6 +52,13 @@ class LeaderProgram:
 
 
 NUMERICAL_FAILURES = (ValueError, FloatingPointError, ZeroDivisionError, np.linalg.LinAlgError)
+PLAN_STEP_S = 0.25  # s: the integration step of a leader's prediction of its plan
+
+
+def programmed_input(model: VehicleModel, program: LeaderProgram, t: float) -> np.ndarray:
+    """The command a program gives at time t, within the model's bounds: what the leader flies, and what its plan
+    (and a follower's replica of it, vehicles/peers.py) holds."""
+    return model.clip_input(program.at(t))
 
 
 def observe(model: VehicleModel, estimator: DisturbanceEstimator | None, x: np.ndarray,
@@ -74,7 +81,7 @@ def observe(model: VehicleModel, estimator: DisturbanceEstimator | None, x: np.n
 
 class LeaderController:
     def __init__(self, model: VehicleModel, program: LeaderProgram, ts: float = 1.0, n_p: int = 40,
-                 estimate_current: bool = True, plan_step: float = 0.25, announce: float = 0.0) -> None:
+                 estimate_current: bool = True, plan_step: float = PLAN_STEP_S, announce: float = 0.0) -> None:
         if len(program.inputs[0]) != model.n_input:
             raise ValueError(f"leader program: {model.name} takes {model.n_input} inputs "
                              f"({[s.name for s in model.inputs]}), the program gives {len(program.inputs[0])}")
@@ -87,7 +94,7 @@ class LeaderController:
             raise ValueError(f"leader: announce must be a finite number of seconds >= 0, got {announce!r}")
         self.announce = announce
         self.estimator = DisturbanceEstimator(model, ts) if estimate_current else None
-        self.u_prev = model.clip_input(program.at(0.0))
+        self.u_prev = programmed_input(model, program, 0.0)
         self.measurement_fresh = True  # False while the state is stale: the current estimate holds
         self.plan_finite = True  # False after a plan that could not be predicted: the next step is the safe one
 
@@ -100,7 +107,7 @@ class LeaderController:
         if failure is not None:
             return self._fallback(failure)
         status, mode = "solved", "program"
-        u = self.model.clip_input(self.program.at(t))
+        u = programmed_input(self.model, self.program, t)
         if not self.plan_finite:
             status, mode = "prediction_not_finite", "fallback"
             u = safe_command(self.model, self.u_prev, self.ts)
@@ -133,7 +140,7 @@ class LeaderController:
         x = np.asarray(x, dtype=float)
         times = t + horizon_steps(self.ts, self.n_p)
         at = [min(tk, t + self.announce) for tk in times[:-1]]
-        commands = {s: self.model.clip_input(self.program.at(s)) for s in set(at)}  # one for all of an unannounced
+        commands = {s: programmed_input(self.model, self.program, s) for s in set(at)}  # one for all of an unannounced
         inputs = np.array([commands[s] for s in at])  # plan's times (the program held at t), not one per time
         env = self.estimator.environment(x) if self.estimator else make_env(np.zeros(3))
         envs = np.tile(env, (self.n_p, 1))

@@ -24,7 +24,7 @@ from vehicles.arrays import all_finite
 from vehicles.control.autopilot import Autopilot, make_autopilot
 from vehicles.control.estimator import DisturbanceEstimator
 from vehicles.control.guidance import Guidance, GuidanceGains
-from vehicles.control.leader import NUMERICAL_FAILURES, observe
+from vehicles.control.leader import NUMERICAL_FAILURES, PLAN_STEP_S, observe
 from vehicles.control.mpc import ControlOutput, safe_command
 from vehicles.control.reference import Plan, horizon_steps
 from vehicles.mission import Mission
@@ -36,7 +36,7 @@ FAILURES = NUMERICAL_FAILURES  # of the estimator, the guidance, the autopilot o
 
 class MissionLeader:
     def __init__(self, model: VehicleModel, mission: Mission, ts: float = 1.0, n_p: int = 40,
-                 estimate_current: bool = True, plan_step: float = 0.25, u0: np.ndarray | None = None,
+                 estimate_current: bool = True, plan_step: float = PLAN_STEP_S, u0: np.ndarray | None = None,
                  autopilot: Autopilot | None = None, gains: GuidanceGains | None = None) -> None:
         self.model = model
         self.mission = mission
