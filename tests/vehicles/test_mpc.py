@@ -159,7 +159,8 @@ def test_every_field_of_the_config_is_read_from_its_table():
              "approach": {"speed": 0.1, "clearance": 5.0, "taper": 20.0, "catch_up_speed": 0.2,
                           "catch_up_distance": 10.0},
              "loop": {"radius": 15.0, "trigger": 12.0, "depth_trigger": 3.0, "min_speed": 0.6, "max_speed": 1.4,
-                      "descent": 0.2}}
+                      "descent": 0.2},
+             "trim": {"time_constant": 40.0, "gate": 1.5, "settle": 0.2, "max_offset": 0.7}}
     import msgspec
 
     def plain(config):
@@ -168,7 +169,8 @@ def test_every_field_of_the_config_is_read_from_its_table():
     assert plain(decode(table, MpcConfig)) == {"ts": 1.0, **table}
     default = plain(MpcConfig())
     assert all(default[k] != v for k, v in table.items() if not isinstance(v, dict))
-    assert all(default[g][k] != v for g in ("weights", "limits", "approach", "loop") for k, v in table[g].items())
+    assert all(default[g][k] != v for g in ("weights", "limits", "approach", "loop", "trim")
+               for k, v in table[g].items())
 
 
 def _abeam_step(remus, **config):

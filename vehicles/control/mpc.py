@@ -29,6 +29,7 @@ from vehicles.control.qp import DenseQp, QpResult
 from vehicles.control.reference import Plan, Reference, follower_reference, horizon_steps
 from vehicles.control.rows import follower_rows, increment_box
 from vehicles.control.tracking import cost_matrices
+from vehicles.control.trim import SlotTrim, TrimSettings
 from vehicles.formation import FormationSchedule
 from vehicles.limits import MAX_PLAN_POINTS
 from vehicles.models import VehicleModel, make_env
@@ -97,6 +98,7 @@ class MpcConfig(Config):
     limits: Limits = msgspec.field(default_factory=Limits)
     approach: Approach = msgspec.field(default_factory=Approach)
     loop: LoopSettings = msgspec.field(default_factory=LoopSettings)  # drop-back loops (dropback.py)
+    trim: TrimSettings = msgspec.field(default_factory=TrimSettings)  # integral action on the error (trim.py)
 
     def check(self) -> None:
         if self.n_c > self.n_p:
@@ -212,11 +214,13 @@ class MpcFollower:
         self._loop_settings = cfg.loop
         self.loop: Loop | None = None  # the drop-back loop being flown (dropback.py), if any
         self._loop_phase: tuple[FormationSchedule, int] | None = None  # the schedule and phase it was planned in
+        self.trim = SlotTrim(cfg.trim, cfg.ts)  # the slot's shift against the measured error (trim.py)
 
     def reset(self, u0: np.ndarray | None = None) -> None:
         self.u_prev = self.model.clip_input(self.model.neutral_input.copy() if u0 is None else np.asarray(u0, float))
         self.estimator.reset()
         self.loop = None
+        self.trim.reset()
 
     def prepare(self) -> None:
         """Between two ticks, after the command has gone out: what the next step needs from this period alone
@@ -291,11 +295,13 @@ class MpcFollower:
         n_p, n_dec = cfg.n_p, model.n_input * cfg.n_c
 
         self._update_loop(t, x, leader)
+        if self.trim.on and self.loop is None and self.measurement_fresh and cfg.preview:
+            self.trim.update(self.schedule, self.id, t, x[0:3], leader.sample(np.array([t]))[0])
         approach = cfg.approach
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
                                  cfg.schedule_preview, x[0:3], approach.speed, approach.clearance, approach.taper,
                                  None if self.loop is None else self.loop.positions,
-                                 approach.catch_up_speed, approach.catch_up_distance)
+                                 approach.catch_up_speed, approach.catch_up_distance, self.trim.shift)
         marks["reference"] = time.perf_counter()
 
         p_mat, c_vec = self._cost(free, sens, ref, current, n_dec)

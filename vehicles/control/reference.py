@@ -224,7 +224,8 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
                        approach_speed: float = 0.0, approach_clearance: float = 0.0,
                        approach_taper: float = 0.0,
                        position_path: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                       approach_catch_up_speed: float = 0.0, approach_catch_up_distance: float = 0.0) -> Reference:
+                       approach_catch_up_speed: float = 0.0, approach_catch_up_distance: float = 0.0,
+                       trim: np.ndarray | None = None) -> Reference:
     """The reference over the horizon: the slot's position and, from the slot's velocity less the current, the
     course, speed and flight-path angle through the water that hold it (``heading``, ``surge``, ``pitch``).
 
@@ -239,7 +240,7 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
     ``approach_catch_up_speed`` and ``approach_catch_up_distance``: a faster approach while the slot is far ahead
     (``_approach``).
     ``position_path(times, slot)``: NED positions that replace the position reference (a drop-back loop,
-    dropback.py)."""
+    dropback.py). ``trim``: a shift of the slot in the leader's level frame (surge, sway, heave; trim.py)."""
     times = t0 + horizon_steps(ts, n_p)
     leader = plan.sample(times)
     if not preview:
@@ -247,6 +248,9 @@ def follower_reference(schedule: FormationSchedule, follower: str, plan: Plan, t
         times = np.full(n_p + 1, t0)
     offset_times = times if schedule_preview is None else np.minimum(times, t0 + schedule_preview)
     position = schedule.desired_positions(follower, times, leader, offset_times)
+    if trim is not None and np.any(trim):
+        position = offsets_to_ned(position, np.cos(leader[:, 5]), np.sin(leader[:, 5]),
+                                  np.tile(np.asarray(trim, dtype=float), (len(times), 1)))
     if approach_speed > 0 and position_now is not None and preview:
         position = _approach(position, np.asarray(position_now, dtype=float), leader, ts, approach_speed,
                              approach_clearance, approach_taper, approach_catch_up_speed,
