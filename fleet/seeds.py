@@ -17,6 +17,8 @@ in process (fleet/simulation.py: the nodes and messages of the distributed runti
   distance its monitor first said so (a loss it did not flag within ``FLAG_WITHIN_S`` is a silent loss).
 
 The table gives, per follower and part, the worst of each over the seeds; ``--json`` every figure of every seed.
+``--exact-navigation`` leaves the scenario's navigation tables out (every controller reads its vehicle's true
+state): what the rest of a realistic world (plants off their models, the water) costs without the navigation's.
 """
 
 from __future__ import annotations
@@ -55,6 +57,12 @@ def reseeded(scenario: Scenario, run: int) -> Scenario:
         vehicles.append(spec)
     link = msgspec.structs.replace(scenario.link, seed=scenario.link.seed + SEED_STRIDE * run)
     return dataclasses.replace(scenario, vehicles=tuple(vehicles), link=link)
+
+
+def exact_navigation(scenario: Scenario) -> Scenario:
+    """The scenario with every vehicle reading its true state (no navigation table), all else as written."""
+    vehicles = tuple(dataclasses.replace(spec, navigation=None) for spec in scenario.vehicles)
+    return dataclasses.replace(scenario, vehicles=vehicles)
 
 
 def parts(scenario: Scenario) -> list[tuple[float, float]]:
@@ -175,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=20, help="how many runs (default 20)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: the scenario's)")
     parser.add_argument("--json", metavar="FILE", help="also write every figure of every seed here")
+    parser.add_argument("--exact-navigation", action="store_true",
+                        help="every controller reads its vehicle's true state (the navigation tables left out)")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error("--seeds: at least 1")
@@ -186,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.duration is not None:
         scenario = dataclasses.replace(scenario, duration=args.duration)
+    if args.exact_navigation:
+        scenario = exact_navigation(scenario)
     runs = []
     for run in range(args.seeds):
         try:

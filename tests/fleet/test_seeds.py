@@ -1,7 +1,7 @@
 import numpy as np
 
 from fleet.cases import case1
-from fleet.seeds import lost_and_flagged, main, measure, parts, reseeded, settled_at
+from fleet.seeds import exact_navigation, lost_and_flagged, main, measure, parts, reseeded, settled_at
 from vehicles.scenario import load_scenario
 
 NAV = {"seed": 1, "relative_fix": {}}
@@ -25,6 +25,13 @@ def test_each_run_moves_every_navigating_vehicles_seed_on_and_measures_the_truth
     assert row["part"] == [0.0, 60.0] and len(row["steady"]) == len(row["rms"]) == 3 and row["not_nominal_s"] == 0
     assert 0.0 < row["nav"] < 1.0 and row["nav"] != second["auv1"][0]["nav"]  # another seed, another noise
     assert measure(reseeded(scenario, 0))["auv1"] == first["auv1"]  # the same seed, the same run
+
+
+def test_with_exact_navigation_every_controller_reads_the_truth_and_no_navigation_is_measured():
+    scenario = exact_navigation(_navigating(30.0))
+    assert all(v.navigation is None for v in scenario.vehicles)
+    row = measure(scenario)["auv1"][0]
+    assert "nav" not in row and row["steady"] == measure(load_scenario(case1(duration=30.0)))["auv1"][0]["steady"]
 
 
 def test_a_part_is_settled_from_the_time_its_error_stays_within_half_a_metre_to_its_end():
