@@ -38,20 +38,29 @@ def ned_from_body(v_body: np.ndarray, roll: float, pitch: float, yaw: float) -> 
     return rzyx(roll, pitch, yaw) @ np.asarray(v_body, dtype=float)
 
 
-def ned_from_geodetic(lat_e7: int, lon_e7: int, origin_lat_e7: int, origin_lon_e7: int) -> tuple[float, float]:
-    """North and east (m) of a GLOBAL_POSITION_INT fix from an origin, flat earth (good to metres over kilometres)."""
+def ned_from_geodetic(lat_e7: float, lon_e7: float, origin_lat_e7: float,
+                      origin_lon_e7: float) -> tuple[float, float]:
+    """North and east (m) of a point from an origin, both in 1e-7 degrees: flat earth on ArduPilot's sphere
+    (``EARTH_RADIUS``, the longitude scaled by the origin's latitude), the conversion ArduPilot itself makes between
+    its EKF origin, LOCAL_POSITION_NED and GLOBAL_POSITION_INT (docs/references.md)."""
     lat0 = math.radians(origin_lat_e7 * 1e-7)
     north = math.radians((lat_e7 - origin_lat_e7) * 1e-7) * EARTH_RADIUS
     east = math.radians((lon_e7 - origin_lon_e7) * 1e-7) * EARTH_RADIUS * math.cos(lat0)
     return north, east
 
 
-def geodetic_from_ned(north: float, east: float, origin_lat_e7: int, origin_lon_e7: int) -> tuple[int, int]:
-    """Inverse of :func:`ned_from_geodetic`, to 1e-7 degrees (the test vehicle's GLOBAL_POSITION_INT)."""
+def offset_geodetic(north: float, east: float, origin_lat_e7: float, origin_lon_e7: float) -> tuple[float, float]:
+    """Inverse of :func:`ned_from_geodetic`, unrounded (1e-7 degrees as floats)."""
     lat0 = math.radians(origin_lat_e7 * 1e-7)
-    lat = origin_lat_e7 + round(math.degrees(north / EARTH_RADIUS) * 1e7)
-    lon = origin_lon_e7 + round(math.degrees(east / (EARTH_RADIUS * math.cos(lat0))) * 1e7)
+    lat = origin_lat_e7 + math.degrees(north / EARTH_RADIUS) * 1e7
+    lon = origin_lon_e7 + math.degrees(east / (EARTH_RADIUS * math.cos(lat0))) * 1e7
     return lat, lon
+
+
+def geodetic_from_ned(north: float, east: float, origin_lat_e7: float, origin_lon_e7: float) -> tuple[int, int]:
+    """:func:`offset_geodetic` rounded to 1e-7 degrees, as GLOBAL_POSITION_INT carries it (the test vehicle's)."""
+    lat, lon = offset_geodetic(north, east, origin_lat_e7, origin_lon_e7)
+    return round(lat), round(lon)
 
 
 def depth_from_relative_alt(relative_alt_mm: int) -> float:

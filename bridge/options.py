@@ -12,7 +12,7 @@ from typing import Annotated, Any, Mapping
 
 from msgspec import Meta
 
-from vehicles.schema import BridgeTable, decode
+from vehicles.schema import BridgeTable, Latitude, Longitude, decode
 
 
 class BridgeOptions(BridgeTable):
@@ -27,21 +27,16 @@ class BridgeOptions(BridgeTable):
 
 BRIDGE_OPTIONS = frozenset(BridgeOptions.__struct_fields__)
 
-# [latitude, longitude] in degrees times 1e7, as GLOBAL_POSITION_INT gives them
-Origin = tuple[Annotated[int, Meta(ge=-900_000_000, le=900_000_000)],
-               Annotated[int, Meta(ge=-1_800_000_000, le=1_800_000_000)]]
-
-
 def check_origin(origin: Any) -> None:
-    """None, or the [latitude, longitude] (degrees times 1e7) that positions are measured from; ValueError
-    otherwise."""
+    """None, or the fleet frame's [latitude, longitude] in degrees (a scenario's ``[frame] origin``, checked by the
+    same type); ValueError naming ``origin`` otherwise."""
     if origin is None:
         return
     try:
-        decode(origin, Origin)
+        decode(origin, tuple[Latitude, Longitude])
     except ValueError:
-        raise ValueError(f"bridge.origin: expected [latitude, longitude] in degrees times 1e7 (integers within "
-                         f"+-90 and +-180 degrees), got {origin!r}") from None
+        raise ValueError(f"origin: expected [latitude, longitude] in degrees (finite, within +-85 and +-180), "
+                         f"got {origin!r}") from None
 
 
 def check_options(options: Mapping[str, Any]) -> dict[str, Any]:

@@ -8,13 +8,15 @@ any source (then the field is stale).
 | field | sources, in priority order |
 |---|---|
 | attitude (roll, pitch, yaw) and rates (p, q, r) | ATTITUDE |
-| position (north, east) | LOCAL_POSITION_NED, GLOBAL_POSITION_INT (only with a fix, below) |
+| position (north, east; fleet frame) | LOCAL_POSITION_NED (its EKF origin known), GLOBAL_POSITION_INT (a fix, below) |
 | velocity (NED, over ground) | LOCAL_POSITION_NED, GLOBAL_POSITION_INT (with a fix) |
 | depth | LOCAL_POSITION_NED.z, GLOBAL_POSITION_INT.relative_alt, VFR_HUD.alt, SCALED_PRESSURE2, SCALED_PRESSURE |
 
 SCALED_PRESSURE is used for depth only on a link that never sent SCALED_PRESSURE2: on a real BlueROV2 the first
 is the barometer inside the electronics enclosure and the second the external depth sensor (Bar30).
-GLOBAL_POSITION_INT positions are put in LOCAL_POSITION_NED's frame by the offset seen while both were fresh.
+Positions are in the fleet's frame (``bridge.fleetframe``): GLOBAL_POSITION_INT around the fleet's origin,
+LOCAL_POSITION_NED from the vehicle's EKF origin (GPS_GLOBAL_ORIGIN), whose changes (a new origin, a reboot seen in
+the boot times) are followed there and listed in ``frame.changes``.
 A GLOBAL_POSITION_INT fix counts only while a fresh EKF_STATUS_REPORT says the EKF has a horizontal position (and
 lat, lon are not both 0): ArduPilot sends GLOBAL_POSITION_INT whether or not it has a position, its last one
 frozen once the EKF has lost it (a DVL without bottom lock, a GPS under water), while LOCAL_POSITION_NED stops.
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from bridge import convert
+from bridge.fleetframe import FleetFrame, OriginChange
 from vehicles.frames import wrap_angle
 
 SOURCES = {
@@ -65,15 +68,14 @@ class Telemetry:
     """The latest readings of a vehicle's telemetry (see the module docstring)."""
 
     def __init__(self, stale_after: float, surface_pressure: float = 1013.25, water_density: float = 1000.0,
-                 origin: tuple[int, int] | None = None) -> None:
+                 origin: tuple[float, float] | None = None) -> None:
         if not stale_after > 0:
             raise ValueError("telemetry: stale_after must be > 0")
         self.stale_after = stale_after
         self.surface_pressure = surface_pressure
         self.water_density = water_density
-        self.origin = origin  # (lat, lon) in 1e-7 degrees of GLOBAL_POSITION_INT's north/east zero; first fix if None
+        self.frame = FleetFrame(origin)  # origin: the fleet's [latitude, longitude] in degrees (None: the EKF's)
         self._readings: dict[str, dict[str, Reading]] = {name: {} for name in SOURCES}
-        self._global_offset = (0.0, 0.0)
         self._pressure2_seen = False
         self._ekf_position_at: float | None = None  # when an EKF_STATUS_REPORT last said it has a horizontal position
 
@@ -92,13 +94,28 @@ class Telemetry:
     def _attitude(self, msg: Any, now: float) -> None:
         roll, pitch, yaw = _finite(msg, "roll", "pitch", "yaw", limit=2.0 * math.pi)
         rates = _finite(msg, "rollspeed", "pitchspeed", "yawspeed", limit=100.0)
+        self._boot_time(msg, now)
         self._put("attitude", "ATTITUDE", (roll, pitch, wrap_angle(yaw)), now)
         self._put("rates", "ATTITUDE", rates, now)
+
+    def _boot_time(self, msg: Any, now: float) -> None:
+        if self.frame.boot_time(msg.get_type(), int(msg.time_boot_ms), now) is not None:
+            self._unplace_local(now)
+
+    def _unplace_local(self, now: float) -> None:
+        """The vehicle's local frame moved under its last local position: let another source take over at once."""
+        r = self._readings["position"].get("LOCAL_POSITION_NED")
+        if r is not None:
+            self._readings["position"]["LOCAL_POSITION_NED"] = Reading(r.value, r.source,
+                                                                       min(r.time, now - self.stale_after - 1e-6))
 
     def _local_position_ned(self, msg: Any, now: float) -> None:
         x, y, z = _finite(msg, "x", "y", "z", limit=MAX_DISTANCE)
         velocity = _finite(msg, "vx", "vy", "vz", limit=100.0)
-        self._put("position", "LOCAL_POSITION_NED", (x, y), now)
+        self._boot_time(msg, now)
+        placed = self.frame.from_local(x, y)
+        if placed is not None:
+            self._put("position", "LOCAL_POSITION_NED", placed, now)
         self._put("velocity", "LOCAL_POSITION_NED", velocity, now)
         self._put("depth", "LOCAL_POSITION_NED", (z,), now)
 
@@ -107,19 +124,26 @@ class Telemetry:
         if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000:
             raise InvalidMessage(f"GLOBAL_POSITION_INT: lat {lat}, lon {lon} out of range")
         (relative_alt,) = _finite(msg, "relative_alt", limit=MAX_DISTANCE * 1000.0)
+        self._boot_time(msg, now)
         self._put("depth", "GLOBAL_POSITION_INT", (convert.depth_from_relative_alt(int(relative_alt)),), now)
         if (lat == 0 and lon == 0) or not self.ekf_has_position(now):
             return  # no horizontal fix (or the last one, frozen: the module docstring)
         vx, vy, vz = _finite(msg, "vx", "vy", "vz", limit=10_000.0)
-        if self.origin is None:
-            self.origin = (lat, lon)
-        north, east = convert.ned_from_geodetic(lat, lon, *self.origin)
-        local = self._readings["position"].get("LOCAL_POSITION_NED")
-        if local is not None and now - local.time <= self.stale_after:
-            self._global_offset = (local.value[0] - north, local.value[1] - east)
-        position = (north + self._global_offset[0], east + self._global_offset[1])
-        self._put("position", "GLOBAL_POSITION_INT", position, now)
+        placed = self.frame.from_global(lat, lon)
+        if placed is not None:
+            self._put("position", "GLOBAL_POSITION_INT", placed, now)
         self._put("velocity", "GLOBAL_POSITION_INT", (vx / 100.0, vy / 100.0, vz / 100.0), now)
+
+    def _gps_global_origin(self, msg: Any, now: float) -> None:
+        lat, lon, alt = int(msg.latitude), int(msg.longitude), int(msg.altitude)
+        if abs(lat) > 850_000_000 or abs(lon) > 1_800_000_000 or (lat == 0 and lon == 0):
+            raise InvalidMessage(f"GPS_GLOBAL_ORIGIN: lat {lat}, lon {lon} is not an origin")
+        self.frame.set_ekf_origin(lat, lon, alt, now)  # the local positions from now on are from this one
+
+    @property
+    def origin_changes(self) -> list[OriginChange]:
+        """The EKF origin changes seen (a new origin, a reboot), oldest first."""
+        return self.frame.changes
 
     def _ekf_status_report(self, msg: Any, now: float) -> None:
         has_position = bool(int(msg.flags) & EKF_HORIZONTAL_POSITION)
@@ -150,6 +174,7 @@ class Telemetry:
 
     _HANDLERS = {"ATTITUDE": _attitude, "LOCAL_POSITION_NED": _local_position_ned,
                  "GLOBAL_POSITION_INT": _global_position_int, "EKF_STATUS_REPORT": _ekf_status_report,
+                 "GPS_GLOBAL_ORIGIN": _gps_global_origin,
                  "VFR_HUD": _vfr_hud,
                  "SCALED_PRESSURE2": _scaled_pressure2, "SCALED_PRESSURE": _scaled_pressure}
 

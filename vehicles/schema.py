@@ -270,3 +270,17 @@ class BridgeTable(Config):
             raise ValueError(f"telemetry_rate {self.telemetry_rate:g} Hz brings fewer than two readings per "
                              f"telemetry_timeout of {self.telemetry_timeout:g} s: the watchdog would report stale "
                              f"telemetry between readings")
+
+
+# The fleet's frame on the earth. Latitudes within +-85 degrees: the flat-earth frame's east scale, cos(latitude),
+# vanishes at the poles.
+Latitude = Annotated[float, Meta(ge=-85.0, le=85.0)]
+Longitude = Annotated[float, Meta(ge=-180.0, le=180.0)]
+
+
+class FrameTable(Config):
+    """The scenario's ``[frame]``: where the fleet's north-east frame lies on the earth, so that a real vehicle's
+    geodetic and local positions can be put in it (bridge/fleetframe.py). Simulated vehicles live in the frame and
+    need none."""
+
+    origin: tuple[Latitude, Longitude]  # [latitude, longitude] in degrees (WGS-84) of the frame's north = east = 0

@@ -37,9 +37,9 @@ def test_unknown_options_and_too_slow_telemetry_are_refused():
     assert "pace" in BRIDGE_OPTIONS
 
 
-@pytest.mark.parametrize("origin", [(1, 2, 3), (1.5, 2), (900_000_001, 0), [0, -1_800_000_001], "here"])
+@pytest.mark.parametrize("origin", [(1, 2, 3), (math.nan, 2), (86.0, 0), [0, -180.5], "here", (True, 0)])
 def test_a_bad_origin_is_refused(origin):
-    with pytest.raises(ValueError, match="bridge.origin"):
+    with pytest.raises(ValueError, match=r"^origin: expected \[latitude, longitude\] in degrees"):
         check_origin(origin)
     check_origin(None)
-    check_origin((473_977_420, 85_455_940))
+    check_origin((47.397742, 8.545594))

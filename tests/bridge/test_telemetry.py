@@ -10,15 +10,16 @@ from bridge.link import mavlink
 from bridge.telemetry import InvalidMessage, Telemetry
 
 MAV = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-ORIGIN = (560_000_000, 100_000_000)
+ORIGIN_DEG = (56.0, 10.0)  # the fleet's frame, [frame] origin
+ORIGIN = (560_000_000, 100_000_000)  # the same in 1e-7 degrees
 
 
 def attitude(roll=0.0, pitch=0.0, yaw=0.0, p=0.0, q=0.0, r=0.0):
     return MAV.attitude_encode(0, roll, pitch, yaw, p, q, r)
 
 
-def local(x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0):
-    return MAV.local_position_ned_encode(0, x, y, z, vx, vy, vz)
+def local(x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0, boot_ms=0):
+    return MAV.local_position_ned_encode(boot_ms, x, y, z, vx, vy, vz)
 
 
 def global_fix(north=0.0, east=0.0, depth=0.0, v=(0.0, 0.0, 0.0), fix=True):
@@ -68,32 +69,27 @@ def ekf_status(position=True):
     return MAV.ekf_status_report_encode(flags, 0.1, 0.1, 0.1, 0.1, 0.0)
 
 
-def test_global_position_only_with_a_fix_and_in_the_local_frame():
-    tel = Telemetry(stale_after=1.0, origin=ORIGIN)
+def test_global_position_only_with_a_fix_and_in_the_fleets_frame():
+    tel = Telemetry(stale_after=1.0, origin=ORIGIN_DEG)
     tel.ingest(ekf_status(), now=0.0)
     tel.ingest(global_fix(depth=2.0, fix=False), now=0.0)
     assert tel.reading("position", 0.0) is None and tel.reading("depth", 0.0).value == (2.0,)
-    # both fresh: LOCAL's frame is 10 m north of GLOBAL's origin here
+    # LOCAL without its EKF origin cannot be placed: GLOBAL places the vehicle, around the fleet's origin
     tel.ingest(local(x=15.0, y=5.0, z=2.0), now=1.0)
     tel.ingest(ekf_status(), now=1.0)
     tel.ingest(global_fix(north=5.0, east=5.0, depth=2.0, v=(0.5, 0.0, 0.0)), now=1.0)
-    # LOCAL goes silent; GLOBAL carries on in LOCAL's frame while the EKF says it has a position
-    tel.ingest(ekf_status(), now=2.5)
-    tel.ingest(global_fix(north=6.0, east=5.0, depth=2.0, v=(0.5, 0.0, 0.0)), now=3.0)
-    r = tel.reading("position", 3.0)
-    assert r.source == "GLOBAL_POSITION_INT"
-    assert r.value == pytest.approx((16.0, 5.0), abs=0.02)
-    assert tel.reading("velocity", 3.0).value == pytest.approx((0.5, 0.0, 0.0))
+    r = tel.reading("position", 1.0)
+    assert r.source == "GLOBAL_POSITION_INT" and r.value == pytest.approx((5.0, 5.0), abs=0.02)
+    assert tel.reading("velocity", 1.0).value == pytest.approx((0.0, 0.0, 0.0))  # LOCAL's, first in priority
 
 
 def test_a_frozen_global_position_is_not_taken_for_a_fresh_one_once_the_ekf_has_no_position():
-    tel = Telemetry(stale_after=1.0, origin=ORIGIN)
+    tel = Telemetry(stale_after=1.0, origin=ORIGIN_DEG)
     tel.ingest(global_fix(north=5.0, east=5.0), now=0.0)  # no EKF report yet: ArduPilot may send its origin
     assert tel.reading("position", 0.0) is None
-    tel.ingest(local(x=5.0, y=5.0), now=1.0)
     tel.ingest(ekf_status(), now=1.0)
     tel.ingest(global_fix(north=5.0, east=5.0), now=1.0)
-    # the DVL loses bottom lock: LOCAL stops, the EKF says so, GLOBAL goes on with its last fix, frozen
+    # the DVL loses bottom lock: the EKF says so, GLOBAL goes on with its last fix, frozen
     for now in (1.5, 2.0, 2.5, 3.0, 3.5):
         tel.ingest(ekf_status(position=False), now=now)
         tel.ingest(global_fix(north=5.0, east=5.0), now=now)
