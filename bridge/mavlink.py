@@ -20,8 +20,10 @@ Construction, in order, each step logged, each with a timeout and a clear ``Brid
    (refuse unless the Heavy's Vectored_6DOF), JS_GAIN_DEFAULT and JS_THR_GAIN (the pilot gains; a live
    NAMED_VALUE_FLOAT "PilotGain" overrides them at any time);
 4. request telemetry at ``telemetry_rate`` with MAV_CMD_SET_MESSAGE_INTERVAL (REQUEST_DATA_STREAM if none is
-   accepted) and wait for attitude and depth;
-5. wait up to ``position_timeout`` for a position estimate and velocity (``require_position``);
+   accepted) and the EKF origin (MAV_CMD_REQUEST_MESSAGE GPS_GLOBAL_ORIGIN, again every 2 s while it is unknown),
+   and wait for attitude and depth;
+5. wait up to ``position_timeout`` for a position estimate in the fleet's frame and velocity (``require_position``;
+   ``origin``, the fleet frame's [latitude, longitude] in degrees, places it: ``bridge/fleetframe.py``);
 6. set the flight mode (MANUAL, STABILIZE or ALT_HOLD) and arm (``arm``), confirmed by the vehicle's heartbeat.
 
 From step 2 on, MANUAL_CONTROL goes out at ``command_rate`` (neutral until the vehicle is ready): ArduSub disarms
@@ -35,7 +37,8 @@ last command until the next ``apply``.
 Watchdog (background thread): telemetry older than ``telemetry_timeout`` (the fields the controller needs), no
 vehicle heartbeat for ``heartbeat_timeout``, no ``apply`` for ``command_timeout``, the vehicle disarmed or in
 another mode, the vehicle's ids heard from a second address (another vehicle with the same system id, whose
-messages are dropped): the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm,
+messages are dropped), its EKF origin changed (for ``ORIGIN_FAULT_S``, or longer while a reboot left it unknown):
+the bridge sends neutral sticks and lists the fault in ``faults``. It does not re-arm,
 change mode or disarm: the vehicle's own failsafes decide. Each fault clears by itself when its cause does:
 telemetry only once every needed field is fresh again, the command fault at the next ``apply``.
 
@@ -82,6 +85,7 @@ PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_GAIN_MIN", "
 DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 TELEMETRY_RENEW_S = 2.0  # s between renewed requests for telemetry while the vehicle is heard but streams nothing
+ORIGIN_FAULT_S = 2.0  # s (at least two control periods) that an EKF origin change stands as a fault: a tick sees it
 
 
 class BridgeError(RuntimeError):
@@ -108,7 +112,7 @@ class MavlinkBackend:
                  throttle_gain: float | None = None, telemetry_rate: float = 10.0, command_rate: float = 10.0,
                  heartbeat_rate: float = 2.0, pace: bool = True, pace_margin: float = 0.0,
                  surface_pressure: float = 1013.25, water_density: float = 1000.0,
-                 origin: tuple[int, int] | None = None, drive: bool = True) -> None:
+                 origin: tuple[float, float] | None = None, drive: bool = True) -> None:
         if model.name != "bluerov2" or not isinstance(model.description, BlueROV2Params):
             raise ValueError(f"MAVLink bridge: drives the BlueROV2 model (force demand [X, Y, Z, N]), "
                              f"not {model.name!r}")
@@ -177,6 +181,10 @@ class MavlinkBackend:
         self._next_renew = 0.0
         self._streams_requested = False  # telemetry asked for with REQUEST_DATA_STREAM (no message interval)
         self._sources = VehicleSources()  # which address is the vehicle's
+        self._origin_wanted = False  # ask for GPS_GLOBAL_ORIGIN while it is unknown (from start-up step 4)
+        self._next_origin_request = 0.0
+        self._origin_hold = ORIGIN_FAULT_S
+        self._changes_logged = 0
 
         try:
             self.link = Link.open(connection, source_system, source_component, connect_timeout)
@@ -231,6 +239,7 @@ class MavlinkBackend:
         if not self.pace:
             return self.state()
         margin = min(self.pace_margin, 0.5 * period)
+        self._origin_hold = max(ORIGIN_FAULT_S, 2.0 * period)
         self._wait_period(period, margin)
         return self.state() if margin == 0 else carried_on(self.state(), margin)
 
@@ -253,7 +262,7 @@ class MavlinkBackend:
     @property
     def faults(self) -> tuple[str, ...]:
         """The faults standing, as stable codes (``telemetry``, ``heartbeat``, ``command``, ``twin``,
-        ``disarmed``, ``mode``); ``status_text`` says each in words."""
+        ``disarmed``, ``mode``, ``ekf_origin``); ``status_text`` says each in words."""
         with self._lock:
             return tuple(self._faults)
 
@@ -308,9 +317,16 @@ class MavlinkBackend:
                 "drive": self.drive, "armed": self._armed,
                 "mode": ardusub.MODE_NAMES.get(self._mode_now, self._mode_now),
                 "pilot_gain": self._stick_map.gain, "sticks": tuple(self._sent),
-                "fields": self.telemetry.describe(now), "counters": self.counters,
+                "fields": self.telemetry.describe(now), "counters": self.counters, "frame": self._frame_status(),
                 "link_errors": self.link.errors, "messages": list(self._texts),
             }
+
+    def _frame_status(self) -> dict[str, Any]:
+        frame = self.telemetry.frame
+        ekf = frame.ekf_origin
+        return {"origin_e7": None if frame.origin is None else [round(v) for v in frame.origin],
+                "given": frame.given, "ekf_origin": None if ekf is None else [ekf.lat_e7, ekf.lon_e7, ekf.alt_mm],
+                "origin_changes": [change.text for change in frame.changes]}
 
     # --- start-up ----------------------------------------------------------------------------------------------
     def _start(self) -> None:
@@ -322,12 +338,16 @@ class MavlinkBackend:
         if self.drive:
             self._read_parameters()
         self._request_telemetry()
+        with self._lock:
+            self._origin_wanted = True
+        self._request_origin(time.monotonic())
         basic = ("attitude", "rates", "depth")
         self._wait(lambda: not self._not_fresh(basic), t["connect_timeout"],
                    "attitude and depth telemetry", lambda: self._missing(basic))
         if "position" in self.required:
             self._wait(lambda: not self._not_fresh(("position", "velocity")),
                        t["position_timeout"], "a position estimate", lambda: self._missing(("position", "velocity"))
+                       + self._origin_hint()
                        + "; ArduSub sends LOCAL_POSITION_NED only once its EKF has a position (about 40 s after "
                          "boot in simulation), and a BlueROV2 without a DVL or GPS never has one")
         if self.drive:
@@ -371,6 +391,14 @@ class MavlinkBackend:
     def _missing(self, names: tuple[str, ...]) -> str:
         missing = self._not_fresh(names)
         return "missing " + ", ".join(missing) if missing else "all there"
+
+    def _origin_hint(self) -> str:
+        with self._lock:
+            frame = self.telemetry.frame
+            if frame.given and frame.ekf_origin is None:
+                return ("; the vehicle's EKF origin (GPS_GLOBAL_ORIGIN) has not come, so its local position cannot "
+                        "be put in the fleet's frame")
+        return ""
 
     def _command_long(self, command: int, *params: float, timeout: float = 1.0, attempts: int = 3) -> int | None:
         """Send COMMAND_LONG until acknowledged; the MAV_RESULT, or None when no ACK came."""
@@ -472,6 +500,19 @@ class MavlinkBackend:
                                                                     mavlink.MAV_DATA_STREAM_ALL,
                                                                     round(self.rates["telemetry_rate"]), 1))
 
+    def _request_origin(self, now: float) -> None:
+        """Ask for GPS_GLOBAL_ORIGIN (MAV_CMD_REQUEST_MESSAGE), without waiting for the answer, while the EKF origin
+        is unknown (at start, after a reboot); at most every TELEMETRY_RENEW_S."""
+        with self._lock:
+            if (not self._origin_wanted or self._vehicle is None or now < self._next_origin_request
+                    or self.telemetry.frame.ekf_origin is not None):
+                return
+            self._next_origin_request = now + TELEMETRY_RENEW_S
+            self._counters["origin_requested"] += 1
+            target = self._vehicle
+        self.link.send(self.link.mav.command_long_encode(target[0], target[1], mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                                         mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0))
+
     def _request_telemetry(self) -> None:
         interval_us = 1e6 / self.rates["telemetry_rate"]
         accepted = []
@@ -546,6 +587,7 @@ class MavlinkBackend:
                 now = time.monotonic()
                 self._watchdog(now)
                 self._renew_telemetry(now)
+                self._request_origin(now)
                 if self.drive and self._vehicle is not None and now >= next_command:
                     self._send_command()
                     next_command = now + 1.0 / self.rates["command_rate"]
@@ -671,6 +713,11 @@ class MavlinkBackend:
             if self.drive and self._mode_now != ardusub.MODES[self.mode]:
                 faults["mode"] = (f"the vehicle is in {ardusub.MODE_NAMES.get(self._mode_now, self._mode_now)}, "
                                   f"not {self.mode}")
+            origin = self._origin_fault(now)
+            if origin is not None:
+                faults["ekf_origin"] = origin
+            changes = self.telemetry.origin_changes[self._changes_logged:]
+            self._changes_logged += len(changes)
             raised = set(faults) - set(self._faults)
             cleared = set(self._faults) - set(faults)
             self._faults = faults
@@ -678,10 +725,23 @@ class MavlinkBackend:
                 self._raised_at[name] = now
             for name in cleared:
                 self._raised_at.pop(name, None)
+        for change in changes:
+            log.warning("bridge: %s", change.text)
         for name in sorted(raised):
             log.warning("bridge: fault: %s%s", faults[name], "; sending neutral" if self.drive else "")
         for name in sorted(cleared):
             log.info("bridge: cleared: %s", name)
+
+    def _origin_fault(self, now: float) -> str | None:
+        """The ``ekf_origin`` fault's text: while a reboot left the EKF origin unknown, and for ``_origin_hold``
+        seconds after any change (so that the tick after it says so); None otherwise."""
+        frame = self.telemetry.frame
+        if frame.lost:
+            return ("the vehicle rebooted: its EKF origin is unknown until it sends GPS_GLOBAL_ORIGIN, and its local "
+                    "positions are not used")
+        if frame.changes and now - frame.changes[-1].time <= self._origin_hold:
+            return frame.changes[-1].text
+        return None
 
     def _send_command(self) -> None:
         with self._lock:

@@ -35,10 +35,19 @@ speed and depth; its ground station's sticks count as the GCS heartbeat and pilo
 MANUAL_CONTROL that arrives meanwhile is obeyed by the rules above until the pilot's next step replaces it (two
 stick sources fight, as on a real vehicle); the events record it either way.
 
+Its EKF origin (``--origin LAT LON``, the zero of LOCAL_POSITION_NED) is set, and sent as GPS_GLOBAL_ORIGIN, with
+its first position; GPS_GLOBAL_ORIGIN again on MAV_CMD_REQUEST_MESSAGE. ``--home LAT LON`` is where ``--start``'s
+north and east are from (the origin by default): a vehicle that starts away from its own origin and the fleet's.
+
 Test hooks: SIGUSR1 toggles all outgoing traffic off and on (a telemetry cut while the vehicle keeps listening);
-``--events FILE`` writes one JSON object per line: every MANUAL_CONTROL (accepted or not), every COMMAND_LONG and
-SET_MODE addressed to it (``command``, ``set_mode``), every HEARTBEAT heard (``heartbeat``), arming, modes,
-failsafes, the pilot's actions (``pilot``), and the true state at 10 Hz.
+SIGUSR2 sets a new EKF origin where the vehicle is (``--usr2 origin``, the default) or reboots it (``--usr2
+reboot``: disarmed, boot time from 0, no streams until asked again, no position for ``--position-delay`` s, then a
+new origin where it is);
+``--events FILE`` writes one JSON object per line: its start (``start``: ``monotonic``, the time.monotonic() its
+``t`` counts from), every MANUAL_CONTROL (accepted or not), every COMMAND_LONG and SET_MODE addressed to it
+(``command``, ``set_mode``), every HEARTBEAT heard (``heartbeat``), arming, modes, failsafes, the pilot's actions
+(``pilot``), its EKF origins (``ekf_origin``), reboots, and the true state at 10 Hz (``state``: ``geo_e7``, its
+latitude and longitude in 1e-7 degrees, beside ``eta`` in its physics plane around its boot origin).
 """
 
 from __future__ import annotations
@@ -99,7 +108,9 @@ class VehicleConfig:
     step: float = 0.02  # s, physics step and loop period
     start: tuple[float, float, float, float] = (0.0, 0.0, 2.0, 0.0)  # north, east, depth (m), yaw (rad)
     current: tuple[float, float, float] = (0.0, 0.0, 0.0)  # NED, m/s
-    origin: tuple[float, float] = (56.0, 10.0)  # degrees, the local frame's zero
+    origin: tuple[float, float] = (56.0, 10.0)  # degrees: its EKF origin at boot, LOCAL_POSITION_NED's zero
+    home: tuple[float, float] | None = None  # degrees: where ``start``'s north, east are from (None: the origin)
+    usr2: str = "origin"  # SIGUSR2: "origin" (a new EKF origin where it is) or "reboot" (the autopilot reboots)
     surface_pressure: float = 1013.25  # hPa
     message_interval: bool = True  # False: refuse SET_MESSAGE_INTERVAL (older firmware), REQUEST_DATA_STREAM only
     events: str | None = None
@@ -118,11 +129,16 @@ class TestVehicle:
         p = self.model.description
         self.tcm, self.f_max, self.f_min = p.thruster_matrix(), p.thrust_forward, -p.thrust_reverse
         self.water_density = p.rho
+        # its physics run in the flat-earth plane around its boot origin; its EKF origin may move away from it later
+        self.plane_e7 = (config.origin[0] * 1e7, config.origin[1] * 1e7)
+        home = self.plane_e7 if config.home is None else (config.home[0] * 1e7, config.home[1] * 1e7)
+        home_north, home_east = convert.ned_from_geodetic(*home, *self.plane_e7)
         north, east, depth, yaw = config.start
-        self.x = self.model.initial_state(eta=[north, east, depth, 0.0, 0.0, yaw])
+        self.x = self.model.initial_state(eta=[home_north + north, home_east + east, depth, 0.0, 0.0, yaw])
         self.env = make_env(config.current)
         self.link = Link.open(config.link, config.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
-        self.origin_e7 = (round(config.origin[0] * 1e7), round(config.origin[1] * 1e7))
+        self.ekf_origin: tuple[int, int] | None = None  # GPS_GLOBAL_ORIGIN (1e-7 degrees), set with the position
+        self.boot_origin: tuple[int, int] | None = (round(self.plane_e7[0]), round(self.plane_e7[1]))
         self.params = {"SYSID_MYGCS": config.gcs_sysid, "SYSID_THISMAV": config.sysid, "FRAME_CONFIG": config.frame,
                        "JS_GAIN_DEFAULT": config.gain, "JS_GAIN_MIN": ardusub.GAIN_MIN,
                        "JS_GAIN_MAX": ardusub.GAIN_MAX, "JS_GAIN_STEPS": ardusub.GAIN_STEPS,
@@ -132,6 +148,9 @@ class TestVehicle:
         self.pilot_gain = ardusub.boot_gain(self.params["JS_GAIN_DEFAULT"], self.params["JS_GAIN_MIN"],
                                             self.params["JS_GAIN_MAX"], self.params["JS_GAIN_STEPS"])
         self.t0 = time.monotonic()
+        self.boot_t0 = self.t0  # its boot: time_boot_ms counts from here
+        self.position_at = config.position_delay  # s from its start until the EKF has a position
+        self._usr2_requests = 0  # SIGUSR2s not yet applied by the loop
         self.armed = False
         self.mode = ardusub.MODES["MANUAL"]
         self.sticks = NEUTRAL
@@ -154,6 +173,7 @@ class TestVehicle:
         self.piloting = False  # the pilot has taken the vehicle
         self._events: TextIO | None = open(config.events, "a", buffering=1) if config.events else None
         self._next_state_event = 0.0
+        self.event("start", monotonic=self.t0)  # its clock's zero: CLOCK_MONOTONIC, the same in every process
 
     # --- time and events ---------------------------------------------------------------------------------------
     def now(self) -> float:
@@ -182,6 +202,12 @@ class TestVehicle:
             while self._mute_requests:
                 self._mute_requests -= 1
                 self.toggle_mute()
+            while self._usr2_requests:
+                self._usr2_requests -= 1
+                if self.config.usr2 == "reboot":
+                    self.reboot()
+                else:
+                    self.move_origin()
             timeout = max(0.0, next_step - time.monotonic())
             for msg, address in self.link.receive(timeout):
                 self.handle(msg, address)
@@ -236,10 +262,12 @@ class TestVehicle:
         return 150.0 * (self.hold_depth - float(self.x[2])) - 120.0 * w_down
 
     def failsafes(self, t: float) -> None:
-        if not self.position_ready and t >= self.config.position_delay:
+        if not self.position_ready and t >= self.position_at:
             self.position_ready = True
             self.text("EKF3 IMU0 is using external position")  # ArduPilot reports the new position source
             self.event("position")
+            # ArduPilot sets its EKF origin once a boot: the configured one at the first, after a reboot where it is
+            self.set_origin(self.boot_origin or self.here())
         if not self.armed:
             return
         if t - self.last_gcs > self.config.gcs_timeout and self.config.fs_gcs:
@@ -321,6 +349,9 @@ class TestVehicle:
                 self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED)
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             self.set_mode(int(msg.param2), cmd)
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and int(msg.param1) == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            self.ack(cmd, mavlink.MAV_RESULT_ACCEPTED if self.ekf_origin is not None else mavlink.MAV_RESULT_FAILED)
+            self.send_origin()
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval_us = int(msg.param1), msg.param2
             if msg_id not in STREAMED or not self.config.message_interval:
@@ -364,13 +395,57 @@ class TestVehicle:
         self.send(self.link.mav.named_value_float_encode(self.boot_ms(), b"PilotGain", float(self.pilot_gain)))
 
     def boot_ms(self) -> int:
-        return int(self.now() * 1000) & 0xFFFFFFFF
+        return int((time.monotonic() - self.boot_t0) * 1000) & 0xFFFFFFFF
+
+    # --- its EKF origin ----------------------------------------------------------------------------------------
+    def set_origin(self, origin_e7: tuple[int, int]) -> None:
+        """A new EKF origin: announced at once (GPS_GLOBAL_ORIGIN), LOCAL_POSITION_NED from it from now on."""
+        self.ekf_origin = origin_e7
+        self.event("ekf_origin", lat_e7=origin_e7[0], lon_e7=origin_e7[1])
+        self.send_origin()
+
+    def send_origin(self) -> None:
+        if self.ekf_origin is not None:
+            self.send(self.link.mav.gps_global_origin_encode(*self.ekf_origin, 0, int(self.boot_ms() * 1000)))
+
+    def move_origin(self) -> None:
+        """SIGUSR2 (``usr2 = "origin"``): the autopilot sets a new EKF origin, where the vehicle is now."""
+        self.text("EKF3 origin set")
+        self.set_origin(self.here())
+
+    def here(self) -> tuple[int, int]:
+        """Where it is, in 1e-7 degrees."""
+        return convert.geodetic_from_ned(float(self.x[0]), float(self.x[1]), *self.plane_e7)
+
+    def reboot(self) -> None:
+        """SIGUSR2 (``usr2 = "reboot"``): the autopilot reboots: disarmed, its boot time from 0, its streams off,
+        no position for ``position_delay`` s, then a new EKF origin where it is then."""
+        self.event("reboot")
+        self.disarm("reboot")
+        self.mode = ardusub.MODES["MANUAL"]
+        self.boot_t0 = time.monotonic()
+        self.intervals.clear()
+        self.position_ready = False
+        self.ekf_origin = self.boot_origin = None
+        self.position_at = self.now() + self.config.position_delay
+
+    def request_usr2(self) -> None:
+        """For the SIGUSR2 handler: only count the request (as ``request_mute_toggle``)."""
+        self._usr2_requests += 1
+
+    def local_position(self) -> tuple[float, float]:
+        """North, east from its EKF origin (its physics plane's, until the origin moves)."""
+        north, east = float(self.x[0]), float(self.x[1])
+        if self.ekf_origin is None or self.ekf_origin == (round(self.plane_e7[0]), round(self.plane_e7[1])):
+            return north, east
+        return convert.ned_from_geodetic(*convert.offset_geodetic(north, east, *self.plane_e7), *self.ekf_origin)
 
     def telemetry(self, t: float) -> None:
         if t >= self._next_state_event:
             self._next_state_event = t + 0.1
+            lat, lon = convert.offset_geodetic(float(self.x[0]), float(self.x[1]), *self.plane_e7)
             self.event("state", eta=[round(v, 5) for v in self.x[0:6]], nu=[round(v, 5) for v in self.x[6:12]],
-                       armed=self.armed, mode=ardusub.MODE_NAMES.get(self.mode))
+                       geo_e7=[round(lat, 3), round(lon, 3)], armed=self.armed, mode=ardusub.MODE_NAMES.get(self.mode))
         for msg_id, interval in list(self.intervals.items()):
             if t >= self.next_send.get(msg_id, 0.0):
                 self.next_send[msg_id] = t + interval
@@ -389,11 +464,11 @@ class TestVehicle:
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             if not self.position_ready:
                 return None
-            return mav.local_position_ned_encode(ms, float(x[0]), float(x[1]), depth, *(float(v) for v in v_ned))
+            return mav.local_position_ned_encode(ms, *self.local_position(), depth, *(float(v) for v in v_ned))
         if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             lat, lon, vx, vy, vz = 0, 0, 0, 0, 0
             if self.position_ready:
-                lat, lon = convert.geodetic_from_ned(float(x[0]), float(x[1]), *self.origin_e7)
+                lat, lon = convert.geodetic_from_ned(float(x[0]), float(x[1]), *self.plane_e7)
                 vx, vy, vz = (int(round(100.0 * v)) for v in v_ned)
             heading = int(round(math.degrees(yaw) % 360.0 * 100.0)) % 36000
             return mav.global_position_int_encode(ms, lat, lon, int(round(-depth * 1000.0)),
@@ -446,6 +521,12 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
     ap.add_argument("--start", type=float, nargs=4, default=(0.0, 0.0, 2.0, 0.0),
                     metavar=("NORTH", "EAST", "DEPTH", "YAW"))
     ap.add_argument("--current", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"))
+    ap.add_argument("--origin", type=float, nargs=2, default=(56.0, 10.0), metavar=("LAT", "LON"),
+                    help="its EKF origin at boot, degrees (LOCAL_POSITION_NED's zero)")
+    ap.add_argument("--home", type=float, nargs=2, metavar=("LAT", "LON"),
+                    help="where --start's north and east are from, degrees (default: the origin)")
+    ap.add_argument("--usr2", choices=("origin", "reboot"), default="origin",
+                    help="what SIGUSR2 does: a new EKF origin where it is, or a reboot")
     ap.add_argument("--no-message-interval", action="store_true",
                     help="refuse SET_MESSAGE_INTERVAL: telemetry only by REQUEST_DATA_STREAM")
     ap.add_argument("--events", help="write JSON-lines events here")
@@ -458,13 +539,18 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
     try:
         track = read_track(a.pilot) if a.pilot else None
         plant = parse_plant(a.plant)
+        for name, place in (("--origin", a.origin), ("--home", a.home)):
+            if place is not None and not (all(math.isfinite(v) for v in place) and abs(place[0]) <= 85.0
+                                          and abs(place[1]) <= 180.0):
+                raise ValueError(f"{name}: expected LAT LON in degrees within +-85 and +-180, got {place}")
     except ValueError as exc:
         ap.error(str(exc))
     return VehicleConfig(link=a.link, sysid=a.sysid, gcs_sysid=a.gcs_sysid, position_delay=a.position_delay,
                          gcs_timeout=a.gcs_timeout, fs_gcs=a.fs_gcs, pilot_timeout=a.pilot_timeout,
                          fs_pilot=a.fs_pilot, gain=a.gain, frame=a.frame, start=tuple(a.start),
                          current=tuple(a.current), message_interval=not a.no_message_interval, events=a.events,
-                         pilot=track, pilot_mode=a.pilot_mode, plant=plant)
+                         pilot=track, pilot_mode=a.pilot_mode, plant=plant, origin=tuple(a.origin),
+                         home=None if a.home is None else tuple(a.home), usr2=a.usr2)
 
 
 def parse_plant(pairs: Sequence[str]) -> PlantTable | None:
@@ -499,6 +585,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGUSR1, lambda *_: vehicle.request_mute_toggle())
+    signal.signal(signal.SIGUSR2, lambda *_: vehicle.request_usr2())
     vehicle.run()
     return 0
 

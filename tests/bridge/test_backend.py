@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from bridge import convert
 from bridge.ardusub import NEUTRAL, Sticks
 from bridge.link import Link, LinkError, mavlink
 from bridge.mavlink import BridgeError, MavlinkBackend
@@ -372,5 +373,56 @@ def test_observing_only_it_reads_a_piloted_vehicle_and_sends_nothing_that_drives
     time.sleep(0.3)
     assert v.events("manual_control") == [] and v.events("set_mode") == []
     assert not [e for e in v.events("heartbeat") if e["sysid"] == 255]
-    assert {e["name"] for e in v.events("command")} == {"MAV_CMD_SET_MESSAGE_INTERVAL"}
+    asked = {e["name"] for e in v.events("command")}  # telemetry and the EKF origin: requests only
+    assert "MAV_CMD_SET_MESSAGE_INTERVAL" in asked
+    assert asked <= {"MAV_CMD_SET_MESSAGE_INTERVAL", "MAV_CMD_REQUEST_MESSAGE"}
     assert v.events("disarm") == [] and v.events("failsafe") == [] and v.events("state")[-1]["armed"]
+
+
+FLEET = (56.0, 10.0)  # a scenario's [frame] origin, degrees
+FLEET_E7 = (FLEET[0] * 1e7, FLEET[1] * 1e7)
+
+
+def degrees_at(north, east):
+    """The point north, east (m) of the fleet's origin, as ``LAT LON`` arguments of the test vehicle."""
+    return [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(north, east, *FLEET_E7)]
+
+
+def true_position(v, at):
+    """The test vehicle's true north, east in the fleet's frame at time.monotonic() ``at``, interpolated."""
+    zero = v.first("start")["monotonic"]
+    states = v.events("state")
+    t = np.array([e["t"] + zero for e in states])
+    fleet = np.array([convert.ned_from_geodetic(*e["geo_e7"], *FLEET_E7) for e in states])
+    return np.array([np.interp(at, t, fleet[:, 0]), np.interp(at, t, fleet[:, 1])])
+
+
+def test_a_vehicle_away_from_the_fleets_origin_is_placed_in_its_frame_through_an_ekf_origin_change(vehicles, model):
+    """The vehicle starts 120 m north-east of the fleet's origin, its own EKF origin 206 m from it: its positions
+    in the fleet's frame match the truth; a new EKF origin mid-run (SIGUSR2) is a fault for ORIGIN_FAULT_S, and
+    the position, re-expressed, does not jump."""
+    from bridge.mavlink import ORIGIN_FAULT_S
+
+    v = vehicles("--position-delay", "0.3", "--home", *degrees_at(84.85, 84.85), "--origin", *degrees_at(-50, 200),
+                 "--start", "0", "0", "2", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, origin=FLEET, **FAST)
+    samples = []  # (receive time, position in the fleet's frame) of the position used, once per period
+    try:
+        for k in range(16):
+            bridge.apply(np.array([40.0, 0.0, 0.0, 0.0]), ENV, 0.25)
+            reading = bridge.telemetry.reading("position", time.monotonic())
+            samples.append((reading.time, np.array(reading.value), bridge.faults))
+            if k == 7:
+                v.signal(signal.SIGUSR2)  # the autopilot sets a new EKF origin where the vehicle is
+    finally:
+        bridge.close()
+    errors = [float(np.linalg.norm(p - true_position(v, t))) for t, p, _ in samples]
+    print("position error in the fleet's frame (m): max", round(max(errors), 4))
+    assert max(errors) < 0.01  # the flat-earth conversions around three origins agree to the millimetre
+    assert samples[0][1] == pytest.approx([84.85, 84.85], abs=0.1)  # where it started, not at the fleet's origin
+    steps = [float(np.linalg.norm(b[1] - a[1])) for a, b in zip(samples, samples[1:])]
+    assert max(steps) < 0.5  # a quarter second at most 1 m/s: no jump at the origin change
+    faulted = [k for k, (_, _, faults) in enumerate(samples) if "ekf_origin" in faults]
+    assert faulted and faulted[0] in (8, 9) and len(faulted) <= ORIGIN_FAULT_S / 0.25 + 1
+    assert len(v.events("ekf_origin")) == 2 and len(bridge.telemetry.origin_changes) == 1
+    assert "moved" in bridge.telemetry.origin_changes[0].text
