@@ -86,11 +86,12 @@ def make_backend(spec: VehicleSpec, scenario: Scenario, realtime: bool = False,
     start), or a real vehicle through the MAVLink bridge (which blocks until the vehicle is ready, or raises
     bridge.BridgeError saying what did not come; its telemetry says where it is). ``realtime``: the bridge returns
     its state REALTIME_MARGIN of a period early, so that it is in before the next tick. A piloted leader's bridge
-    only observes (``drive=False``): its pilot flies it."""
+    only observes (``drive=False``): its pilot flies it. A bridge puts its positions in the scenario's frame
+    (``[frame] origin``)."""
     if spec.backend == "mavlink":
         from bridge.mavlink import MavlinkBackend
 
         margin = REALTIME_MARGIN * scenario.ts if realtime else 0.0
         return MavlinkBackend(spec.model, spec.connection, **dict(spec.bridge), pace_margin=margin,
-                              drive=spec.controller != "piloted")
+                              drive=spec.controller != "piloted", origin=scenario.frame_origin)
     return sim_backend(spec, scenario, x0)

@@ -37,7 +37,7 @@ from vehicles.navigation import NavigationConfig
 from vehicles.peers import MAX_FORMATIONS, MAX_PACKET_PHASES, STATE_LAYOUT, leader_layout
 from vehicles.plant import PlantTable, plant_model
 from vehicles.plan_policy import PlanPolicy
-from vehicles.schema import BIG, BridgeTable, Config, Finite, Id, NonNegative, Positive, decode
+from vehicles.schema import BIG, BridgeTable, Config, Finite, FrameTable, Id, NonNegative, Positive, decode
 from vehicles.sensors import CameraConfig
 
 CLOCKS = ("lockstep", "realtime")
@@ -180,6 +180,7 @@ class ScenarioFile(Config, kw_only=True):
     link: LinkConfig = msgspec.field(default_factory=LinkConfig)  # what carries vehicle-to-vehicle messages
     formations: list[FormationTable] = []  # the preloaded set a change may choose from (after [formation])
     pool: PoolTable | None = None
+    frame: FrameTable | None = None  # the fleet's frame on the earth, for real vehicles' positions
     # at most what the supervisor's clock message can name
     vehicles: Annotated[list[VehicleTable], Meta(min_length=1, max_length=MAX_VEHICLES)]
 
@@ -271,6 +272,7 @@ class Scenario:
     description: str = ""
     link: LinkConfig = LinkConfig()  # what carries vehicle-to-vehicle messages (vehicles/link.py)
     formations: tuple[FormationSchedule, ...] = ()  # the preloaded set: the schedule first, then [[formations]]
+    frame_origin: tuple[float, float] | None = None  # [frame] origin: the fleet frame's [latitude, longitude], deg
 
     @property
     def acoustic(self) -> bool:
@@ -315,6 +317,7 @@ class _Source:
 def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Decode and check a :class:`Scenario` from plain data (a TOML file's tables)."""
     r = _Source(source)
+    _refuse_bridge_origins(r, data)
     try:
         top = decode(data, ScenarioFile)
     except ValueError as exc:
@@ -347,7 +350,19 @@ def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenar
         vehicles = _acoustic(r, top, vehicles, formations)
     return Scenario(top.name, top.duration, top.ts, top.dt, Environment(current, proximity), schedule,
                     tuple(vehicles), source, dict(data), pool, top.plans, top.clock, top.fleet, top.description,
-                    top.link, formations)
+                    top.link, formations, None if top.frame is None else top.frame.origin)
+
+
+def _refuse_bridge_origins(r: _Source, data: Mapping[str, Any]) -> None:
+    """A vehicle's ``bridge.origin`` would be a second fleet frame: the fleet has one, ``[frame] origin``, and each
+    vehicle's own EKF origin is read from the vehicle."""
+    vehicles = data.get("vehicles")
+    for i, v in enumerate(vehicles if isinstance(vehicles, list) else []):
+        bridge = v.get("bridge") if isinstance(v, Mapping) else None
+        if isinstance(bridge, Mapping) and "origin" in bridge:
+            raise ScenarioError(f"{r.source}: vehicles[{i}].bridge.origin: the fleet's frame has one origin, the "
+                                f"scenario's [frame] origin = [latitude_deg, longitude_deg]; each vehicle's own EKF "
+                                f"origin is read from the vehicle (docs/scenarios.md)")
 
 
 def _schedule(r: _Source, table: FormationTable, path: str) -> FormationSchedule:

@@ -224,6 +224,35 @@ def test_a_simulated_bluerov2_cannot_lead_on_an_open_loop_program_of_surge_sway_
     assert load_scenario(data).leader.backend == "mavlink"
 
 
+def _bridged(**bridge):
+    data = case1()
+    data["vehicles"][0].update(model="bluerov2", backend="mavlink", connection="udpin:0.0.0.0:14550",
+                               program=[{"t": 0.0, "surge": 20.0}], actuators=[0.0] * 8, bridge=bridge)
+    return data
+
+
+def test_the_fleets_frame_is_one_geodetic_origin_and_a_vehicle_cannot_have_its_own():
+    """[frame] origin places the fleet's frame on the earth (a real vehicle's positions are put in it); none by
+    default. A bad one is refused by its field; a vehicle's bridge.origin, a second frame, by a clear word."""
+    assert load_scenario(case1()).frame_origin is None
+    data = _bridged()
+    data["frame"] = {"origin": [56.0, 10.25]}
+    assert load_scenario(data).frame_origin == (56.0, 10.25)
+    for origin, match in (([float("nan"), 10.0], r"frame\.origin\[0\]: expected >= -85\.0, got nan"),
+                          ([56.0, 181.0], r"frame\.origin\[1\]: expected <= 180\.0"),
+                          ([56.0], r"frame\.origin: expected .*length 2"), ("here", r"frame\.origin: expected")):
+        data["frame"] = {"origin": origin}
+        with pytest.raises(ScenarioError, match=f"bad.toml: {match}"):
+            load_scenario(data, "bad.toml")
+    data["frame"] = {}
+    with pytest.raises(ScenarioError, match=r"frame: missing required field 'origin'"):
+        load_scenario(data, "bad.toml")
+    own = _bridged(origin=[560_000_000, 100_000_000])
+    with pytest.raises(ScenarioError, match=r"bad.toml: vehicles\[0\]\.bridge\.origin: the fleet's frame has one "
+                                            r"origin, the scenario's \[frame\] origin"):
+        load_scenario(own, "bad.toml")
+
+
 def test_two_real_vehicles_cannot_share_a_connection():
     data = case1()
     for i in (1, 2):
