@@ -25,6 +25,7 @@ from vehicles.scenario import Scenario
 
 UNORDERED = ("state", "formation_request", "control", "link")  # kinds that account() takes without a sender's order
 MAX_TRANSITIONS = 200  # mode changes kept per follower for the summary (the log has every health message)
+MAX_FAULT_CODES = 16  # distinct bridge fault codes counted per vehicle (the bridge has seven)
 LOG_LEAD_S = 3600.0  # s: a message dated further ahead of the tick it arrived in is logged at that tick
 
 
@@ -63,6 +64,8 @@ class SupervisorNode:
         self.vehicle_rejects: dict[str, int] = {vid: 0 for vid in self.ids}
         self.late_inputs: dict[str, int] = {vid: 0 for vid in self.ids}  # real time: each vehicle's own count
         self.faulted_ticks: dict[str, int] = {vid: 0 for vid in self.ids}  # a bridged vehicle's ticks under a fault
+        self.faults_raised: dict[str, dict[str, int]] = {vid: {} for vid in self.ids}  # by code: times it came
+        self._fault_codes: dict[str, set[str]] = {vid: set() for vid in self.ids}  # the codes of its last status
         self.health_ticks: dict[str, dict[str, int]] = {}  # by monitored follower: ticks per mode
         self.transitions: dict[str, list[dict[str, Any]]] = {}  # by monitored follower: each change of its mode
         # the water's geometry for simulated relative fixes: the clock carries the leader's position if any uses it
@@ -228,6 +231,7 @@ class SupervisorNode:
             self.statuses[vid][msg["status"]] = self.statuses[vid].get(msg["status"], 0) + 1
             if msg["status"].startswith("bridge:"):  # the vehicle node's sign of a bridge's fault
                 self.faulted_ticks[vid] += 1
+            self._count_faults(vid, msg["status"])
             self.vehicle_rejects[vid] = msg["rejected"]
             if "late_inputs" in msg:
                 self.late_inputs[vid] = msg["late_inputs"]
@@ -289,7 +293,19 @@ class SupervisorNode:
             out["health_s"] = {mode: n * self.scenario.ts for mode, n in self.health_ticks[vid].items()}
             out["transitions"] = self.transitions.get(vid, [])
         out["faulted_s"] = self.faulted_ticks[vid] * self.scenario.ts
+        if self.faults_raised[vid]:
+            out["faults_raised"] = dict(sorted(self.faults_raised[vid].items()))
         return out
+
+    def _count_faults(self, vid: str, status: str) -> None:
+        """Each bridge fault code that a status names and the vehicle's previous one did not: one more time raised
+        (an EKF origin change stands for a tick or two; the seconds under faults are ``faulted_ticks``)."""
+        codes = set(status.removeprefix("bridge:").split(",")) if status.startswith("bridge:") else set()
+        raised = self.faults_raised[vid]
+        for code in sorted(codes - self._fault_codes[vid]):
+            if code in raised or len(raised) < MAX_FAULT_CODES:  # a vehicle's own words: a bounded table
+                raised[code] = raised.get(code, 0) + 1
+        self._fault_codes[vid] = codes
 
     def faulted(self) -> list[str]:
         """The vehicles that spent any tick under a bridge's fault (neutral commands, stale telemetry)."""

@@ -250,6 +250,9 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M,
     ctx.warnings += _sample_warnings(log, ctx, data)
     ctx.warnings += [f"{vid}: {n} states from stale telemetry (a bridge's fault) left out of tracking"
                      for vid, n in sorted(log.stale_states.items())]
+    ctx.warnings += [f"{vid}: its EKF origin changed {n} time{'s' if n > 1 else ''} (a bridge's fault, ekf_origin: a "
+                     f"new origin or a reboot); its positions are in the fleet's frame where the new origin placed "
+                     f"them, and stale otherwise" for vid, n in sorted(log.origin_changes.items())]
     phases = formation_phases(schedules, t0, t_end)
     part_list = _parts(phases, schedules, ctx, leader, t0, t_end, ctx.program_starts if parts == "program" else [])
     summary: dict[str, Any] = {
@@ -260,7 +263,8 @@ def analyse(log: RunLog, parts: str = "program", tolerance: float = TOLERANCE_M,
         "settings": {"tolerance_m": tolerance, "steady_fraction": STEADY_FRACTION, "parts": parts,
                      "program_changes_s": list(ctx.program_starts)},
         "vehicles": {"leader": ctx.leader, "followers": followers, "all": sorted(log.states),
-                     "stale_states": dict(sorted(log.stale_states.items()))},
+                     "stale_states": dict(sorted(log.stale_states.items())),
+                     "origin_changes": dict(sorted(log.origin_changes.items()))},
         "time_s": [t0, t_end],
         "phases": [{"index": p.index, "seq": p.seq, "phase": p.phase, "start_s": p.start, "end_s": p.end,
                     "offsets": {k: list(v) for k, v in p.schedule.phases[p.phase].offsets.items()}} for p in phases],

@@ -53,6 +53,7 @@ class RunLog:
     metadata: dict[str, dict[str, str]]
     truncated: bool = False
     stale_states: dict[str, int] = field(default_factory=dict)  # id -> states from stale telemetry, left out
+    origin_changes: dict[str, int] = field(default_factory=dict)  # id -> EKF origin changes its states report
     navs: dict[str, list[Any]] = field(default_factory=dict)  # id -> its nav messages, in log order (None: not JSON)
     healths: dict[str, list[Any]] = field(default_factory=dict)  # id -> its health messages, likewise
     last_time_s: float | None = None  # the latest log time of any message in the log (simulation s)
@@ -198,6 +199,7 @@ def read_run(path: str | Path, partial: bool = False) -> RunLog:
         raise ReportError(f"{mcap}: malformed status message ({exc!r})") from None
     return RunLog(mcap, fleet, states, cmds, statuses, formations, scenario_text, metadata, truncated,
                   stale_states={vid: n for vid, n in stale.items() if n},
+                  origin_changes={vid: n for vid, msgs in raw["state"].items() if (n := _origin_changes(msgs))},
                   navs=raw["nav"], healths=raw["health"], last_time_s=None if last_ns is None else last_ns / 1e9,
                   links=raw["link"].get(None, []), packets={vid: len(msgs) for vid, msgs in raw["packet"].items()})
 
@@ -259,11 +261,25 @@ def sorted_unique(t: np.ndarray) -> np.ndarray:
 
 
 STALE_FAULTS = ("telemetry", "heartbeat")  # a bridge's fault codes under which its state is not fresh
+ORIGIN_FAULT = "ekf_origin"  # a bridge's fault code for a change of the vehicle's EKF origin
 
 
 def _stale(state: dict[str, Any]) -> bool:
     faults = state.get("faults")
     return isinstance(faults, dict) and any(code in faults for code in STALE_FAULTS)
+
+
+def _origin_changes(states: list[dict[str, Any]]) -> int:
+    """How many times a bridge's ``ekf_origin`` fault came in these states (log order): a state holding it after
+    one that did not, or holding it for less time than the one before (a new change)."""
+    count, age = 0, None
+    for state in states:
+        faults = state.get("faults")
+        now = faults.get(ORIGIN_FAULT) if isinstance(faults, dict) else None
+        if isinstance(now, (int, float)) and (age is None or now < age):
+            count += 1
+        age = now if isinstance(now, (int, float)) else None
+    return count
 
 
 def _track(msgs: list[dict[str, Any]]) -> Track:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
@@ -154,3 +155,80 @@ def test_a_bridged_vehicle_meets_the_real_time_deadlines(tmp_path, vehicles):
     assert rov0["deadline_slack_ms"]["p50"] >= 150.0, rov0  # the margin (a quarter of the 1 s period) is kept
     times, leader = logged_states(tmp_path / "out" / "run.mcap", "mixed", "rov0")
     assert np.all(np.isfinite(leader)) and leader[-1, 0] - leader[0, 0] > 2.0
+
+
+FRAMED = """
+name = "framed"
+fleet = "framed"
+duration = 8.0
+[frame]
+origin = [56.0, 10.0]
+[formation]
+[[formation.phases]]
+t = 0.0
+offsets = {{ auv1 = [-12.0, 0.0, 0.0] }}
+
+[[vehicles]]
+id = "rov0"
+role = "leader"
+model = "bluerov2"
+backend = "mavlink"
+connection = "{connection}"
+bridge = {{ position_timeout = 30.0 }}
+eta = [84.85, 84.85, 2.0, 0.0, 0.0, 0.0]
+program = [{{ t = 0.0, surge = 40.0 }}]
+
+[[vehicles]]
+id = "auv1"
+role = "follower"
+controller = "mpc"
+eta = [72.85, 84.85, 2.0, 0.0, 0.0, 0.0]
+nu = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0]
+actuators = [300.0, 0.0, 0.0]
+mpc = {{ limits = {{ min_input = [100.0, -1.0, -1.0] }} }}
+"""
+
+
+def test_a_bridged_vehicle_away_from_the_fleets_origin_reboots_mid_run_and_the_run_says_so(tmp_path, vehicles):
+    """The bridged leader starts 120 m north-east of the scenario's [frame] origin, its own EKF origin elsewhere;
+    its autopilot reboots mid-run (SIGUSR2 with --usr2 reboot: disarmed, a new EKF origin where it is). Its logged
+    positions are in the fleet's frame and do not jump; the summary counts the fault codes raised, the report the
+    origin change, and the states from before the new origin came are left out of tracking."""
+    from bridge import convert
+    from fleet.report.cli import build_report
+
+    fleet_e7 = (560_000_000, 100_000_000)
+    home = [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(84.85, 84.85, *fleet_e7)]
+    origin = [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(-50.0, 200.0, *fleet_e7)]
+    vehicle = vehicles("--position-delay", "0.5", "--home", *home, "--origin", *origin, "--start", "0", "0", "2", "0",
+                       "--usr2", "reboot")
+    scenario = tmp_path / "framed.toml"
+    scenario.write_text(FRAMED.format(connection=vehicle.bridge_link))
+    out = tmp_path / "out"
+    fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(out), "--no-progress"),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    seen = []
+    while not re.search(r"sim +3 s", "".join(seen[-1:])):  # three ticks flown
+        line = fleet.stderr.readline()
+        assert line, "".join(seen)
+        seen.append(line)
+    vehicle.signal(signal.SIGUSR2)  # the autopilot reboots
+    _, rest = fleet.communicate(timeout=120)
+    assert fleet.returncode == 3, "".join(seen) + rest  # degraded: the vehicle flew under faults
+    summary = json.loads((out / "summary.json").read_text())
+    rov0 = summary["vehicles"]["rov0"]
+    print("rov0 faults raised:", rov0["faults_raised"], "faulted_s:", rov0["faulted_s"])
+    assert summary["faulted"] == ["rov0"] and rov0["faults_raised"]["ekf_origin"] == 1
+    assert {"disarmed", "telemetry"} <= set(rov0["faults_raised"])  # a reboot disarms; its streams stop
+    mcap = out / "run.mcap"
+    times, states = logged_states(mcap, "framed", "rov0")
+    steps = np.linalg.norm(np.diff(states[:, 0:2], axis=0), axis=1)
+    print("rov0 positions (fleet frame):", np.round(states[:, 0:2], 2).tolist(), "largest step", steps.max())
+    assert np.linalg.norm(states[0, 0:2] - [84.85, 84.85]) < 0.2 and steps.max() < 1.0  # placed, no jump
+    # the last state: the vehicle drifting, disarmed, placed again from its new origin
+    truth = convert.ned_from_geodetic(*vehicle.events("state")[-1]["geo_e7"], *fleet_e7)
+    print("rov0 last position off the truth (m):", np.linalg.norm(states[-1, 0:2] - truth))
+    assert np.linalg.norm(states[-1, 0:2] - truth) < 0.15
+    report = build_report(out, figures=False)
+    assert report["vehicles"]["origin_changes"] == {"rov0": 1} and report["vehicles"]["stale_states"]["rov0"] >= 1
+    assert any(w.startswith("rov0: its EKF origin changed 1 time") for w in report["warnings"])

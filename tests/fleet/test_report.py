@@ -45,7 +45,7 @@ def test_case1_report_has_sane_tracking_and_no_hard_violations(demo, demo_report
     assert set(s) >= {"source", "settings", "vehicles", "phases", "parts", "tracking", "constraints", "separation",
                       "solve", "pool", "figures", "warnings"}
     assert s["vehicles"] == {"leader": "auv0", "followers": ["auv1", "auv2"], "all": ["auv0", "auv1", "auv2"],
-                            "stale_states": {}}
+                            "stale_states": {}, "origin_changes": {}}
     assert s["time_s"] == [0.0, 120.0] and s["pool"] is None and not s["source"]["truncated"]
     assert len(s["phases"]) == 1 and s["phases"][0]["offsets"]["auv1"] == [-10.0, 10.0, 0.0]
     # the leader's program changes at 300 and 500 s, after this short run: one part, flown straight
@@ -698,3 +698,25 @@ def test_states_from_stale_telemetry_are_left_out_of_tracking_and_counted(tmp_pa
     assert any("auv1: 3 states from stale telemetry" in w for w in s["warnings"])
     first = s["tracking"]["auv1"][0]
     assert first["samples"] == 7 and first["max_abs_m"][0] == pytest.approx(100.0)  # the disarmed one counts
+
+
+def test_ekf_origin_changes_are_counted_and_said_and_their_states_tracked(tmp_path):
+    """A bridged follower whose EKF origin changed three times (its states carry the bridge's ``ekf_origin`` fault
+    with its age, the third raised anew while the second stood): three changes, a warning, and every state tracked
+    (re-expressed positions are where the vehicle was)."""
+    scenario = _scenario("syn", "auv0", OFFSET.tolist(), PROGRAM)
+    samples = _on_slot(21, lambda k: np.zeros(3))
+    ages = {5: 0.4, 6: 1.4, 12: 0.9, 13: 0.2}
+    with McapLogger(tmp_path / "run.mcap", "syn", scenario, "synthetic") as log:
+        log.log(keys.formation("syn"), m.decode(m.encode("formation", seq=0, **_formation(OFFSET.tolist()))), 0.0)
+        for k, (t, vehicles) in enumerate(samples):
+            for vid, (eta, nu) in vehicles.items():
+                faults = {"ekf_origin": ages[k]} if vid == "auv1" and k in ages else {}
+                state = m.decode(m.encode("state", id=vid, k=k, t=t, eta=eta, nu=nu, act=[896.0, 0.0, 0.0],
+                                          **({"faults": faults} if faults else {})))
+                log.log(keys.state("syn", vid), state, t)
+        log.close({"outcome": "degraded"})
+    s = build_report(tmp_path, figures=False)
+    assert s["vehicles"]["origin_changes"] == {"auv1": 3} and s["vehicles"]["stale_states"] == {}
+    assert any(w.startswith("auv1: its EKF origin changed 3 times") for w in s["warnings"])
+    assert sum(part["samples"] for part in s["tracking"]["auv1"]) == 21
