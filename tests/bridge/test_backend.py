@@ -417,10 +417,12 @@ def test_a_vehicle_away_from_the_fleets_origin_is_placed_in_its_frame_through_an
     finally:
         bridge.close()
     errors = [float(np.linalg.norm(p - true_position(v, t))) for t, p, _ in samples]
-    print("position error in the fleet's frame (m): max", round(max(errors), 4))
+    steps = [float(np.linalg.norm(b[1] - a[1])) for a, b in zip(samples, samples[1:])]
+    print(f"position off the truth in the fleet's frame: max {max(errors[:8]):.4f} m before the origin change, "
+          f"{max(errors[8:]):.4f} m after; steps of a period {min(steps):.3f} to {max(steps):.3f} m, "
+          f"{steps[7]:.3f} and {steps[8]:.3f} m across the change")
     assert max(errors) < 0.01  # the flat-earth conversions around three origins agree to the millimetre
     assert samples[0][1] == pytest.approx([84.85, 84.85], abs=0.1)  # where it started, not at the fleet's origin
-    steps = [float(np.linalg.norm(b[1] - a[1])) for a, b in zip(samples, samples[1:])]
     assert max(steps) < 0.5  # a quarter second at most 1 m/s: no jump at the origin change
     faulted = [k for k, (_, _, faults) in enumerate(samples) if "ekf_origin" in faults]
     assert faulted and faulted[0] in (8, 9) and len(faulted) <= ORIGIN_FAULT_S / 0.25 + 1

@@ -43,6 +43,48 @@ def test_geodetic_round_trip_and_scale():
     assert (n2, e2) == pytest.approx((123.4, -56.7), abs=0.01)  # 1e-7 degree is about a centimetre
 
 
+WGS84_A, WGS84_F = 6378137.0, 1 / 298.257223563  # the WGS-84 ellipsoid (NIMA TR8350.2)
+
+
+def _tangent_plane(lat_deg, lon_deg, lat0_deg, lon0_deg):
+    """North, east (m) of a point in the WGS-84 ellipsoid's tangent plane at an origin, exactly (through ECEF)."""
+    e2 = WGS84_F * (2 - WGS84_F)
+
+    def ecef(lat, lon):
+        la, lo = math.radians(lat), math.radians(lon)
+        n = WGS84_A / math.sqrt(1 - e2 * math.sin(la) ** 2)
+        return np.array([n * math.cos(la) * math.cos(lo), n * math.cos(la) * math.sin(lo), n * (1 - e2) * math.sin(la)])
+
+    d = ecef(lat_deg, lon_deg) - ecef(lat0_deg, lon0_deg)
+    la, lo = math.radians(lat0_deg), math.radians(lon0_deg)
+    east = -math.sin(lo) * d[0] + math.cos(lo) * d[1]
+    north = -math.sin(la) * math.cos(lo) * d[0] - math.sin(la) * math.sin(lo) * d[1] + math.cos(la) * d[2]
+    return north, east
+
+
+def test_the_flat_earth_through_two_origins_is_one_point_and_its_distance_from_the_ellipsoids_plane():
+    """The fleet's frame places a vehicle by its EKF origin's offset plus its local position, or by its fix: the two
+    agree to about a millimetre at hundreds of metres. Against the WGS-84 tangent plane the flat earth is 0.16 % of the
+    distance off at 56 degrees north (docs/bridge.md "Frames")."""
+    fleet = (560_000_000, 100_000_000)
+    ekf = convert.offset_geodetic(-50.0, 200.0, *fleet)  # the vehicle's EKF origin, 206 m away
+    point = convert.offset_geodetic(84.85, 84.85, *fleet)  # the vehicle, 120 m north-east of the fleet's origin
+    local = convert.ned_from_geodetic(*point, *ekf)
+    offset = convert.ned_from_geodetic(*ekf, *fleet)
+    by_local = (offset[0] + local[0], offset[1] + local[1])
+    through_origin = math.dist(by_local, convert.ned_from_geodetic(*point, *fleet))
+    print(f"by the EKF origin and by the fix: {1000 * through_origin:.1f} mm apart")
+    assert through_origin < 0.002  # the longitude's scale at two latitudes 50 m apart, over 115 m east
+    for distance, share in ((120.0, 0.0017), (1000.0, 0.0016)):
+        flat = (distance / math.sqrt(2),) * 2
+        lat, lon = convert.offset_geodetic(*flat, *fleet)
+        exact = _tangent_plane(lat * 1e-7, lon * 1e-7, 56.0, 10.0)
+        off = math.dist(flat, exact)
+        print(f"flat earth off the WGS-84 tangent plane at {distance:g} m north-east of 56 N: {off:.3f} m "
+              f"({100 * off / distance:.3f} %)")
+        assert 0.0015 * distance < off < share * distance
+
+
 def test_depth_sources_units():
     assert convert.depth_from_relative_alt(-2500) == 2.5  # mm above the surface reference
     assert convert.depth_from_vfr_alt(-3.25) == 3.25
