@@ -85,6 +85,7 @@ PARAMETERS = ("SYSID_MYGCS", "FRAME_CONFIG", "JS_GAIN_DEFAULT", "JS_GAIN_MIN", "
 DEFAULT_PILOT_GAIN = 0.5  # JS_GAIN_DEFAULT's default
 GCS_COMPONENT = mavlink.MAV_COMP_ID_MISSIONPLANNER
 TELEMETRY_RENEW_S = 2.0  # s between renewed requests for telemetry while the vehicle is heard but streams nothing
+MAX_FRAME_DISTANCE = 10_000.0  # m from the fleet's origin: farther, the [frame] origin is another site's
 ORIGIN_FAULT_S = 2.0  # s (at least two control periods) that an EKF origin change stands as a fault: a tick sees it
 
 
@@ -350,6 +351,7 @@ class MavlinkBackend:
                        + self._origin_hint()
                        + "; ArduSub sends LOCAL_POSITION_NED only once its EKF has a position (about 40 s after "
                          "boot in simulation), and a BlueROV2 without a DVL or GPS never has one")
+            self._check_distance()
         if self.drive:
             self._set_mode()
             if self.arm:
@@ -391,6 +393,20 @@ class MavlinkBackend:
     def _missing(self, names: tuple[str, ...]) -> str:
         missing = self._not_fresh(names)
         return "missing " + ", ".join(missing) if missing else "all there"
+
+    def _check_distance(self) -> None:
+        """Refuse a vehicle placed farther than MAX_FRAME_DISTANCE from the fleet's origin: the wrong [frame] origin
+        (another site's), whose flat earth would not hold either; before any mode or arming."""
+        with self._lock:
+            reading = self.telemetry.reading("position", time.monotonic())
+            frame = self.telemetry.frame
+        distance = float(np.hypot(*reading.value))
+        if distance > MAX_FRAME_DISTANCE:
+            where = (f"the fleet's origin [{frame.origin[0] * 1e-7:.7f}, {frame.origin[1] * 1e-7:.7f}]"
+                     if frame.origin is not None else "its own origin")
+            raise BridgeError(f"MAVLink bridge on {self.connection!r}: the vehicle is {distance / 1000.0:.1f} km from "
+                              f"{where} ({reading.source}); the fleet's frame holds {MAX_FRAME_DISTANCE / 1000:g} km "
+                              f"around it: check the scenario's [frame] origin")
 
     def _origin_hint(self) -> str:
         with self._lock:

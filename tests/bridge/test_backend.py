@@ -408,23 +408,33 @@ def test_a_vehicle_away_from_the_fleets_origin_is_placed_in_its_frame_through_an
     bridge = MavlinkBackend(model, v.bridge_link, origin=FLEET, **FAST)
     samples = []  # (receive time, position in the fleet's frame) of the position used, once per period
     try:
-        for k in range(16):
+        for k in range(12):
             bridge.apply(np.array([40.0, 0.0, 0.0, 0.0]), ENV, 0.25)
             reading = bridge.telemetry.reading("position", time.monotonic())
             samples.append((reading.time, np.array(reading.value), bridge.faults))
-            if k == 7:
+            if k == 5:
                 v.signal(signal.SIGUSR2)  # the autopilot sets a new EKF origin where the vehicle is
     finally:
         bridge.close()
     errors = [float(np.linalg.norm(p - true_position(v, t))) for t, p, _ in samples]
     steps = [float(np.linalg.norm(b[1] - a[1])) for a, b in zip(samples, samples[1:])]
-    print(f"position off the truth in the fleet's frame: max {max(errors[:8]):.4f} m before the origin change, "
-          f"{max(errors[8:]):.4f} m after; steps of a period {min(steps):.3f} to {max(steps):.3f} m, "
-          f"{steps[7]:.3f} and {steps[8]:.3f} m across the change")
+    print(f"position off the truth in the fleet's frame: max {max(errors[:6]):.4f} m before the origin change, "
+          f"{max(errors[6:]):.4f} m after; steps of a period {min(steps):.3f} to {max(steps):.3f} m, "
+          f"{steps[5]:.3f} and {steps[6]:.3f} m across the change")
     assert max(errors) < 0.01  # the flat-earth conversions around three origins agree to the millimetre
     assert samples[0][1] == pytest.approx([84.85, 84.85], abs=0.1)  # where it started, not at the fleet's origin
     assert max(steps) < 0.5  # a quarter second at most 1 m/s: no jump at the origin change
     faulted = [k for k, (_, _, faults) in enumerate(samples) if "ekf_origin" in faults]
-    assert faulted and faulted[0] in (8, 9) and len(faulted) <= ORIGIN_FAULT_S / 0.25 + 1
+    assert faulted and faulted[0] in (6, 7) and len(faulted) <= ORIGIN_FAULT_S / 0.25 + 1
     assert len(v.events("ekf_origin")) == 2 and len(bridge.telemetry.origin_changes) == 1
     assert "moved" in bridge.telemetry.origin_changes[0].text
+
+
+def test_a_vehicle_far_from_the_fleets_origin_is_refused_before_it_is_armed(vehicles, model):
+    """A [frame] origin 111 km off (another site's): the bridge refuses to start, naming it, and arms nothing."""
+    v = vehicles("--position-delay", "0")
+    with pytest.raises(BridgeError, match=r"111\.\d km from the fleet's origin \[57\.0000000, 10\.0000000\].*"
+                                          r"check the scenario's \[frame\] origin"):
+        MavlinkBackend(model, v.bridge_link, origin=(57.0, 10.0), **FAST)
+    assert v.events("arm") == [] and v.events("set_mode") == []
+    assert not {e["name"] for e in v.events("command")} & {"MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE"}

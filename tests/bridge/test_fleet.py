@@ -200,7 +200,9 @@ def test_a_bridged_vehicle_away_from_the_fleets_origin_reboots_mid_run_and_the_r
     fleet_e7 = (560_000_000, 100_000_000)
     home = [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(84.85, 84.85, *fleet_e7)]
     origin = [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(-50.0, 200.0, *fleet_e7)]
-    vehicle = vehicles("--position-delay", "0.5", "--home", *home, "--origin", *origin, "--start", "0", "0", "2", "0",
+    # after its reboot, no telemetry until the bridge asks again (its stale fault 1 s on), and no position for 2.5 s:
+    # at least one tick's state is stale
+    vehicle = vehicles("--position-delay", "2.5", "--home", *home, "--origin", *origin, "--start", "0", "0", "2", "0",
                        "--usr2", "reboot")
     scenario = tmp_path / "framed.toml"
     scenario.write_text(FRAMED.format(connection=vehicle.bridge_link))
@@ -230,5 +232,6 @@ def test_a_bridged_vehicle_away_from_the_fleets_origin_reboots_mid_run_and_the_r
     print("rov0 last position off the truth (m):", np.linalg.norm(states[-1, 0:2] - truth))
     assert np.linalg.norm(states[-1, 0:2] - truth) < 0.15
     report = build_report(out, figures=False)
-    assert report["vehicles"]["origin_changes"] == {"rov0": 1} and report["vehicles"]["stale_states"]["rov0"] >= 1
+    stale = report["vehicles"]["stale_states"]["rov0"]
+    assert report["vehicles"]["origin_changes"] == {"rov0": 1} and 1 <= stale <= 3
     assert any(w.startswith("rov0: its EKF origin changed 1 time") for w in report["warnings"])
