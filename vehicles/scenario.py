@@ -200,6 +200,10 @@ class ScenarioFile(Config, kw_only=True):
         shared = sorted({c for c in links if links.count(c) > 1})
         if shared:  # two bridges on one link would each take the other's vehicle for theirs
             raise ValueError(f"vehicles: each real vehicle needs its own connection; shared: {shared}")
+        real = [v.id for v in self.vehicles if v.backend == "mavlink"]
+        if len(real) > 1 and self.frame is None:  # each would be placed from its own EKF origin: frames apart
+            raise ValueError(f"frame: missing: real vehicles {real} share the fleet's frame only through its place "
+                             f"on the earth, [frame] origin = [latitude_deg, longitude_deg]")
         leaders = [v.id for v in self.vehicles if v.role == "leader"]
         if len(leaders) != 1:
             raise ValueError(f"vehicles: exactly one vehicle must have role 'leader', got {leaders}")

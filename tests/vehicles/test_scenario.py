@@ -233,7 +233,8 @@ def _bridged(**bridge):
 
 def test_the_fleets_frame_is_one_geodetic_origin_and_a_vehicle_cannot_have_its_own():
     """[frame] origin places the fleet's frame on the earth (a real vehicle's positions are put in it); none by
-    default. A bad one is refused by its field; a vehicle's bridge.origin, a second frame, by a clear word."""
+    default, and needed by two real vehicles. A bad one is refused by its field; a vehicle's bridge.origin, a second
+    frame, by a clear word."""
     assert load_scenario(case1()).frame_origin is None
     data = _bridged()
     data["frame"] = {"origin": [56.0, 10.25]}
@@ -247,6 +248,14 @@ def test_the_fleets_frame_is_one_geodetic_origin_and_a_vehicle_cannot_have_its_o
     data["frame"] = {}
     with pytest.raises(ScenarioError, match=r"frame: missing required field 'origin'"):
         load_scenario(data, "bad.toml")
+    two = _bridged()
+    two["vehicles"][1].update(model="bluerov2", backend="mavlink", connection="udpin:0.0.0.0:14551",
+                              actuators=[0.0] * 8)
+    two["vehicles"][1].pop("mpc", None)
+    with pytest.raises(ScenarioError, match=r"bad.toml: frame: missing: real vehicles \['auv0', 'auv1'\] share"):
+        load_scenario(two, "bad.toml")
+    two["frame"] = {"origin": [56.0, 10.0]}
+    assert [v.backend for v in load_scenario(two).vehicles[:2]] == ["mavlink", "mavlink"]
     own = _bridged(origin=[560_000_000, 100_000_000])
     with pytest.raises(ScenarioError, match=r"bad.toml: vehicles\[0\]\.bridge\.origin: the fleet's frame has one "
                                             r"origin, the scenario's \[frame\] origin"):
