@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from bridge import convert
 from bridge.ardusub import NEUTRAL, Sticks
 from bridge.link import Link, LinkError, mavlink
 from bridge.mavlink import BridgeError, MavlinkBackend
@@ -372,5 +373,68 @@ def test_observing_only_it_reads_a_piloted_vehicle_and_sends_nothing_that_drives
     time.sleep(0.3)
     assert v.events("manual_control") == [] and v.events("set_mode") == []
     assert not [e for e in v.events("heartbeat") if e["sysid"] == 255]
-    assert {e["name"] for e in v.events("command")} == {"MAV_CMD_SET_MESSAGE_INTERVAL"}
+    asked = {e["name"] for e in v.events("command")}  # telemetry and the EKF origin: requests only
+    assert "MAV_CMD_SET_MESSAGE_INTERVAL" in asked
+    assert asked <= {"MAV_CMD_SET_MESSAGE_INTERVAL", "MAV_CMD_REQUEST_MESSAGE"}
     assert v.events("disarm") == [] and v.events("failsafe") == [] and v.events("state")[-1]["armed"]
+
+
+FLEET = (56.0, 10.0)  # a scenario's [frame] origin, degrees
+FLEET_E7 = (FLEET[0] * 1e7, FLEET[1] * 1e7)
+
+
+def degrees_at(north, east):
+    """The point north, east (m) of the fleet's origin, as ``LAT LON`` arguments of the test vehicle."""
+    return [f"{v * 1e-7:.9f}" for v in convert.offset_geodetic(north, east, *FLEET_E7)]
+
+
+def true_position(v, at):
+    """The test vehicle's true north, east in the fleet's frame at time.monotonic() ``at``, interpolated."""
+    zero = v.first("start")["monotonic"]
+    states = v.events("state")
+    t = np.array([e["t"] + zero for e in states])
+    fleet = np.array([convert.ned_from_geodetic(*e["geo_e7"], *FLEET_E7) for e in states])
+    return np.array([np.interp(at, t, fleet[:, 0]), np.interp(at, t, fleet[:, 1])])
+
+
+def test_a_vehicle_away_from_the_fleets_origin_is_placed_in_its_frame_through_an_ekf_origin_change(vehicles, model):
+    """The vehicle starts 120 m north-east of the fleet's origin, its own EKF origin 206 m from it: its positions
+    in the fleet's frame match the truth; a new EKF origin mid-run (SIGUSR2) is a fault for ORIGIN_FAULT_S, and
+    the position, re-expressed, does not jump."""
+    from bridge.mavlink import ORIGIN_FAULT_S
+
+    v = vehicles("--position-delay", "0.3", "--home", *degrees_at(84.85, 84.85), "--origin", *degrees_at(-50, 200),
+                 "--start", "0", "0", "2", "0")
+    bridge = MavlinkBackend(model, v.bridge_link, origin=FLEET, **FAST)
+    samples = []  # (receive time, position in the fleet's frame) of the position used, once per period
+    try:
+        for k in range(12):
+            bridge.apply(np.array([40.0, 0.0, 0.0, 0.0]), ENV, 0.25)
+            reading = bridge.telemetry.reading("position", time.monotonic())
+            samples.append((reading.time, np.array(reading.value), bridge.faults))
+            if k == 5:
+                v.signal(signal.SIGUSR2)  # the autopilot sets a new EKF origin where the vehicle is
+    finally:
+        bridge.close()
+    errors = [float(np.linalg.norm(p - true_position(v, t))) for t, p, _ in samples]
+    steps = [float(np.linalg.norm(b[1] - a[1])) for a, b in zip(samples, samples[1:])]
+    print(f"position off the truth in the fleet's frame: max {max(errors[:6]):.4f} m before the origin change, "
+          f"{max(errors[6:]):.4f} m after; steps of a period {min(steps):.3f} to {max(steps):.3f} m, "
+          f"{steps[5]:.3f} and {steps[6]:.3f} m across the change")
+    assert max(errors) < 0.01  # the flat-earth conversions around three origins agree to the millimetre
+    assert samples[0][1] == pytest.approx([84.85, 84.85], abs=0.1)  # where it started, not at the fleet's origin
+    assert max(steps) < 0.5  # a quarter second at most 1 m/s: no jump at the origin change
+    faulted = [k for k, (_, _, faults) in enumerate(samples) if "ekf_origin" in faults]
+    assert faulted and faulted[0] in (6, 7) and len(faulted) <= ORIGIN_FAULT_S / 0.25 + 1
+    assert len(v.events("ekf_origin")) == 2 and len(bridge.telemetry.origin_changes) == 1
+    assert "moved" in bridge.telemetry.origin_changes[0].text
+
+
+def test_a_vehicle_far_from_the_fleets_origin_is_refused_before_it_is_armed(vehicles, model):
+    """A [frame] origin 111 km off (another site's): the bridge refuses to start, naming it, and arms nothing."""
+    v = vehicles("--position-delay", "0")
+    with pytest.raises(BridgeError, match=r"111\.\d km from the fleet's origin \[57\.0000000, 10\.0000000\].*"
+                                          r"check the scenario's \[frame\] origin"):
+        MavlinkBackend(model, v.bridge_link, origin=(57.0, 10.0), **FAST)
+    assert v.events("arm") == [] and v.events("set_mode") == []
+    assert not {e["name"] for e in v.events("command")} & {"MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE"}
