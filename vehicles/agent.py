@@ -21,6 +21,7 @@ import numpy as np
 
 from vehicles.arrays import all_finite
 from vehicles.control.controller import Controller
+from vehicles.control.excitation import ExcitationLeader
 from vehicles.control.hold import Hold
 from vehicles.control.leader import LeaderController
 from vehicles.control.mission_leader import MissionLeader
@@ -67,6 +68,8 @@ class VehicleAgent:
             self.controller.reset(x0_act)
         elif spec.controller == "mission":
             self.controller = MissionLeader(spec.model, spec.mission, scenario.ts, PLAN_HORIZON, u0=x0_act)
+        elif spec.controller == "excitation":
+            self.controller = ExcitationLeader(spec.model, spec.excitation, scenario.ts, PLAN_HORIZON)
         elif spec.controller == "piloted":
             self.controller = PilotedLeader(spec.model, scenario.ts, PLAN_HORIZON, spec.piloted)
         elif spec.role == "leader":

@@ -76,9 +76,7 @@ class FormationSchedule:
                                 f"not {self.transition!r}")
         if not (math.isfinite(self.blend_time) and self.blend_time > 0):
             raise ScheduleError("formation schedule: blend_time must be a finite number > 0")
-        ids = set(self.phases[0].offsets)
-        if not ids:
-            raise ScheduleError("formation schedule: phase 0 names no follower")
+        ids = set(self.phases[0].offsets)  # none: a vehicle alone (an excitation run, vehicles/control/excitation.py)
         previous = -math.inf
         for i, phase in enumerate(self.phases):
             if not math.isfinite(phase.start):

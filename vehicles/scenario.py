@@ -18,6 +18,7 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
+from vehicles.control.excitation import ExcitationConfig, ExcitationProgram, build_program
 from vehicles.control.leader import LeaderProgram
 from vehicles.control.mpc import MpcConfig, MpcFollower
 from vehicles.control.pid import PidConfig, PidFollower
@@ -26,6 +27,7 @@ from vehicles.control.pursuit import PursuitConfig
 from vehicles.control.target import EstimatorConfig
 from vehicles.environment import Current, Environment, ProximityForce
 from vehicles.formation import TRANSITIONS, FormationSchedule, Phase, ScheduleError
+from vehicles.identification import identified_table, model_overrides
 from vehicles.limits import MAX_OFFSETS, MAX_PHASES, MAX_VEHICLES
 from vehicles.link import AcousticLink, LinkConfig
 from vehicles.mission import Mission, MissionError, MissionTable, build_mission
@@ -100,9 +102,11 @@ class VehicleTable(Config):
     role: Literal["leader", "follower"]
     # leader: program (default), mission, or piloted (a person flies it: backend mavlink); follower: mpc (default)
     # or pid
-    controller: Literal["program", "mission", "piloted", "mpc", "pid"] | None = None
+    controller: Literal["program", "mission", "piloted", "excitation", "mpc", "pid"] | None = None
     model: str = "remus100"
-    model_params: dict[str, Any] = {}  # checked by the model
+    # checked by the model; a string: an identified file (fleet identify) for the controller's model, the path
+    # relative to the scenario file (the plant keeps the nominal model)
+    model_params: dict[str, Any] | Annotated[str, Meta(min_length=1)] = {}
     eta: Vector6 = (0.0,) * 6  # north, east, down (m), roll, pitch, yaw (rad)
     nu: Vector6 = (0.0,) * 6  # body velocities (m/s, rad/s)
     actuators: list[Finite] | None = None  # the model's actuator states (None: zeros)
@@ -121,13 +125,14 @@ class VehicleTable(Config):
     bridge: BridgeTable | None = None  # mavlink: the bridge's options
     plant: PlantTable | None = None  # sim: how the simulated plant differs from the model (vehicles/plant.py)
     piloted: PilotedConfig | None = None  # a piloted leader's prediction (vehicles/control/piloted.py)
+    excitation: ExcitationConfig | None = None  # an excitation leader's program (vehicles/control/excitation.py)
 
     def check(self) -> None:
         leader = self.role == "leader"
         controller = self.controller or ("program" if leader else "mpc")
-        if leader != (controller in ("program", "mission", "piloted")):
-            raise ValueError(f"controller: expected {'program, mission or piloted' if leader else 'mpc or pid'} for "
-                             f"a {self.role}, got {controller!r}")
+        if leader != (controller in ("program", "mission", "piloted", "excitation")):
+            expected = "program, mission, piloted or excitation" if leader else "mpc or pid"
+            raise ValueError(f"controller: expected {expected} for a {self.role}, got {controller!r}")
         if controller == "mission":  # a leader flies exactly one of a program and a mission
             if self.mission is None:
                 raise ValueError("mission: missing: a mission leader flies its mission table")
@@ -147,6 +152,7 @@ class VehicleTable(Config):
             raise ValueError("program: missing: a leader flies its program")
         only = {"program": ("a leader", leader), "announce_s": ("a leader", leader or self.announce_s == 0.0),
                 "piloted": ("a piloted leader", controller == "piloted"),
+                "excitation": ("an excitation leader", controller == "excitation"),
                 "mpc": ("an mpc follower", controller == "mpc"), "pid": ("a pid follower", controller == "pid"),
                 "camera": ("an mpc follower", controller == "mpc" and not leader),
                 "monitor": ("a follower that tracks its leader's plan", not leader and self.camera is None),
@@ -230,6 +236,8 @@ class VehicleSpec:
     plant: VehicleModel | None = None  # the simulated plant's model, when a plant table makes it differ from model
     mission: Mission | None = None  # a mission leader's path (vehicles/mission.py)
     piloted: PilotedConfig | None = None  # a piloted leader's prediction
+    excitation: ExcitationProgram | None = None  # an excitation leader's program
+    model_file: str | None = None  # the identified file the controller's model comes from (None: model_params)
 
     @property
     def plant_model(self) -> VehicleModel:
@@ -304,6 +312,7 @@ class Scenario:
 class _Source:
     def __init__(self, source: str) -> None:
         self.source = source
+        self.identified: dict[str, Mapping[str, Any]] = {}
 
     def fail(self, path: str, expected: str, got: Any) -> ScenarioError:
         return ScenarioError(f"{self.source}: {path}: expected {expected}, got {got!r}")
@@ -312,9 +321,13 @@ class _Source:
         return ScenarioError(f"{self.source}: {path}: {exc}")
 
 
-def load_scenario(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Decode and check a :class:`Scenario` from plain data (a TOML file's tables)."""
+def load_scenario(data: Mapping[str, Any], source: str = "<scenario>",
+                  identified: Mapping[str, Mapping[str, Any]] | None = None) -> Scenario:
+    """Decode and check a :class:`Scenario` from plain data (a TOML file's tables). ``identified``: the tables of
+    the identified files that vehicles name as their ``model_params``, by the name given (load_scenario_file reads
+    them); a vehicle naming one not given is refused."""
     r = _Source(source)
+    r.identified = dict(identified or {})
     try:
         top = decode(data, ScenarioFile)
     except ValueError as exc:
@@ -453,11 +466,31 @@ def _check_start(r: _Source, path: str, model: VehicleModel, nu: np.ndarray, act
                      actuators.tolist())
 
 
-def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, top: ScenarioFile) -> VehicleSpec:
+def _controller_model(r: _Source, v: VehicleTable, path: str) -> tuple[VehicleModel, VehicleModel]:
+    """The vehicle's nominal model (its model_params table's, or none with an identified file) and its
+    controller's (the identified file's when model_params names one)."""
+    inline = v.model_params if isinstance(v.model_params, dict) else {}
     try:
-        model = get_model(v.model, **v.model_params)
+        nominal = get_model(v.model, **inline)
     except (TypeError, ValueError) as exc:
         raise r.error(f"{path}.model", exc) from None
+    if isinstance(v.model_params, dict):
+        return nominal, nominal
+    name = v.model_params
+    if name not in r.identified:
+        raise r.fail(f"{path}.model_params", "an identified file read with the scenario file (load_scenario_file)",
+                     name)
+    try:
+        table = identified_table(r.identified[name], name)
+        if table.model != v.model:
+            raise ValueError(f"{name}: model: identified for a {table.model}, the vehicle is a {v.model}")
+        return nominal, get_model(v.model, **model_overrides(table, name))
+    except ValueError as exc:
+        raise r.error(f"{path}.model_params", exc) from None
+
+
+def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, top: ScenarioFile) -> VehicleSpec:
+    nominal, model = _controller_model(r, v, path)
     n_act = model.actuator_slice.stop - model.actuator_slice.start
     if v.actuators is not None and len(v.actuators) != n_act:
         raise r.fail(f"{path}.actuators", f"{n_act} actuator states (the {model.name} model's)", v.actuators)
@@ -481,6 +514,15 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
     program = _program(r, v.program, f"{path}.program", model) if controller == "program" else None
     if program is not None and v.backend == "sim" and model.steady_inputs is not None:
         _check_steady(r, f"{path}.program", model, program)
+    excitation = None
+    if controller == "excitation":
+        try:
+            excitation = build_program(v.excitation or ExcitationConfig(), model)
+        except ValueError as exc:
+            raise r.error(f"{path}.excitation", exc) from None
+        if excitation.duration > top.duration:
+            raise r.fail("duration", f"at least the excitation program of {v.id} ({excitation.duration:g} s)",
+                         top.duration)
     mission = None
     if controller == "mission":
         try:
@@ -496,13 +538,13 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
         raise r.fail(f"{path}.piloted.window_s", f"at least two control periods ({2 * top.ts:g} s: the fit needs "
                                                  f"three states)", piloted.window_s)
     try:
-        plant = plant_model(model, v.plant)
+        plant = plant_model(nominal, v.plant)
     except PlantFactorError as exc:
         raise r.error(f"{path}.plant.{exc.field}", exc) from None
     return VehicleSpec(v.id, role, controller, model, model.initial_state(eta, nu, actuators), program, mpc, pid,
                        v.announce_s, v.backend, v.connection, bridge, camera, estimator, pursuit,
                        v.monitor or MonitorConfig(), v.navigation, None if plant is model else plant, mission,
-                       piloted)
+                       piloted, excitation, v.model_params if isinstance(v.model_params, str) else None)
 
 
 def _program(r: _Source, segments: list[dict[str, Any]], path: str, model: VehicleModel) -> LeaderProgram:
@@ -559,4 +601,23 @@ def load_scenario_file(path: str | Path) -> tuple[Scenario, str]:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return load_scenario(data, str(path)), text
+    return load_scenario(data, str(path), _identified_files(path, data)), text
+
+
+def _identified_files(path: Path, data: Mapping[str, Any]) -> dict[str, Mapping[str, Any]]:
+    """The tables of the identified files the vehicles name as their model_params, relative to the scenario."""
+    out: dict[str, Mapping[str, Any]] = {}
+    vehicles = data.get("vehicles")
+    for i, v in enumerate(vehicles if isinstance(vehicles, list) else []):
+        name = v.get("model_params") if isinstance(v, Mapping) else None
+        if not isinstance(name, str) or not name or name in out:
+            continue
+        where = path.parent / name
+        try:
+            out[name] = tomllib.loads(where.read_text())
+        except OSError as exc:
+            raise ScenarioError(f"{path}: vehicles[{i}].model_params: cannot read the identified file {where} "
+                                f"({exc.strerror})") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{path}: vehicles[{i}].model_params: {where} is not valid TOML: {exc}") from None
+    return out

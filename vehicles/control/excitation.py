@@ -1,0 +1,202 @@
+"""An excitation program: what a vehicle flies alone (in a pool) so that its log identifies its model
+(vehicles/identification.py, ``fleet identify``).
+
+One axis at a time (surge, sway, heave, yaw, in the order given): steps of each level of the axis's amplitude,
+forward then back, each followed by as long at rest, then a sine sweep from a slow period to a fast one. The
+other axes are held: the heading by a PD loop on the yaw moment (a BlueROV2 has no yaw-sway stability of its own:
+an open-loop surge demand spins it), the depth by a PD loop on the heave force; each reference is the state when
+the axis's block starts. The log then holds commands on all four axes, open and closed loop, which the fit reads
+alike.
+
+Safe limits, stated and checked:
+* force: each axis's amplitude is the least of its stated limit (``max_force_n``, ``max_moment_nm``), the model's
+  reachable demand and the demand the model says holds the stated speed (``max_speed_mps``,
+  ``max_yaw_rate_dps``) in steady state; the holding loops are clipped to the same amplitude;
+* speed, in flight: a vehicle faster than its model (a real one) may still exceed the speed; while any axis is
+  beyond its limit, the open-loop demand on it is zero and the status says ``speed_limit``.
+
+The plan it publishes is its own motion held (no follower flies after it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+import msgspec
+import numpy as np
+from msgspec import Meta
+
+from vehicles.control.mpc import ControlOutput
+from vehicles.control.reference import Plan
+from vehicles.models import VehicleModel
+from vehicles.schema import Config, NonNegative, Positive
+
+AXES = ("surge", "sway", "heave", "yaw")
+NU_INDEX = (0, 1, 2, 5)
+Axis = Literal["surge", "sway", "heave", "yaw"]
+Level = Annotated[float, Meta(gt=0.0, le=1.0)]
+
+
+class ExcitationConfig(Config):
+    """A vehicle's ``[vehicles.excitation]`` table (docs/identification.md)."""
+
+    axes: Annotated[list[Axis], Meta(min_length=1, max_length=4)] = msgspec.field(default_factory=lambda: list(AXES))
+    levels: Annotated[list[Level], Meta(min_length=1, max_length=8)] = msgspec.field(  # of the amplitude
+        default_factory=lambda: [0.3, 0.6, 1.0])
+    step_s: Annotated[float, Meta(gt=0.0, le=120.0)] = 6.0  # s, each step, then as long at rest
+    sweep_s: Annotated[float, Meta(ge=0.0, le=600.0)] = 40.0  # s of sine sweep per axis after its steps (0: none)
+    sweep_slow_s: Positive = 20.0  # s, the sweep's first period ...
+    sweep_fast_s: Positive = 4.0  # ... and its last
+    rest_s: NonNegative = 10.0  # s at rest before each axis's block
+    max_speed_mps: Annotated[float, Meta(gt=0.0, le=1.5)] = 0.5  # m/s, surge, sway and heave
+    max_yaw_rate_dps: Annotated[float, Meta(gt=0.0, le=90.0)] = 30.0  # deg/s
+    max_force_n: Annotated[float, Meta(gt=0.0, le=200.0)] = 40.0  # N, surge, sway and heave demand
+    max_moment_nm: Annotated[float, Meta(gt=0.0, le=50.0)] = 5.0  # N m, yaw demand
+    heading_kp: NonNegative = 1.0  # N m/rad, the heading hold
+    heading_kd: NonNegative = 0.5  # N m s/rad
+    depth_kp: NonNegative = 20.0  # N/m, the depth hold
+    depth_kd: NonNegative = 10.0  # N s/m
+
+    def check(self) -> None:
+        if len(set(self.axes)) != len(self.axes):
+            raise ValueError(f"axes: each at most once, got {self.axes}")
+        if self.sweep_s > 0 and not self.sweep_fast_s < self.sweep_slow_s:
+            raise ValueError(f"sweep_fast_s: expected a period shorter than sweep_slow_s ({self.sweep_slow_s:g} s), "
+                             f"got {self.sweep_fast_s:g}")
+
+
+@dataclass(frozen=True)
+class Block:
+    axis: int  # index into AXES
+    start: float  # s: its rest starts here, then its steps, then its sweep
+    amplitude: float  # N or N m
+
+
+@dataclass(frozen=True)
+class ExcitationProgram:
+    """The blocks of a config for a model, with the amplitudes the limits allow."""
+
+    config: ExcitationConfig
+    blocks: tuple[Block, ...]
+    duration: float  # s, the whole program
+
+    def block_at(self, t: float) -> Block | None:
+        for block in reversed(self.blocks):
+            if t >= block.start:
+                return block
+        return None
+
+    def signal(self, block: Block, t: float) -> float | None:
+        """The open-loop demand of the block at time t (None: at rest before its steps, or after the program)."""
+        c = self.config
+        s = t - block.start - c.rest_s
+        if s < 0.0 or t >= self.duration:
+            return None
+        n_steps = 4 * len(c.levels)
+        if s < n_steps * c.step_s:
+            i = int(s // c.step_s)
+            level, phase = c.levels[i // 4], i % 4  # +level, rest, -level, rest
+            return (level, 0.0, -level, 0.0)[phase] * block.amplitude
+        s -= n_steps * c.step_s
+        if s < c.sweep_s:  # frequency linear in time from the slow period's to the fast one's
+            f0, f1 = 1.0 / c.sweep_slow_s, 1.0 / c.sweep_fast_s
+            return block.amplitude * math.sin(2.0 * math.pi * (f0 * s + 0.5 * (f1 - f0) * s * s / c.sweep_s))
+        return None
+
+
+def steady_demand(model: VehicleModel, axis: int, speed: float) -> float:
+    """The demand that holds ``speed`` on one axis in steady state by the model's damping (its linear and quadratic
+    terms; the bluerov2 model's parameter layout)."""
+    from vehicles.models.bluerov2 import P_DLIN, P_DQUAD
+
+    j = NU_INDEX[axis]
+    return float(model.params[P_DLIN + j] * speed + model.params[P_DQUAD + j] * speed * speed)
+
+
+def build_program(config: ExcitationConfig, model: VehicleModel) -> ExcitationProgram:
+    """The program for ``model``: each axis's amplitude within the limits (module docstring). A model other than
+    the bluerov2 (whose four inputs are these axes' demands) is refused."""
+    if model.name != "bluerov2":
+        raise ValueError(f"excitation: a bluerov2's program (its inputs are surge, sway, heave and yaw demands), "
+                         f"not a {model.name}'s")
+    blocks, t = [], 0.0
+    per_block = config.rest_s + 4 * len(config.levels) * config.step_s + config.sweep_s
+    for name in config.axes:
+        axis = AXES.index(name)
+        if axis == 3:
+            speed, stated = math.radians(config.max_yaw_rate_dps), config.max_moment_nm
+        else:
+            speed, stated = config.max_speed_mps, config.max_force_n
+        reach = min(-model.input_lower[axis], model.input_upper[axis])
+        amplitude = min(stated, reach, steady_demand(model, axis, speed))
+        if not amplitude > 0:
+            raise ValueError(f"excitation: no demand on {name} within the limits (the model's damping holds "
+                             f"{speed:g} with {steady_demand(model, axis, speed):g})")
+        blocks.append(Block(axis, t, amplitude))
+        t += per_block
+    return ExcitationProgram(config, tuple(blocks), t)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class ExcitationLeader:
+    """Flies an :class:`ExcitationProgram` (module docstring): the controller of a leader with
+    ``controller = "excitation"``."""
+
+    def __init__(self, model: VehicleModel, program: ExcitationProgram, ts: float, n_p: int) -> None:
+        self.model = model
+        self.program = program
+        self.ts = ts
+        self.n_p = n_p
+        self.u_prev = np.zeros(model.n_input)
+        self.measurement_fresh = True
+        self._block: Block | None = None
+        self._heading = 0.0
+        self._depth = 0.0
+        c = program.config
+        self._limits = np.array([c.max_speed_mps] * 3 + [math.radians(c.max_yaw_rate_dps)])
+        self._hold = np.array([c.max_force_n, c.max_force_n, c.max_force_n, c.max_moment_nm])
+
+    def step(self, t: float, x: np.ndarray, *_: object) -> ControlOutput:
+        """The demand at time t in state x: the program's on its axis, the holds on heading and depth."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.model.n_state,) or not np.all(np.isfinite(x)):
+            self.u_prev = np.zeros(self.model.n_input)
+            return ControlOutput(self.u_prev.copy(), "invalid_input", "fallback")
+        c = self.program.config
+        block = self.program.block_at(t)
+        if block is not self._block or self._block is None:  # a new block: hold where the vehicle is now
+            self._block, self._heading, self._depth = block, float(x[5]), float(x[2])
+        u = np.zeros(4)
+        axis = None if block is None else block.axis
+        if axis != 3:
+            u[3] = c.heading_kp * _wrap(self._heading - x[5]) - c.heading_kd * x[11]
+        if axis != 2:
+            u[2] = c.depth_kp * (self._depth - x[2]) - c.depth_kd * x[8]
+        u = np.clip(u, -self._hold, self._hold)
+        status, mode = "solved", "excitation/hold"
+        value = None if block is None else self.program.signal(block, t)
+        if value is not None:
+            mode = f"excitation/{AXES[axis]}"
+            fast = np.abs(x[[6 + j for j in NU_INDEX]]) > self._limits
+            if fast[axis]:
+                status = "speed_limit"
+            else:
+                u[axis] = value
+            if np.any(fast):
+                status = "speed_limit"
+        u = self.model.clip_input(u)
+        self.u_prev = u
+        return ControlOutput(u, status, mode)
+
+    def prepare(self) -> None:
+        """Nothing to prepare: the step is a few additions."""
+
+    def plan(self, t: float, x: np.ndarray) -> Plan:
+        """Its own motion held over the horizon: nobody flies after it."""
+        x = np.asarray(x, dtype=float)
+        return Plan.from_state(t, x[0:6], x[6:12], self.n_p * self.ts, self.ts)
