@@ -153,6 +153,8 @@ def _parser() -> argparse.ArgumentParser:
                    add_help=False)
     sub.add_parser("bench", help="scale benchmark: real fleets of N followers, and the centralised baseline",
                    add_help=False)
+    sub.add_parser("identify", help="fit a BlueROV2's model to its logged run (an excitation run): the file a "
+                   "scenario's model_params takes", add_help=False)
     sub.add_parser("seeds", help="a scenario flown in process over many seeds, measured on the true states",
                    add_help=False)
 
@@ -311,6 +313,13 @@ def main(argv: list[str] | None = None) -> int:
         from fleet.bench import main as bench_main
 
         return bench_main(argv[1:])
+    if argv[:1] == ["identify"]:  # and the identification (fleet identify --help)
+        needs = ("scipy",) if "--no-figure" in argv else ("scipy", "matplotlib")
+        if not {"-h", "--help"} & set(argv) and _missing("identify", needs, "identify"):
+            return 2
+        from fleet.identify import main as identify_main
+
+        return identify_main(argv[1:])
     if argv[:1] == ["seeds"]:  # and the seeds table (fleet seeds --help)
         from fleet.seeds import main as seeds_main
 

@@ -54,8 +54,10 @@ class ExcitationConfig(Config):
     max_yaw_rate_dps: Annotated[float, Meta(gt=0.0, le=90.0)] = 30.0  # deg/s
     max_force_n: Annotated[float, Meta(gt=0.0, le=200.0)] = 40.0  # N, surge, sway and heave demand
     max_moment_nm: Annotated[float, Meta(gt=0.0, le=50.0)] = 5.0  # N m, yaw demand
-    heading_kp: NonNegative = 1.0  # N m/rad, the heading hold
-    heading_kd: NonNegative = 0.5  # N m s/rad
+    # the heading hold: at a 1 s period, the closed loop's poles at 0.76 on the nominal yaw inertia (0.59 kg m^2),
+    # stable from half to twice it; 1 and 0.5 sit on the unit circle (a limit cycle)
+    heading_kp: NonNegative = 0.3  # N m/rad
+    heading_kd: NonNegative = 0.4  # N m s/rad
     depth_kp: NonNegative = 20.0  # N/m, the depth hold
     depth_kd: NonNegative = 10.0  # N s/m
 
