@@ -12,8 +12,9 @@ Safe limits, stated and checked:
 * force: each axis's amplitude is the least of its stated limit (``max_force_n``, ``max_moment_nm``), the model's
   reachable demand and the demand the model says holds the stated speed (``max_speed_mps``,
   ``max_yaw_rate_dps``) in steady state; the holding loops are clipped to the same amplitude;
-* speed, in flight: a vehicle faster than its model (a real one) may still exceed the speed; while any axis is
-  beyond its limit, the open-loop demand on it is zero and the status says ``speed_limit``.
+* speed, in flight: a vehicle faster than its model (a real one) may still exceed the speed; once the excited
+  axis is beyond its limit, its open-loop demand is zero for the rest of that step (or sweep), and the status
+  says ``speed_limit`` while any axis is beyond its limit.
 
 The plan it publishes is its own motion held (no follower flies after it).
 """
@@ -90,6 +91,11 @@ class ExcitationProgram:
                 return block
         return None
 
+    def segment(self, block: Block, t: float) -> int:
+        """Which step of the block time t is in (the sweep is one more; -1 at rest before the steps)."""
+        s = t - block.start - self.config.rest_s
+        return -1 if s < 0.0 else min(int(s // self.config.step_s), 4 * len(self.config.levels))
+
     def signal(self, block: Block, t: float) -> float | None:
         """The open-loop demand of the block at time t (None: at rest before its steps, or after the program)."""
         c = self.config
@@ -157,6 +163,7 @@ class ExcitationLeader:
         self.u_prev = np.zeros(model.n_input)
         self.measurement_fresh = True
         self._block: Block | None = None
+        self._cut: tuple[float, int] | None = None  # the block start and step whose demand the speed limit cut
         self._heading = 0.0
         self._depth = 0.0
         c = program.config
@@ -185,9 +192,10 @@ class ExcitationLeader:
         if value is not None:
             mode = f"excitation/{AXES[axis]}"
             fast = np.abs(x[[6 + j for j in NU_INDEX]]) > self._limits
+            here = (block.start, self.program.segment(block, t))
             if fast[axis]:
-                status = "speed_limit"
-            else:
+                self._cut = here
+            if self._cut != here:
                 u[axis] = value
             if np.any(fast):
                 status = "speed_limit"
