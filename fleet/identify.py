@@ -145,8 +145,8 @@ def draw(result: Fit, out: Path, title: str) -> None:
 def identify(run: str | Path, vehicle: str, out: str | Path, source: str = "state", figure: bool = True) -> Fit:
     """Fit the vehicle's model to the run's log and write the identified file (and its figure beside it)."""
     log = read_run(run)
-    ts, nominal = scenario_facts(log, vehicle)
     series = series_of(log, vehicle, source)
+    ts, nominal = scenario_facts(log, vehicle)
     ts = ts if ts is not None else _period(series.t)
     try:
         result = fit(series, ts, nominal)

@@ -232,9 +232,10 @@ def _periods(series: Series, ts: float) -> _Data:
     if not (len(t) == len(eta) == len(nu) == len(u)) or eta.shape[1:] != (6,) or nu.shape[1:] != (6,) \
             or u.shape[1:] != (4,):
         raise IdentificationError("series: expected t (n), eta and nu (n, 6), u (n, 4)")
-    good = np.all(np.isfinite(eta), axis=1) & np.all(np.isfinite(nu), axis=1) & np.all(np.isfinite(u), axis=1)
+    state = np.all(np.isfinite(eta), axis=1) & np.all(np.isfinite(nu), axis=1)
+    command = np.all(np.isfinite(u), axis=1)
     step = np.diff(t)
-    keep = np.flatnonzero((np.abs(step - ts) <= 1e-6 * max(ts, 1.0)) & good[:-1] & good[1:])
+    keep = np.flatnonzero((np.abs(step - ts) <= 1e-6 * max(ts, 1.0)) & state[:-1] & state[1:] & command[:-1])
     if len(keep) < MIN_INTERVALS:
         raise IdentificationError(f"{len(keep)} periods of {ts:g} s with finite states and commands; the fit needs "
                                   f"at least {MIN_INTERVALS}")

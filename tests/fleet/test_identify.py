@@ -1,0 +1,69 @@
+"""``fleet identify`` on a real MCAP log: an excitation flown in process and logged by the project's own writer
+(fleet/mcaplog.py, as the supervisor logs a run), read back by the report's reader, fitted and written as the file
+a scenario takes."""
+
+import tomllib
+
+import pytest
+
+from fleet import keys
+from fleet.cli import main as fleet_main
+from fleet.mcaplog import McapLogger
+from fleet.simulation import Simulation
+from tests.vehicles.test_identification import EXCITATION, identified_scenario
+from vehicles.scenario import load_scenario, load_scenario_file
+
+
+def logged_excitation(out, drop_commands=()):
+    """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached;
+    the commands of the ticks in ``drop_commands`` left out of the log."""
+    text = EXCITATION.read_text().replace('duration = 1050.0', 'duration = 312.0').replace(
+        "levels = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
+        "step_s = 8.0", "step_s = 6.0").replace("sweep_s = 60.0", "sweep_s = 20.0").replace(
+        'model = "bluerov2"', 'model = "bluerov2"\nplant = { thrust = 1.3 }')
+    scenario = load_scenario(tomllib.loads(text), "excitation")
+    log = Simulation(scenario).run()
+    out.mkdir(parents=True, exist_ok=True)
+    fleet = scenario.fleet
+    with McapLogger(out / "run.mcap", fleet, text, scenario.name) as mcap:
+        for k, (x, u) in enumerate(zip(log.states("rov"), log.vehicles["rov"].commands + [None])):
+            t = float(k * scenario.ts)
+            mcap.log(keys.vehicle_key(fleet, "rov", "state"),
+                     {"v": 7, "kind": "state", "id": "rov", "k": k, "t": t, "eta": x[0:6].tolist(),
+                      "nu": x[6:12].tolist(), "act": x[12:].tolist()}, t)
+            if u is not None and k not in drop_commands:
+                mcap.log(keys.vehicle_key(fleet, "rov", "cmd"),
+                         {"v": 7, "kind": "cmd", "id": "rov", "k": k, "t": t, "u": u.tolist()}, t)
+    return out
+
+
+def test_identify_writes_the_file_a_scenario_takes_and_its_figure(tmp_path, capsys):
+    run = logged_excitation(tmp_path / "run", drop_commands=range(100, 105))  # a gap: those periods left out
+    out = tmp_path / "scn" / "rov1-identified.toml"
+    out.parent.mkdir()
+    assert fleet_main(["identify", str(run), "--vehicle", "rov", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "surge" in printed and "R2 free" in printed and f"wrote {out}" in printed
+    identified = tomllib.loads(out.read_text())
+    assert identified["fit"]["periods"] == 312 - 5
+    assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3, rel=0.01)  # per unit of demand
+    assert identified["yaw"]["quadratic_damping"] == pytest.approx(1.5 / 1.3, rel=0.01)
+    assert all(identified["fit"][a]["r2"] > 0.999 for a in ("surge", "sway", "heave", "yaw"))
+    assert out.with_suffix(".png").stat().st_size > 20_000
+    # the file is what a scenario's model_params takes
+    scenario, _ = load_scenario_file(identified_scenario(out.parent, out.read_text()))
+    p = scenario.vehicle("rov1").model.description
+    assert p.mass + p.x_udot == pytest.approx(identified["surge"]["inertia"])
+
+
+def test_identify_refuses_what_it_cannot_fit(tmp_path, capsys):
+    run = logged_excitation(tmp_path / "run")
+    assert fleet_main(["identify", str(run), "--vehicle", "nobody", "--out", str(tmp_path / "x.toml"),
+                       "--no-figure"]) == 2
+    assert "no states of vehicle 'nobody'" in capsys.readouterr().err
+    assert fleet_main(["identify", str(tmp_path), "--vehicle", "rov", "--out", str(tmp_path / "x.toml")]) == 2
+    assert "no run.mcap in this directory" in capsys.readouterr().err
+    assert fleet_main(["identify", str(run), "--vehicle", "rov", "--source", "nav", "--out",
+                       str(tmp_path / "x.toml")]) == 2
+    assert "no navigation estimates of 'rov'" in capsys.readouterr().err
+    assert not (tmp_path / "x.toml").exists()
