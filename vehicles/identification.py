@@ -16,9 +16,13 @@ mass), the linear and quadratic damping d_j, e_j and the dead zone z_j, and the 
 A log holds a state a control period (often 1 s, longer than the dynamics' time constants), so the derivative
 of y is not measured. The fit therefore starts from linear least squares on the equations averaged over each
 period (the velocity change over the period against the period's mean forces: linear in every unknown but the
-dead zone), and refines by nonlinear least squares (scipy) on the prediction of each period's end velocity from
-its start, the model's equations integrated over the period (RK4) with the command held: the model's own one-step
-prediction, as a controller uses it.
+dead zone), and refines by nonlinear least squares (scipy) on the prediction of each period's end velocity, the
+model's equations integrated over the period (RK4) with the command held: first from each period's measured start
+(the model's one-step prediction, as a controller uses it), then period after period over segments of SEGMENT
+periods from the measured start of each. A measured start carries the navigation's noise, and a prediction from
+it is closer to the next measurement the faster it decays: the fit then takes the noise for damping. Over segments
+only their first periods do: on the shipped excitation with a DVL's 0.02 m/s, ten seeds gave the surge's linear
+damping 3 to 25 % high over segments of 20 periods and -4 to +18 % over segments of 100.
 
 A log of commands and motion cannot tell a thrust scale s from the rest: a vehicle whose force is s times the
 demand moves as one with every inertia, damping and buoyancy divided by s. Every number is therefore per unit of
@@ -44,7 +48,8 @@ NU_INDEX = (0, 1, 2, 5)  # of each axis in nu = [u, v, w, p, q, r]
 UNITS = ("m/s", "m/s", "m/s", "rad/s")
 N_PARAMS = 17  # inertia 4, linear damping 4, quadratic damping 4, buoyancy 1, dead zone 4
 STEP_S = 0.1  # s: RK4 step of the prediction over a period
-SEGMENT = 20  # periods: the fit's final stage predicts segments of this many from the measured start of each
+SEGMENT = 100  # periods: the fit's final stage predicts segments of this many from the measured start of each
+# (a noisy start biases the linear damping up, the more the more often it restarts)
 MIN_INTERVALS = 20
 
 
@@ -300,7 +305,7 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
 
     every = np.ones(len(data.dt), dtype=bool)
     segments = ~data.contiguous | (np.arange(len(data.dt)) % SEGMENT == 0)
-    for restart in (every, segments):  # one period each (quick), then segments (a noisy start matters little)
+    for restart in (every, segments):  # one period each (quick, near), then segments (module docstring)
         result = least_squares(lambda th: ((_predict(data, th, lag, ip_iq, restart) - data.y1) / scale).ravel(),
                                theta, bounds=(lower, upper), x_scale="jac", method="trf")
         theta = result.x
