@@ -23,7 +23,8 @@ def test_the_paper_cases_are_all_there():
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_scenario_flies_within_its_actuator_limits(path):
     scenario, text = load_scenario_file(path)
-    assert scenario.environment.current.speed > 0, "every case has a current on"
+    if scenario.followers:  # an excitation alone flies in a pool's still water
+        assert scenario.environment.current.speed > 0, "every formation has a current on"
     log = Simulation(scenario).run(SHORT_S)
     for spec in scenario.vehicles:
         states = log.states(spec.id)
