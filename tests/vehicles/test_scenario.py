@@ -46,7 +46,7 @@ BAD_FIELDS = [
     (lambda d: d["vehicles"][1].update(estimator={}), r"vehicles\[1\]\.estimator: only with a camera table"),
     (lambda d: d["vehicles"][0].update(camera={}), r"vehicles\[0\]\.camera: only on an mpc follower"),
     (lambda d: d["vehicles"][0].update(controller="mpc"),
-     r"vehicles\[0\]\.controller: expected program, mission or piloted for a"),
+     r"vehicles\[0\]\.controller: expected program, mission, piloted or excitation for a"),
     (lambda d: d["vehicles"][0].pop("program"), r"vehicles\[0\]\.program: missing: a leader flies its program"),
     (lambda d: d["vehicles"][0]["program"][0].update(thrust=1.0),
      r"vehicles\[0\]\.program\[0\]: unknown field 'thrust'; known: .*rudder_deg"),
@@ -99,7 +99,7 @@ FAILING_ONCE_RUNNING = [
     (_pid({"lookahead": 0.0}), r"pid\.lookahead: expected > 0"),
     (_pid({"k_speed_p": -1.0}), r"pid\.k_speed_p: expected >= 0"),
     (_pid({"ts": 2.0}), r"pid\.ts: expected no ts here"),
-    (lambda d: d["vehicles"][1].update(model_params=5), r"vehicles\[1\]\.model_params: expected 'object'"),
+    (lambda d: d["vehicles"][1].update(model_params=5), r"vehicles\[1\]\.model_params: expected 'str \| object'"),
     (lambda d: d["formation"]["phases"][0].update(offsets=5), r"phases\[0\]\.offsets: expected 'object'"),
     # a table's keys are named, not shown as [...]
     (lambda d: d["formation"]["phases"][0]["offsets"].update(auv1=[1.0, 2.0]),
