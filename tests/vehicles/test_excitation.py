@@ -39,8 +39,9 @@ def test_the_holds_keep_heading_and_depth_and_the_speeds_stay_within_the_limits(
 
 
 def test_a_vehicle_faster_than_its_model_is_cut_at_the_speed_limit():
-    """Twice the thrust: the model's amplitude drives it to 0.71 m/s within the first period of a step (its
-    time constant there is 0.1 s); the demand is then zero for the rest of the step, and the status says so."""
+    """Twice the thrust: the model's amplitude drives it to 0.71 m/s within the first period of the first step
+    (its time constant there is 0.1 s); the demand is then zero for the rest of the step, the status says so, and
+    the next step is flown whole at the demand quadratic drag says holds the limit, less a margin."""
     data = tomllib.loads(EXCITATION.read_text())
     vehicle = data["vehicles"][0]
     vehicle["excitation"].update(axes=["surge"], levels=[1.0], sweep_s=0.0, step_s=20.0)
@@ -48,9 +49,12 @@ def test_a_vehicle_faster_than_its_model_is_cut_at_the_speed_limit():
     data["duration"] = 90.0
     log = Simulation(load_scenario(data, "fast")).run()
     x, u = log.states("rov"), np.array(log.vehicles["rov"].commands)
-    assert log.vehicles["rov"].status.count("speed_limit") == 2  # one period in each of the two steps
-    assert np.sum(np.abs(x[:, 6]) > 0.5) == 2
-    assert np.sum(np.abs(u[:, 0]) > 0) == 2  # each step's demand: its first period only
+    assert log.vehicles["rov"].status.count("speed_limit") == 1
+    assert np.sum(np.abs(x[:, 6]) > 0.5) == 1
+    forward, backward = u[10:30, 0], u[50:70, 0]  # after 10 s at rest: 20 s forward, 20 at rest, 20 back
+    assert forward[0] == 40.0 and np.all(forward[1:] == 0.0)
+    assert np.all(backward == pytest.approx(-40.0 * (0.5 / np.max(np.abs(x[:, 6]))) ** 2 * 0.9))
+    assert 0.45 < np.max(np.abs(x[50:72, 6])) < 0.5
 
 
 def test_bad_tables_are_refused_naming_the_field():

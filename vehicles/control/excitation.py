@@ -14,7 +14,10 @@ Safe limits, stated and checked:
   ``max_yaw_rate_dps``) in steady state; the holding loops are clipped to the same amplitude;
 * speed, in flight: a vehicle faster than its model (a real one) may still exceed the speed; once the excited
   axis is beyond its limit, its open-loop demand is zero for the rest of that step (or sweep), and the status
-  says ``speed_limit`` while any axis is beyond its limit.
+  says ``speed_limit`` while any axis is beyond its limit. The axis's amplitude then shrinks for the rest of its
+  block to what quadratic drag says holds the limit (the demand of the period before times the square of the
+  limit over the speed, and SCALE_MARGIN), so that its later steps, which carry most of what identifies the
+  damping, are flown whole.
 
 The plan it publishes is its own motion held (no follower flies after it).
 """
@@ -38,6 +41,7 @@ AXES = ("surge", "sway", "heave", "yaw")
 NU_INDEX = (0, 1, 2, 5)
 Axis = Literal["surge", "sway", "heave", "yaw"]
 Level = Annotated[float, Meta(gt=0.0, le=1.0)]
+SCALE_MARGIN = 0.9  # of the demand that would hold the speed limit, after a step passed it
 
 
 class ExcitationConfig(Config):
@@ -164,6 +168,8 @@ class ExcitationLeader:
         self.measurement_fresh = True
         self._block: Block | None = None
         self._cut: tuple[float, int] | None = None  # the block start and step whose demand the speed limit cut
+        self._scale = np.ones(4)  # each axis's amplitude, as a fraction of the model's, after the cuts
+        self._last = np.zeros(4)  # the demand of the period before
         self._heading = 0.0
         self._depth = 0.0
         c = program.config
@@ -191,15 +197,20 @@ class ExcitationLeader:
         value = None if block is None else self.program.signal(block, t)
         if value is not None:
             mode = f"excitation/{AXES[axis]}"
-            fast = np.abs(x[[6 + j for j in NU_INDEX]]) > self._limits
+            speed = np.abs(x[[6 + j for j in NU_INDEX]])
+            fast = speed > self._limits
             here = (block.start, self.program.segment(block, t))
-            if fast[axis]:
+            value *= self._scale[axis]
+            if fast[axis] and self._cut != here:  # quadratic drag: the demand that holds the limit, with a margin
                 self._cut = here
+                held = abs(self._last[axis]) * (self._limits[axis] / speed[axis]) ** 2 * SCALE_MARGIN
+                self._scale[axis] = min(self._scale[axis], held / block.amplitude)
             if self._cut != here:
                 u[axis] = value
             if np.any(fast):
                 status = "speed_limit"
         u = self.model.clip_input(u)
+        self._last = u.copy()
         self.u_prev = u
         return ControlOutput(u, status, mode)
 
