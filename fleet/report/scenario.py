@@ -82,6 +82,23 @@ def _model(name: Any, params: Any = None) -> Any:
     return get_model(str(name or "remus100"), **dict(params or {}))
 
 
+def _nominal_models(raw: dict[str, Any], warnings: list[str]) -> dict[str, Any]:
+    """The scenario with each vehicle that names an identified file (model_params = "FILE.toml", not in the log)
+    on its nominal model, with a warning: the same thrusters, so the same actuator bounds for the checks."""
+    vehicles = raw.get("vehicles")
+    if not isinstance(vehicles, list) or not any(isinstance(v, Mapping) and isinstance(v.get("model_params"), str)
+                                                 for v in vehicles):
+        return raw
+    out = []
+    for v in vehicles:
+        if isinstance(v, Mapping) and isinstance(v.get("model_params"), str):
+            warnings.append(f"{v.get('id')}: its controller's model came from {v['model_params']!r}, which the log "
+                            f"does not hold; its checks use the nominal model (the same thrusters and bounds)")
+            v = {k: value for k, value in v.items() if k != "model_params"}
+        out.append(v)
+    return {**raw, "vehicles": out}
+
+
 def scenario_context(log: RunLog) -> Context:
     """Leader, followers, models, limits and the leader's program, from the scenario attachment when there is one.
 
@@ -101,6 +118,7 @@ def scenario_context(log: RunLog) -> Context:
             warnings.append(f"the scenario attachment is not valid TOML ({exc}); defaults assumed")
     scenario = None
     if raw:
+        raw = _nominal_models(raw, warnings)
         try:
             scenario = load_scenario(raw, f"{log.path.name}:scenario.toml")
         except (ScenarioError, ValueError, TypeError) as exc:

@@ -14,9 +14,9 @@ from tests.vehicles.test_identification import EXCITATION, identified_scenario
 from vehicles.scenario import load_scenario, load_scenario_file
 
 
-def logged_excitation(out, drop_commands=()):
-    """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached;
-    the commands of the ticks in ``drop_commands`` left out of the log."""
+def logged_excitation(out, drop_commands=(), attached=None):
+    """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached
+    (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log."""
     text = EXCITATION.read_text().replace('duration = 1050.0', 'duration = 312.0').replace(
         "levels = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
         "step_s = 8.0", "step_s = 6.0").replace("sweep_s = 60.0", "sweep_s = 20.0").replace(
@@ -25,7 +25,7 @@ def logged_excitation(out, drop_commands=()):
     log = Simulation(scenario).run()
     out.mkdir(parents=True, exist_ok=True)
     fleet = scenario.fleet
-    with McapLogger(out / "run.mcap", fleet, text, scenario.name) as mcap:
+    with McapLogger(out / "run.mcap", fleet, attached or text, scenario.name) as mcap:
         for k, (x, u) in enumerate(zip(log.states("rov"), log.vehicles["rov"].commands + [None])):
             t = float(k * scenario.ts)
             mcap.log(keys.vehicle_key(fleet, "rov", "state"),
@@ -67,3 +67,16 @@ def test_identify_refuses_what_it_cannot_fit(tmp_path, capsys):
                        str(tmp_path / "x.toml")]) == 2
     assert "no navigation estimates of 'rov'" in capsys.readouterr().err
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_a_report_of_a_run_whose_scenario_names_an_identified_file_reads_it_on_the_nominal_model(tmp_path):
+    """The identified file is not in the log: the report checks the vehicle on its nominal model (the same
+    thrusters) and says so, instead of reading the scenario as plain TOML."""
+    from fleet.report.cli import build_report
+
+    text = EXCITATION.read_text().replace('model = "bluerov2"', 'model = "bluerov2"\nmodel_params = "rov.toml"')
+    run = logged_excitation(tmp_path / "run", attached=text)
+    summary = build_report(run, figures=False)
+    assert summary["warnings"][0] == ("rov: its controller's model came from 'rov.toml', which the log does not "
+                                      "hold; its checks use the nominal model (the same thrusters and bounds)")
+    assert not any("plain TOML" in w for w in summary["warnings"])
