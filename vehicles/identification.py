@@ -102,7 +102,7 @@ class Fit:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# The model on the four axes, vectorised over periods
+# The model on the four axes: its equations, and their integration over the periods of a log
 
 
 @dataclass(frozen=True)
