@@ -160,7 +160,8 @@ def identify(run: str | Path, vehicle: str, out: str | Path, source: str = "stat
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="fleet identify", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="fleet identify", description="Fit a BlueROV2's model to its logged run and "
+                                "write the identified file a scenario's model_params takes (docs/identification.md).")
     p.add_argument("run", help="a run directory (fleet run --out DIR) or its run.mcap")
     p.add_argument("--vehicle", required=True, help="the vehicle's id in the run")
     p.add_argument("--out", required=True, help="the identified file to write (TOML); its figure goes beside it")

@@ -4,6 +4,7 @@ a scenario takes."""
 
 import tomllib
 
+import numpy as np
 import pytest
 
 from fleet import keys
@@ -14,9 +15,10 @@ from tests.vehicles.test_identification import EXCITATION, identified_scenario
 from vehicles.scenario import load_scenario, load_scenario_file
 
 
-def logged_excitation(out, drop_commands=(), attached=None):
+def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
     """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached
-    (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log."""
+    (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log; with
+    ``nav_noise`` (m/s), navigation estimates too: the truth with that white noise on the velocities."""
     text = EXCITATION.read_text().replace('duration = 1050.0', 'duration = 312.0').replace(
         "levels = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
         "step_s = 8.0", "step_s = 6.0").replace("sweep_s = 60.0", "sweep_s = 20.0").replace(
@@ -31,6 +33,11 @@ def logged_excitation(out, drop_commands=(), attached=None):
             mcap.log(keys.vehicle_key(fleet, "rov", "state"),
                      {"v": 7, "kind": "state", "id": "rov", "k": k, "t": t, "eta": x[0:6].tolist(),
                       "nu": x[6:12].tolist(), "act": x[12:].tolist()}, t)
+            if nav_noise is not None:
+                nu = x[6:12] + np.random.default_rng(k).normal(0.0, nav_noise, 6) * [1, 1, 1, 0.01, 0.01, 0.01]
+                mcap.log(keys.vehicle_key(fleet, "rov", "nav"),
+                         {"v": 7, "kind": "nav", "id": "rov", "t": t, "eta": x[0:6].tolist(), "nu": nu.tolist(),
+                          "act": x[12:].tolist()}, t)
             if u is not None and k not in drop_commands:
                 mcap.log(keys.vehicle_key(fleet, "rov", "cmd"),
                          {"v": 7, "kind": "cmd", "id": "rov", "k": k, "t": t, "u": u.tolist()}, t)
@@ -80,3 +87,15 @@ def test_a_report_of_a_run_whose_scenario_names_an_identified_file_reads_it_on_t
     assert summary["warnings"][0] == ("rov: its controller's model came from 'rov.toml', which the log does not "
                                       "hold; its checks use the nominal model (the same thrusters and bounds)")
     assert not any("plain TOML" in w for w in summary["warnings"])
+
+
+def test_identify_fits_the_navigation_estimates_when_asked(tmp_path, capsys):
+    """--source nav: the logged estimates (here the truth with 0.02 m/s of noise), not the states."""
+    run = logged_excitation(tmp_path / "run", nav_noise=0.02)
+    out = tmp_path / "nav.toml"
+    assert fleet_main(["identify", str(run), "--vehicle", "rov", "--source", "nav", "--out", str(out),
+                       "--no-figure"]) == 0
+    identified = tomllib.loads(out.read_text())
+    assert identified["fit"]["source"] == "nav"
+    assert 0.015 < identified["fit"]["surge"]["rms"] < 0.03  # the noise's, not the truth's 1e-6
+    assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3, rel=0.15)
