@@ -107,6 +107,9 @@ class VehicleConfig:
     pilot_mode: str = "ALT_HOLD"  # the mode it selects
     extra_params: dict[str, float] = field(default_factory=dict)
     plant: PlantTable | None = None  # how the vehicle differs from the project's BlueROV2 model (vehicles/plant.py)
+    # the plant's own BlueROV2Params before those factors (a vehicle further off the model than factors make it,
+    # e.g. ArduSub's simulator: light, no added mass, little drag); empty: the model's
+    plant_params: dict[str, float] = field(default_factory=dict)
 
 
 class TestVehicle:
@@ -114,7 +117,7 @@ class TestVehicle:
 
     def __init__(self, config: VehicleConfig) -> None:
         self.config = config
-        self.model = plant_model(get_model("bluerov2"), config.plant)  # what its physics integrate
+        self.model = plant_model(get_model("bluerov2", **config.plant_params), config.plant)  # its physics
         p = self.model.description
         self.tcm, self.f_max, self.f_min = p.thruster_matrix(), p.thrust_forward, -p.thrust_reverse
         self.water_density = p.rho
@@ -454,17 +457,39 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
     ap.add_argument("--plant", metavar="NAME=FACTOR", nargs="+", default=(),
                     help="a vehicle that differs from the model: mass, added_mass, drag, thrust (factors 0.5 to 2), "
                          "buoyancy_n (N), e.g. --plant drag=0.6 thrust=1.3")
+    ap.add_argument("--plant-params", metavar="NAME=VALUE", nargs="+", default=(),
+                    help="the plant's own BlueROV2 parameters (vehicles/models/bluerov2.py, BlueROV2Params) before "
+                         "--plant's factors, e.g. a vehicle like ArduSub's simulator: --plant-params mass=10.5 "
+                         "x_udot=0 y_vdot=0 z_wdot=0 x_u=0 z_w=0 x_uu=3.1 y_vv=3.1 z_ww=3.1")
     a = ap.parse_args(argv)
     try:
         track = read_track(a.pilot) if a.pilot else None
         plant = parse_plant(a.plant)
+        plant_params = parse_plant_params(a.plant_params)
     except ValueError as exc:
         ap.error(str(exc))
     return VehicleConfig(link=a.link, sysid=a.sysid, gcs_sysid=a.gcs_sysid, position_delay=a.position_delay,
                          gcs_timeout=a.gcs_timeout, fs_gcs=a.fs_gcs, pilot_timeout=a.pilot_timeout,
                          fs_pilot=a.fs_pilot, gain=a.gain, frame=a.frame, start=tuple(a.start),
                          current=tuple(a.current), message_interval=not a.no_message_interval, events=a.events,
-                         pilot=track, pilot_mode=a.pilot_mode, plant=plant)
+                         pilot=track, pilot_mode=a.pilot_mode, plant=plant, plant_params=plant_params)
+
+
+def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:
+    """``--plant-params`` pairs (``mass=10.5``) as BlueROV2Params overrides, checked by the model (an unknown name
+    or a value that is not a finite number is a ValueError naming it)."""
+    values: dict[str, float] = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        try:
+            values[name] = float(text) if sep else float("")
+        except ValueError:
+            raise ValueError(f"--plant-params {pair}: expected NAME=NUMBER") from None
+    try:
+        get_model("bluerov2", **values)
+    except ValueError as exc:
+        raise ValueError(f"--plant-params: {exc}") from None
+    return values
 
 
 def parse_plant(pairs: Sequence[str]) -> PlantTable | None:

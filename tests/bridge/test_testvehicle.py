@@ -100,9 +100,10 @@ def test_the_shipped_track_reads():
     assert track.start == 5.0 and track.at(100.0).heading_deg == 90.0 and track.at(1e6).speed == 0.3
 
 
-def _surge_under_a_full_forward_stick(plant, seconds=30.0):
+def _surge_under_a_full_forward_stick(plant, seconds=30.0, plant_params=None):
     """The vehicle's surge speed after ``seconds`` of a full forward stick in MANUAL, stepped as its loop steps."""
-    config = testvehicle.VehicleConfig(link=f"udpout:127.0.0.1:{free_udp_port()}", plant=plant)
+    config = testvehicle.VehicleConfig(link=f"udpout:127.0.0.1:{free_udp_port()}", plant=plant,
+                                       plant_params=plant_params or {})
     vehicle = testvehicle.TestVehicle(config)
     try:
         vehicle.armed, vehicle.mode = True, ardusub.MODES["MANUAL"]
@@ -129,3 +130,18 @@ def test_a_test_vehicle_can_differ_from_the_model_as_a_scenario_plant_does():
             testvehicle.parse_plant(pairs)
     with pytest.raises(SystemExit):
         testvehicle.parse_args(["--link", "udpout:127.0.0.1:14550", "--plant", "drag=3"])
+
+
+def test_a_test_vehicle_may_be_another_bluerov2_like_ardusubs_simulator():
+    """``--plant-params``: the plant's own parameters. Light, no added mass and 3.1 v^2 N of drag (ArduSub's
+    simulator, about): a full forward stick drives it twice as fast as the model (1.34 m/s against 0.63); a name
+    the model does not know, or a value that is not a number, is refused by name."""
+    light = testvehicle.parse_plant_params(["mass=10.5", "x_udot=0", "x_u=0", "x_uu=3.1"])
+    assert light == {"mass": 10.5, "x_udot": 0.0, "x_u": 0.0, "x_uu": 3.1}
+    assert _surge_under_a_full_forward_stick(None, plant_params=light) > 2 * _surge_under_a_full_forward_stick(None)
+    for pairs, error in ((["speed=2"], r"--plant-params: unknown BlueROV2 parameter\(s\): \['speed'\]"),
+                         (["mass=heavy"], r"--plant-params mass=heavy: expected NAME=NUMBER")):
+        with pytest.raises(ValueError, match=error):
+            testvehicle.parse_plant_params(pairs)
+    assert testvehicle.parse_args(["--link", "udpout:127.0.0.1:14550", "--plant-params", "mass=10.5"]
+                                  ).plant_params == {"mass": 10.5}
