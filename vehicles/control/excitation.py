@@ -15,9 +15,9 @@ Safe limits, stated and checked:
 * speed, in flight: a vehicle faster than its model (a real one) may still exceed the speed; once the excited
   axis is beyond its limit, its open-loop demand is zero for the rest of that step (or sweep), and the status
   says ``speed_limit`` while any axis is beyond its limit. The axis's amplitude then shrinks for the rest of its
-  block to what quadratic drag says holds the limit (the demand of the period before times the square of the
-  limit over the speed, and SCALE_MARGIN), so that its later steps, which carry most of what identifies the
-  damping, are flown whole.
+  block to what quadratic drag says holds the limit (the step's demand, or the sweep's amplitude, times the
+  square of the limit over the speed, and SCALE_MARGIN), so that its later steps, which carry most of what
+  identifies the damping, are flown whole.
 
 The plan it publishes is its own motion held (no follower flies after it).
 """
@@ -100,6 +100,12 @@ class ExcitationProgram:
         s = t - block.start - self.config.rest_s
         return -1 if s < 0.0 else min(int(s // self.config.step_s), 4 * len(self.config.levels))
 
+    def peak(self, block: Block, t: float) -> float:
+        """The largest demand of the step (or sweep) time t is in: its level of the amplitude."""
+        i = self.segment(block, t)
+        levels = self.config.levels
+        return block.amplitude * (levels[i // 4] if 0 <= i < 4 * len(levels) else 1.0)
+
     def signal(self, block: Block, t: float) -> float | None:
         """The open-loop demand of the block at time t (None: at rest before its steps, or after the program)."""
         c = self.config
@@ -169,7 +175,6 @@ class ExcitationLeader:
         self._block: Block | None = None
         self._cut: tuple[float, int] | None = None  # the block start and step whose demand the speed limit cut
         self._scale = np.ones(4)  # each axis's amplitude, as a fraction of the model's, after the cuts
-        self._last = np.zeros(4)  # the demand of the period before
         self._heading = 0.0
         self._depth = 0.0
         c = program.config
@@ -203,14 +208,14 @@ class ExcitationLeader:
             value *= self._scale[axis]
             if fast[axis] and self._cut != here:  # quadratic drag: the demand that holds the limit, with a margin
                 self._cut = here
-                held = abs(self._last[axis]) * (self._limits[axis] / speed[axis]) ** 2 * SCALE_MARGIN
+                peak = self.program.peak(block, t) * self._scale[axis]
+                held = peak * (self._limits[axis] / speed[axis]) ** 2 * SCALE_MARGIN
                 self._scale[axis] = min(self._scale[axis], held / block.amplitude)
             if self._cut != here:
                 u[axis] = value
             if np.any(fast):
                 status = "speed_limit"
         u = self.model.clip_input(u)
-        self._last = u.copy()
         self.u_prev = u
         return ControlOutput(u, status, mode)
 
