@@ -63,8 +63,10 @@ class ExcitationConfig(Config):
     # stable from half to twice it; 1 and 0.5 sit on the unit circle (a limit cycle)
     heading_kp: NonNegative = 0.3  # N m/rad
     heading_kd: NonNegative = 0.4  # N m s/rad
-    depth_kp: NonNegative = 20.0  # N/m, the depth hold
-    depth_kd: NonNegative = 10.0  # N s/m
+    # the depth hold: at a 1 s period, poles within 0.94 for a heave inertia of 10 to 32 kg without damping (20 and
+    # 10 sit on the unit circle for a light vehicle: a limit cycle of 2 m/s at the clip)
+    depth_kp: NonNegative = 4.0  # N/m
+    depth_kd: NonNegative = 6.0  # N s/m
 
     def check(self) -> None:
         if len(set(self.axes)) != len(self.axes):
