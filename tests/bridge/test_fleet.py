@@ -73,14 +73,14 @@ def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_pa
     from vehicles.metrics import formation_errors, steady_state_error
 
     vehicle = vehicles("--position-delay", "2.0", "--start", "-6", "-4", "2", "0")
-    duration = 70.0
+    duration = 55.0
     scenario = tmp_path / "mixed.toml"
     scenario.write_text(MIXED.read_text().replace("udpin:127.0.0.1:14551", vehicle.bridge_link)
                         .replace("duration = 180.0", f"duration = {duration}"))
     fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     wait_for(lambda: (tmp_path / "out" / "run.mcap").exists(), 120)
-    time.sleep(25.0)
+    time.sleep(18.0)
     vehicle.signal(signal.SIGUSR1)  # the test vehicle goes silent: a telemetry cut
     time.sleep(4.0)
     vehicle.signal(signal.SIGUSR1)  # and comes back
