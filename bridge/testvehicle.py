@@ -561,16 +561,22 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
                          origin=tuple(a.origin), home=None if a.home is None else tuple(a.home), usr2=a.usr2)
 
 
-def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:
-    """``--plant-params`` pairs (``mass=10.5``) as BlueROV2Params overrides, checked by the model (an unknown name
-    or a value that is not a finite number is a ValueError naming it)."""
+def _numbers(option: str, pairs: Sequence[str]) -> dict[str, float]:
+    """``NAME=NUMBER`` pairs of a command-line option as a dict; a pair that is not one is a ValueError naming it."""
     values: dict[str, float] = {}
     for pair in pairs:
         name, sep, text = pair.partition("=")
         try:
             values[name] = float(text) if sep else float("")
         except ValueError:
-            raise ValueError(f"--plant-params {pair}: expected NAME=NUMBER") from None
+            raise ValueError(f"{option} {pair}: expected NAME=NUMBER") from None
+    return values
+
+
+def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:
+    """``--plant-params`` pairs (``mass=10.5``) as BlueROV2Params overrides, checked by the model (an unknown name
+    or a value that is not a finite number is a ValueError naming it)."""
+    values = _numbers("--plant-params", pairs)
     try:
         get_model("bluerov2", **values)
     except ValueError as exc:
@@ -583,13 +589,7 @@ def parse_plant(pairs: Sequence[str]) -> PlantTable | None:
     none. A ValueError names what is wrong."""
     if not pairs:
         return None
-    values: dict[str, float] = {}
-    for pair in pairs:
-        name, sep, text = pair.partition("=")
-        try:
-            values[name] = float(text) if sep else float("")
-        except ValueError:
-            raise ValueError(f"--plant {pair}: expected NAME=NUMBER") from None
+    values = _numbers("--plant", pairs)
     try:
         table = decode(values, PlantTable)
         plant_model(get_model("bluerov2"), table)  # a factor the model has no use for (fin_lift) is refused here
