@@ -164,6 +164,12 @@ def level_frame_error(position: np.ndarray, desired: np.ndarray, leader_yaw: flo
     return ned_to_level(leader_yaw, np.asarray(position, dtype=float) - np.asarray(desired, dtype=float))
 
 
+def same_phase(a: tuple[FormationSchedule, int] | None, b: tuple[FormationSchedule, int]) -> bool:
+    """Whether two (schedule, phase index) pairs name the same slots: the same schedule object (a new formation is
+    a new schedule, never one changed in place) and the same phase of it."""
+    return a is not None and a[0] is b[0] and a[1] == b[1]
+
+
 def neighbours(schedule: FormationSchedule, follower: str, count: int = 4) -> list[str]:
     """A bounded, fixed set of the followers whose slots come closest to this follower's in any phase.
 

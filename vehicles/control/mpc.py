@@ -30,7 +30,7 @@ from vehicles.control.reference import Plan, Reference, follower_reference, hori
 from vehicles.control.rows import follower_rows, increment_box
 from vehicles.control.tracking import cost_matrices
 from vehicles.control.trim import SlotTrim, TrimSettings
-from vehicles.formation import FormationSchedule
+from vehicles.formation import FormationSchedule, same_phase
 from vehicles.limits import MAX_PLAN_POINTS
 from vehicles.models import VehicleModel, make_env
 from vehicles.schema import Config, Count, Finite, NonNegative, Positive
@@ -359,7 +359,7 @@ class MpcFollower:
         if self._loop_settings.radius <= 0 or not self.config.preview:
             return
         phase = (self.schedule, self.schedule.phase_index(t))
-        moved = self._loop_phase is None or phase[0] is not self._loop_phase[0] or phase[1] != self._loop_phase[1]
+        moved = not same_phase(self._loop_phase, phase)
         if self.loop is not None and (self.loop.done(t) or moved):
             self.loop = None
         if self.loop is not None:

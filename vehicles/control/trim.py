@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from vehicles.formation import FormationSchedule
+from vehicles.formation import FormationSchedule, same_phase
 from vehicles.schema import Config, NonNegative, Positive
 
 
@@ -61,7 +61,7 @@ class SlotTrim:
         if not self.on:
             return
         slot_now = (schedule, schedule.phase_index(t))
-        if self._slot is None or slot_now[0] is not self._slot[0] or slot_now[1] != self._slot[1]:
+        if not same_phase(self._slot, slot_now):
             self.reset()
             self._slot = slot_now
         # the level-frame error written out (a tenth of the array calls' cost, every step)
