@@ -20,7 +20,7 @@ from msgspec import Meta
 
 from vehicles.control.excitation import ExcitationConfig, ExcitationProgram, build_program
 from vehicles.control.leader import LeaderProgram
-from vehicles.control.mpc import MpcConfig, MpcFollower
+from vehicles.control.mpc import MAX_SUB_STEPS, MpcConfig, MpcFollower
 from vehicles.control.pid import PidConfig, PidFollower
 from vehicles.control.piloted import PilotedConfig
 from vehicles.control.pursuit import PursuitConfig
@@ -528,7 +528,7 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
         if isinstance(data.get(table), Mapping) and "ts" in data[table]:
             raise r.fail(f"{path}.{table}.ts", "no ts here (the scenario's ts is every controller's period)",
                          data[table]["ts"])
-    mpc = msgspec.structs.replace(v.mpc or MpcConfig(), ts=top.ts) if controller == "mpc" else None
+    mpc = _mpc(r, v, data, path, top, model) if controller == "mpc" else None
     pid = msgspec.structs.replace(v.pid or PidConfig(), ts=top.ts) if controller == "pid" else None
     program = _program(r, v.program, f"{path}.program", model) if controller == "program" else None
     if program is not None and v.backend == "sim" and model.steady_inputs is not None:
@@ -564,6 +564,25 @@ def _vehicle(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, to
                        v.announce_s, v.backend, v.connection, bridge, camera, estimator, pursuit,
                        v.monitor or MonitorConfig(), v.navigation, None if plant is model else plant, mission,
                        piloted, excitation, v.model_params if isinstance(v.model_params, str) else None)
+
+
+def _mpc(r: _Source, v: VehicleTable, data: Mapping[str, Any], path: str, top: ScenarioFile,
+         model: VehicleModel) -> MpcConfig:
+    """The vehicle's MPC settings on the scenario's period. Its prediction step ts / n_sub must be one the model
+    integrates stably (``max_dt``, as the plant's step): an n_sub not given is raised to the least that is, one
+    given below it is refused."""
+    mpc = msgspec.structs.replace(v.mpc or MpcConfig(), ts=top.ts)
+    least = math.ceil(top.ts / model.max_dt - 1e-9)
+    if least > MAX_SUB_STEPS:
+        raise r.fail("ts", f"at most {MAX_SUB_STEPS * model.max_dt:g} s for the MPC of {v.id} ({MAX_SUB_STEPS} "
+                           f"prediction steps of the {model.name} model's {model.max_dt:g} s a period)", top.ts)
+    given = isinstance(data.get("mpc"), Mapping) and "n_sub" in data["mpc"]
+    if not given:
+        return msgspec.structs.replace(mpc, n_sub=max(mpc.n_sub, least))
+    if mpc.n_sub < least:
+        raise r.fail(f"{path}.mpc.n_sub", f"at least {least} (a prediction step ts / n_sub <= {model.max_dt:g} s, "
+                                          f"the most the {model.name} model integrates stably)", mpc.n_sub)
+    return mpc
 
 
 def _program(r: _Source, segments: list[dict[str, Any]], path: str, model: VehicleModel) -> LeaderProgram:

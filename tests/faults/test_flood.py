@@ -13,9 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
-from tests.fleet.runs import ENV, ROOT, logged_states, start_fleet, wait_for
+from tests.fleet.runs import ENV, ROOT, same_flight, start_fleet, wait_for
 
 RATE = 10_000  # messages a second
 IDS = ("auv0", "auv1", "auv2")
@@ -60,8 +59,7 @@ def test_a_flooded_fleet_flies_as_a_clean_one_and_logs_nothing_twice(tmp_path):
 
     assert logged(dirty) == logged(tidy)
     for vid in IDS:
-        assert np.array_equal(logged_states(tmp_path / "flooded" / "run.mcap", "case1", vid)[1],
-                              logged_states(tmp_path / "clean" / "run.mcap", "case1", vid)[1]), vid
+        assert same_flight(tmp_path / "flooded" / "run.mcap", tmp_path / "clean" / "run.mcap", "case1", vid), vid
 
 
 def test_a_flooded_supervisor_honours_sigterm_within_a_second(tmp_path):

@@ -9,10 +9,9 @@ from __future__ import annotations
 import json
 import subprocess
 
-import numpy as np
 import psutil
 
-from tests.fleet.runs import CASE1, ENV, fleet_command, logged_states, run_fleet, start_fleet, wait_for
+from tests.fleet.runs import CASE1, ENV, fleet_command, run_fleet, same_flight, start_fleet, wait_for
 
 DURATION = "2000"
 
@@ -54,5 +53,4 @@ def test_mistakes_at_launch_are_refused_and_the_fleet_flies_on(tmp_path):
     clean = run_fleet(tmp_path / "clean", "--duration", DURATION)
     assert clean.returncode == 0, clean.stderr
     for vid in ("auv0", "auv1", "auv2"):
-        assert np.array_equal(logged_states(tmp_path / "run" / "run.mcap", "case1", vid)[1],
-                              logged_states(tmp_path / "clean" / "run.mcap", "case1", vid)[1]), vid
+        assert same_flight(tmp_path / "run" / "run.mcap", tmp_path / "clean" / "run.mcap", "case1", vid), vid

@@ -90,6 +90,8 @@ FAILING_ONCE_RUNNING = [
     (_mpc("loop", radius=15.0, min_speed=2.0), r"vehicles\[1\]\.mpc\.loop: need 0 < min_speed <= max_speed"),
     (_mpc(n_p=4, n_c=5), r"vehicles\[1\]\.mpc: n_c 5 is longer than the prediction horizon n_p 4"),
     (_mpc(n_sub=10**9), r"vehicles\[1\]\.mpc\.n_sub: expected <= 100"),
+    (_mpc(n_sub=3), r"vehicles\[1\]\.mpc\.n_sub: expected at least 4 \(a prediction step ts / n_sub <= 0\.25 s, "
+                    r"the most the remus100 model integrates stably\), got 3"),
     (_mpc(ts=2.0), r"vehicles\[1\]\.mpc\.ts: expected no ts here"),
     (lambda d: d["vehicles"][1].update(mpc=5), r"vehicles\[1\]\.mpc: expected 'object \| null', got 'int'"),
     (lambda d: d["vehicles"][1].update(mpc="abc"), r"vehicles\[1\]\.mpc: expected 'object \| null'"),
@@ -222,6 +224,22 @@ def test_a_simulated_bluerov2_cannot_lead_on_an_open_loop_program_of_surge_sway_
     data["vehicles"][0].update(backend="mavlink", connection="udpin:0.0.0.0:14550",
                                program=[{"t": 0.0, "surge": 20.0}])
     assert load_scenario(data).leader.backend == "mavlink"
+
+
+def test_a_prediction_steps_at_most_the_models_stable_step():
+    """ts / n_sub within the model's max_dt (a BlueROV2's 0.1 s): an n_sub not given is raised to the least that
+    keeps it, one given below it is refused naming the field, one above it is kept."""
+    def bluerov2_follower(**mpc):
+        data = case1()
+        data["vehicles"][1].update(model="bluerov2", actuators=[0.0] * 8, mpc=mpc)
+        return data
+
+    assert load_scenario(case1()).vehicles[1].mpc.n_sub == 4  # a REMUS 100's 0.25 s
+    assert load_scenario(bluerov2_follower()).vehicles[1].mpc.n_sub == 10
+    assert load_scenario(bluerov2_follower(n_sub=12)).vehicles[1].mpc.n_sub == 12
+    with pytest.raises(ScenarioError, match=r"bad.toml: vehicles\[1\]\.mpc\.n_sub: expected at least 10 \(a "
+                                            r"prediction step ts / n_sub <= 0\.1 s.*bluerov2.*got 5"):
+        load_scenario(bluerov2_follower(n_sub=5), "bad.toml")
 
 
 def _bridged(**bridge):
