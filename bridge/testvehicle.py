@@ -76,9 +76,7 @@ from bridge.link import Address, Link, mavlink  # noqa: E402
 from vehicles.frames import wrap_angle  # noqa: E402
 from vehicles.models import get_model, make_env  # noqa: E402
 from vehicles.models.dynamics import advance  # noqa: E402
-from vehicles.models.base import PlantFactorError  # noqa: E402
-from vehicles.plant import PlantTable, plant_model  # noqa: E402
-from vehicles.schema import decode  # noqa: E402
+from vehicles.plant import PlantTable, named_numbers, plant_from_pairs, plant_model  # noqa: E402
 
 log = logging.getLogger("bridge.testvehicle")
 
@@ -561,22 +559,10 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
                          origin=tuple(a.origin), home=None if a.home is None else tuple(a.home), usr2=a.usr2)
 
 
-def _numbers(option: str, pairs: Sequence[str]) -> dict[str, float]:
-    """``NAME=NUMBER`` pairs of a command-line option as a dict; a pair that is not one is a ValueError naming it."""
-    values: dict[str, float] = {}
-    for pair in pairs:
-        name, sep, text = pair.partition("=")
-        try:
-            values[name] = float(text) if sep else float("")
-        except ValueError:
-            raise ValueError(f"{option} {pair}: expected NAME=NUMBER") from None
-    return values
-
-
 def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:
     """``--plant-params`` pairs (``mass=10.5``) as BlueROV2Params overrides, checked by the model (an unknown name
     or a value that is not a finite number is a ValueError naming it)."""
-    values = _numbers("--plant-params", pairs)
+    values = named_numbers("--plant-params", pairs)
     try:
         get_model("bluerov2", **values)
     except ValueError as exc:
@@ -585,19 +571,8 @@ def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:
 
 
 def parse_plant(pairs: Sequence[str]) -> PlantTable | None:
-    """``--plant`` pairs (``drag=0.6``) as a PlantTable, checked as a scenario's ``[vehicles.plant]`` is; None for
-    none. A ValueError names what is wrong."""
-    if not pairs:
-        return None
-    values = _numbers("--plant", pairs)
-    try:
-        table = decode(values, PlantTable)
-        plant_model(get_model("bluerov2"), table)  # a factor the model has no use for (fin_lift) is refused here
-    except PlantFactorError as exc:
-        raise ValueError(f"--plant {exc.field}: {exc}") from None
-    except ValueError as exc:
-        raise ValueError(f"--plant {exc}") from None
-    return table
+    """``--plant`` pairs (``drag=0.6``) as a BlueROV2 plant's table (vehicles.plant.plant_from_pairs)."""
+    return plant_from_pairs("--plant", pairs, get_model("bluerov2"))
 
 
 def main(argv: list[str] | None = None) -> int:

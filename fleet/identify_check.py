@@ -20,9 +20,11 @@ import numpy as np
 from fleet import resources
 from fleet.simulation import Simulation
 from vehicles.identification import AXES, Fit, Series, fit, true_axes
+from vehicles.models import get_model
 from vehicles.models.bluerov2 import BlueROV2Params
 from vehicles.navigation import NavigationConfig
 from vehicles.navigation.navigator import Navigator
+from vehicles.plant import plant_from_pairs
 from vehicles.scenario import load_scenario
 from vehicles.schema import decode
 
@@ -65,7 +67,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plant", nargs="*", default=[], metavar="NAME=FACTOR", help="the plant's factors")
     p.add_argument("--seeds", type=int, nargs="*", default=[], help="navigation seeds (none: the truth only)")
     args = p.parse_args(argv)
-    plant = {k: float(v) for k, v in (pair.split("=", 1) for pair in args.plant)}
+    try:
+        table = plant_from_pairs("--plant", args.plant, get_model("bluerov2"))
+    except ValueError as exc:
+        p.error(str(exc))
+    plant = table.given() if table is not None else {}
     ts, t, x, u, model = fly(args.scenario, plant)
     truth = true_axes(BlueROV2Params(), **plant)
     speed = 0.5

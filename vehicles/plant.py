@@ -9,6 +9,7 @@ estimator and the leader's predictions keep the nominal model.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -16,7 +17,7 @@ from vehicles.arrays import all_finite
 from vehicles.models import VehicleModel
 from vehicles.models.base import PlantFactorError
 from vehicles.models.dynamics import advance
-from vehicles.schema import Config, Finite
+from vehicles.schema import Config, Finite, decode
 
 FACTOR_RANGE = (0.5, 2.0)  # a plant more than twice or half its model in any of these is another vehicle
 FACTORS = ("mass", "added_mass", "drag", "thrust", "fin_lift")
@@ -55,6 +56,34 @@ def plant_model(model: VehicleModel, table: PlantTable | None) -> VehicleModel:
     if model.plant_params is None:
         raise PlantFactorError(next(iter(given)), f"the {model.name} model has no plant factors")
     return dataclasses.replace(model, params=model.plant_params(**given))
+
+
+def named_numbers(option: str, pairs: Sequence[str]) -> dict[str, float]:
+    """``NAME=NUMBER`` pairs of a command-line option as a dict; a pair that is not one is a ValueError naming it."""
+    values: dict[str, float] = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        try:
+            values[name] = float(text) if sep else float("")
+        except ValueError:
+            raise ValueError(f"{option} {pair}: expected NAME=NUMBER") from None
+    return values
+
+
+def plant_from_pairs(option: str, pairs: Sequence[str], model: VehicleModel) -> PlantTable | None:
+    """A command-line option's ``NAME=NUMBER`` pairs (``drag=0.6``) as a plant table for ``model``, checked as a
+    scenario's ``[vehicles.plant]`` is; None for none. A ValueError names the option and what is wrong."""
+    if not pairs:
+        return None
+    values = named_numbers(option, pairs)
+    try:
+        table = decode(values, PlantTable)
+        plant_model(model, table)  # a factor the model has no use for (fin_lift on a BlueROV2) is refused here
+    except PlantFactorError as exc:
+        raise ValueError(f"{option} {exc.field}: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"{option} {exc}") from None
+    return table
 
 
 class SimulatedPlant:
