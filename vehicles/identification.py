@@ -19,10 +19,11 @@ period (the velocity change over the period against the period's mean forces: li
 dead zone), and refines by nonlinear least squares (scipy) on the prediction of each period's end velocity, the
 model's equations integrated over the period (RK4) with the command held: first from each period's measured start
 (the model's one-step prediction, as a controller uses it), then period after period over segments of SEGMENT
-periods from the measured start of each. A measured start carries the navigation's noise, and a prediction from
-it is closer to the next measurement the faster it decays: the fit then takes the noise for damping. Over segments
-only their first periods do: on the shipped excitation with a DVL's 0.02 m/s, ten seeds gave the surge's linear
-damping 3 to 25 % high over segments of 20 periods and -4 to +18 % over segments of 100.
+periods, each from a start velocity fitted beside the parameters (and measured, like every state). A measured
+start carries the navigation's noise, and a prediction from it is closer to the next measurement the faster it
+decays: a fit from measured starts takes the noise for damping. On the shipped excitation with a DVL's 0.02 m/s,
+ten seeds gave the surge's linear damping 3 to 25 % high over segments of 20 periods from measured starts, -4 to
++18 % over segments of 100, and -7 to +17 % (centred) over segments of 100 from fitted starts.
 
 A log of commands and motion cannot tell a thrust scale s from the rest: a vehicle whose force is s times the
 demand moves as one with every inertia, damping and buoyancy divided by s. Every number is therefore per unit of
@@ -48,8 +49,7 @@ NU_INDEX = (0, 1, 2, 5)  # of each axis in nu = [u, v, w, p, q, r]
 UNITS = ("m/s", "m/s", "m/s", "rad/s")
 N_PARAMS = 17  # inertia 4, linear damping 4, quadratic damping 4, buoyancy 1, dead zone 4
 STEP_S = 0.1  # s: RK4 step of the prediction over a period
-SEGMENT = 100  # periods: the fit's final stage predicts segments of this many from the measured start of each
-# (a noisy start biases the linear damping up, the more the more often it restarts)
+SEGMENT = 100  # periods: the fit's final stage predicts segments of this many, each from a fitted start
 MIN_INTERVALS = 20
 
 
@@ -221,10 +221,11 @@ def _simulate(theta: np.ndarray, dt: np.ndarray, y0: np.ndarray, pq0: np.ndarray
 
 
 def _predict(data: _Data, theta: np.ndarray, lag: float, ip_iq: tuple[float, float],
-             restart: np.ndarray) -> np.ndarray:
-    """:func:`_simulate` of the data's periods."""
-    return _simulate(np.ascontiguousarray(theta, dtype=float), data.dt, data.y0, data.pq0, data.pq1, data.att0,
-                     data.att1, data.u, data.u_prev, restart, data.contiguous, lag, ip_iq[0], ip_iq[1], STEP_S)
+             restart: np.ndarray, y0: np.ndarray | None = None) -> np.ndarray:
+    """:func:`_simulate` of the data's periods, restarting from ``y0`` (default: the measured starts)."""
+    return _simulate(np.ascontiguousarray(theta, dtype=float), data.dt, data.y0 if y0 is None else y0, data.pq0,
+                     data.pq1, data.att0, data.att1, data.u, data.u_prev, restart, data.contiguous, lag, ip_iq[0],
+                     ip_iq[1], STEP_S)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -304,14 +305,29 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
     theta = np.clip(theta, lower, upper - 1e-12)
 
     every = np.ones(len(data.dt), dtype=bool)
+    # one period each from its measured start (quick, near), then segments (module docstring)
+    theta = least_squares(lambda th: ((_predict(data, th, lag, ip_iq, every) - data.y1) / scale).ravel(),
+                          theta, bounds=(lower, upper), x_scale="jac", method="trf").x
     segments = ~data.contiguous | (np.arange(len(data.dt)) % SEGMENT == 0)
-    for restart in (every, segments):  # one period each (quick, near), then segments (module docstring)
-        result = least_squares(lambda th: ((_predict(data, th, lag, ip_iq, restart) - data.y1) / scale).ravel(),
-                               theta, bounds=(lower, upper), x_scale="jac", method="trf")
-        theta = result.x
+    starts = np.flatnonzero(segments)
+
+    def segment_residuals(z: np.ndarray) -> np.ndarray:
+        """Each period's end velocity over the segments from their start velocities z[N_PARAMS:] (unknowns beside
+        the parameters, each measured once: its residual is the first row)."""
+        start = z[N_PARAMS:].reshape(-1, 4)
+        y0 = data.y0.copy()
+        y0[starts] = start
+        ends = (_predict(data, z[:N_PARAMS], lag, ip_iq, segments, y0) - data.y1) / scale
+        return np.concatenate([((start - data.y0[starts]) / scale).ravel(), ends.ravel()])
+
+    result = least_squares(segment_residuals, np.concatenate([theta, data.y0[starts].ravel()]),
+                           bounds=(np.concatenate([lower, np.full(4 * len(starts), -np.inf)]),
+                                   np.concatenate([upper, np.full(4 * len(starts), np.inf)])),
+                           x_scale="jac", method="trf")
+    theta = result.x[:N_PARAMS]
     one_step = _predict(data, theta, lag, ip_iq, every)
     free = _predict(data, theta, lag, ip_iq, ~data.contiguous)
-    dof = max(result.fun.size - N_PARAMS, 1)
+    dof = max(result.fun.size - result.x.size, 1)
     cov = np.linalg.pinv(result.jac.T @ result.jac) * float(result.fun @ result.fun) / dof
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     axes = []
