@@ -10,7 +10,7 @@ import numpy as np
 
 from fleet.mcaplog import read_topic
 from tests.bridge.conftest import ROOT, free_udp_port
-from tests.fleet.runs import ENV, fleet_command, logged_states
+from tests.fleet.runs import ENV, fleet_command, logged_states, wait_for
 
 SCENARIO = ROOT / "deploy" / "scenarios" / "piloted-leader.toml"
 # the vehicle's clock: the pilot takes it at 1 s and hovers while the fleet starts, goes straight at 8 s, swings
@@ -37,6 +37,9 @@ def test_followers_hold_their_slots_behind_a_piloted_leader_that_the_bridge_only
                                  "bridge = { position_timeout = 30.0, connect_timeout = 30.0 }"))
     fleet = subprocess.Popen(fleet_command("run", str(scenario), "--out", str(tmp_path / "out"), "--no-progress"),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    # the pilot's track runs on the vehicle's clock: the vehicle starts once the launcher has warmed up its
+    # compiled code and forked the fleet (the log exists), which after an install takes a minute of compiling
+    wait_for(lambda: (tmp_path / "out" / "run.mcap").exists(), 240, "the fleet's log")
     vehicle = vehicles("--position-delay", "1.0", "--pilot", str(track), port=port)
     _, stderr = fleet.communicate(timeout=300)
     out = tmp_path / "out"
