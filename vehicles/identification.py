@@ -21,9 +21,10 @@ model's equations integrated over the period (RK4) with the command held: first 
 (the model's one-step prediction, as a controller uses it), then period after period over segments of SEGMENT
 periods, each from a start velocity fitted beside the parameters (and measured, like every state). A measured
 start carries the navigation's noise, and a prediction from it is closer to the next measurement the faster it
-decays: a fit from measured starts takes the noise for damping. On the shipped excitation with a DVL's 0.02 m/s,
-ten seeds gave the surge's linear damping 3 to 25 % high over segments of 20 periods from measured starts, -4 to
-+18 % over segments of 100, and -7 to +17 % (centred) over segments of 100 from fitted starts.
+decays: a fit from measured starts takes the noise for damping. On an excitation of steps from 10 % up and a
+DVL's 0.02 m/s, ten seeds gave the surge's linear damping 3 to 25 % high over segments of 20 periods from
+measured starts, -4 to +18 % over segments of 100, and -7 to +17 % (centred) over segments of 100 from fitted
+starts.
 
 A log of commands and motion cannot tell a thrust scale s from the rest: a vehicle whose force is s times the
 demand moves as one with every inertia, damping and buoyancy divided by s. Every number is therefore per unit of

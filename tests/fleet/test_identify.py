@@ -19,8 +19,8 @@ def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
     """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached
     (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log; with
     ``nav_noise`` (m/s), navigation estimates too: the truth with that white noise on the velocities."""
-    text = EXCITATION.read_text().replace('duration = 1050.0', 'duration = 312.0').replace(
-        "levels = [0.1, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
+    text = EXCITATION.read_text().replace('duration = 1310.0', 'duration = 312.0').replace(
+        "levels = [0.05, 0.1, 0.15, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
         "step_s = 8.0", "step_s = 6.0").replace("sweep_s = 60.0", "sweep_s = 20.0").replace(
         'model = "bluerov2"', 'model = "bluerov2"\nplant = { thrust = 1.3 }')
     scenario = load_scenario(tomllib.loads(text), "excitation")

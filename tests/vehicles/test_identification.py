@@ -67,9 +67,9 @@ def test_a_mismatched_plant_is_found_within_5_percent_from_its_truth():
 
 
 def test_the_shipped_program_gives_every_parameter_within_15_percent_through_navigation_noise():
-    """The shipped program (1048 s) on the nominal plant, fitted on what a real vehicle logs: the estimate of
+    """The shipped program (1304 s) on the nominal plant, fitted on what a real vehicle logs: the estimate of
     case1-realistic's navigation (DVL 0.02 m/s and a 0.3 % scale error, AHRS rates 0.05 deg/s; no fixes, which
-    change the position only). Seed 2 gives 8.7 %; seeds 1 to 10 give 3.2 to 17.7 % (docs/identification.md)."""
+    change the position only). Seed 2 gives 10.9 %; seeds 1 to 10 give 3.4 to 13.1 % (docs/identification.md)."""
     scenario, t, x, u = excitation_run()
     table = tomllib.loads(REALISTIC.read_text())["vehicles"][1]["navigation"]
     config = msgspec.structs.replace(decode({**table, "seed": 2}, NavigationConfig), relative_fix=None)
