@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from tests.fleet.runs import ENV, ROOT, same_flight, start_fleet, wait_for
 
 RATE = 10_000  # messages a second
