@@ -113,7 +113,7 @@ class Supervisor:
         self._run_start: float | None = None  # real time: when tick 0 was due (tick k is due k periods later)
         self.alive: set[str] = set()
         self.lost: list[str] = []  # vehicles whose flying process's liveliness was withdrawn (presence callback)
-        self.received = 0  # every sample seen under fleet/<fleet>/**, the supervisor's own included
+        self.received = 0  # every sample seen under fleet/<fleet>/**, the supervisor's own included (_send)
         self.plans_received = 0  # of which plans (sent when they change: vehicles/plan_policy.py)
         self.tick_ms: list[float] = []  # lockstep: clock published -> last vehicle done
         self._tick_sent = 0.0
@@ -131,8 +131,11 @@ class Supervisor:
         f = self.fleet
         self._part_keys = {(vid, kind): keys.vehicle_key(f, vid, kind) for vid in self.ids for kind in TICK_PARTS}
         # A Rust-side FIFO, read by the main thread: no Python callback thread competes for the GIL with the
-        # decoding and logging of a few hundred samples per tick.
-        self._sub = session.declare_subscriber(keys.all_keys(f), zenoh.handlers.FifoChannel(SAMPLE_QUEUE))
+        # decoding and logging of a few hundred samples per tick. Remote samples only: a put of the supervisor's
+        # own into a FIFO that a flood has filled would wait for the thread that put it, for ever (its own
+        # messages go to the log from _send).
+        self._sub = session.declare_subscriber(keys.all_keys(f), zenoh.handlers.FifoChannel(SAMPLE_QUEUE),
+                                               allowed_origin=zenoh.Locality.REMOTE)
         self._presence = session.liveliness().declare_subscriber(keys.alive_pattern(f), self._on_presence,
                                                                  history=True)
 
@@ -187,6 +190,11 @@ class Supervisor:
             if taken == MAX_TAKE:  # a flood: the caller's checks (signals, liveliness, deadlines) come first
                 return
             sample = handler.try_recv()
+
+    def _send(self, publisher: zenoh.Publisher, payload: bytes) -> None:
+        """Publish one of the supervisor's own messages, and take it in as if heard (its books, its log)."""
+        publisher.put(payload)
+        self._take(str(publisher.key_expr), payload)
 
     def _take(self, key: str, payload: bytes) -> None:
         self.received += 1
@@ -249,7 +257,7 @@ class Supervisor:
         if now - self._beaten >= HEARTBEAT_S:
             self._beaten = now
             identity = {} if self.identity is None else self.identity.fields()
-            self._heartbeat_pub.put(encode("heartbeat", seq=self._heartbeats, t=self.node.t, **identity))
+            self._send(self._heartbeat_pub, encode("heartbeat", seq=self._heartbeats, t=self.node.t, **identity))
             self._heartbeats += 1
         dead = None
         if poll is not None and now - self._last_poll > CHILD_POLL_S:
@@ -268,7 +276,8 @@ class Supervisor:
                                               f"t = {self.logger.limit_reached_at:g} s: only states are logged now")
         for vid, instance, why in self.node.take_refusals():
             log.warning("refused a process of %s (instance %s): %s", vid, instance, why)
-            self._control_pub.put(encode("control", command="refuse", id=vid, instance=instance, reason=why[:256]))
+            self._send(self._control_pub, encode("control", command="refuse", id=vid, instance=instance,
+                                                 reason=why[:256]))
         self._log_events()
 
     def _lose(self, vid: str, why: str) -> None:
@@ -308,7 +317,7 @@ class Supervisor:
             raise FleetError(f"tick {k}: the environment cannot be sent: {exc}") from None
         self._tick_sent = time.perf_counter()
         self._clock_wall = time.monotonic()
-        self._clock_pub.put(clock)
+        self._send(self._clock_pub, clock)
         if self.node.water is not None:
             self._log_link()
 
@@ -414,8 +423,8 @@ class Supervisor:
     def _finish(self) -> None:
         """Tell every vehicle to stop and take in what is still on its way."""
         try:
-            self._clock_pub.put(self.node.stop())
-            self._control_pub.put(encode("control", command="stop"))
+            self._send(self._clock_pub, self.node.stop())
+            self._send(self._control_pub, encode("control", command="stop"))
         except Exception as exc:  # the session may already be closing on Ctrl-C
             log.warning("could not publish the stop: %s", exc)
         end = time.monotonic() + 0.3
