@@ -28,6 +28,7 @@ import psutil
 import zenoh
 
 from fleet import keys
+from fleet.inbox import CHANNEL_DEPTH
 from fleet.messages import encode, encode_clock, encode_tick, state_fields
 from fleet.session import client_config, free_loopback_endpoint, open_session, router_config
 
@@ -94,7 +95,7 @@ def _vehicle(index: int, n_followers: int, endpoint: str, plans_per_tick: float 
     vid = names[index]
     with open_session(client_config(endpoint), f"floor {vid}") as session:
         clock = session.declare_subscriber(keys.clock(FLEET), zenoh.handlers.FifoChannel(64))
-        plans = [session.declare_subscriber(keys.plan(FLEET, names[j]), zenoh.handlers.RingChannel(256))
+        plans = [session.declare_subscriber(keys.plan(FLEET, names[j]), zenoh.handlers.FifoChannel(CHANNEL_DEPTH))
                  for j in heard_by(index, n_followers)]
         publishers = [session.declare_publisher(keys.vehicle_key(FLEET, vid, kind),
                                                 congestion_control=zenoh.CongestionControl.BLOCK,

@@ -5,14 +5,17 @@ Three ways in, by what a key carries (``subscribe(..., how)``):
   order; the clock is what wakes the loop;
 - LATEST (the formation: rare): a callback keeps the last few, in arrival order, so that a flood of garbage on
   the key is refused and counted there and cannot push a good message out;
-- CHANNEL (the plans of the leader and the neighbours: most of the traffic, five a tick): a Zenoh ring channel
-  fills without waking any Python thread, and the main loop drains and decodes it when a tick needs it, handing
-  each message to the key's handler (the vehicle node's ``hear_plan``). A callback per plan would wake a Python
-  thread and hand the interpreter lock over for every sample; on two cores shared by dozens of vehicles that cost
-  more than the decoding. A ring never blocks the network; the price is that more than CHANNEL_DEPTH samples on
-  one plan key between two drains (a flood: a tick brings two) push the good one out uncounted, and a vehicle in
-  lockstep then waits for it until the run fails with a timeout that names it.
-Nothing here solves anything, so the network is never held up by a controller.
+- CHANNEL (the plans of the leader and the neighbours: most of the traffic, five a tick): a bounded Zenoh FIFO
+  fills without waking any Python thread, and the main loop drains and decodes it, handing each message to the
+  key's handler (the vehicle node's ``hear_plan``). A callback per plan would wake a Python thread and hand the
+  interpreter lock over for every sample; on two cores shared by dozens of vehicles that cost more than the
+  decoding. The loop drains whenever it waits (for a tick's plans, for the clock: at least every DRAIN_EVERY_S).
+  A FIFO loses nothing: a flood that fills one between two drains holds up this session's deliveries until the
+  loop drains (the router then drops what was sent to be dropped, the default, and holds what was sent to be
+  kept, as every fleet message is), so a genuine plan is never pushed out by copies and a tick never flies on an
+  older plan than the one it names.
+Nothing here solves anything: the callbacks decode and queue, and only a flood that fills a FIFO while the loop
+serves a tick holds this session's deliveries up, until that tick is served.
 """
 
 from __future__ import annotations
@@ -29,10 +32,10 @@ from fleet.messages import RejectCounter
 
 HISTORY = 4  # messages kept per LATEST key between two looks
 QUEUE, LATEST, CHANNEL = "queue", "latest", "channel"
-CHANNEL_DEPTH = 1024  # newest samples a plan key keeps between drains (a ring: a flood never blocks the network;
-# 4 MB of plans at most, and a tenth of a second of a flood of 10,000 copies a second)
+CHANNEL_DEPTH = 1024  # samples a plan key holds between drains (4 MB of plans at most; a tick brings one or two)
 POLL_S = 0.0002  # s before the first second look at the data channels while a tick's inputs are on their way
 MAX_POLL_S = 0.005  # s between looks, at most, however long the wait
+DRAIN_EVERY_S = 0.05  # s between drains, at most, while the loop waits for a queued key (the clock wakes it)
 
 
 class Inbox:
@@ -57,7 +60,7 @@ class Inbox:
             raise ValueError("a handler is given for a CHANNEL key, and only for one")
         if how != CHANNEL:
             return session.declare_subscriber(key, self.callback(ordered=how == QUEUE))
-        subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(CHANNEL_DEPTH))
+        subscriber = session.declare_subscriber(key, zenoh.handlers.FifoChannel(CHANNEL_DEPTH))
         self._channels[key] = (subscriber.handler, handler)
         return subscriber
 
@@ -97,23 +100,38 @@ class Inbox:
             return list(recent)
 
     def next_queued_of(self, key: str, timeout: float = 0.0) -> dict[str, Any] | None:
-        """The oldest queued message of a key, waiting up to ``timeout`` seconds."""
+        """The oldest queued message of a key, waiting up to ``timeout`` seconds (draining the channels)."""
+        if not self._wait_queued(key, timeout):
+            return None
         with self._cond:
-            if not self._cond.wait_for(lambda: bool(self._queues[key]), timeout):
-                return None
             return self._queues[key].popleft()
 
     def newest_queued_of(self, key: str, timeout: float = 0.0) -> tuple[dict[str, Any], int] | None:
         """The newest queued message of a key, dropping older ones (real time: a late vehicle skips to now),
         with how many were skipped."""
+        if not self._wait_queued(key, timeout):
+            return None
         with self._cond:
-            if not self._cond.wait_for(lambda: bool(self._queues[key]), timeout):
-                return None
             queue = self._queues[key]
             skipped = len(queue) - 1
             msg = queue.pop()
             queue.clear()
             return msg, skipped
+
+    def _wait_queued(self, key: str, timeout: float) -> bool:
+        """Whether ``key`` has a queued message within ``timeout`` s, the channels drained first and at least every
+        DRAIN_EVERY_S meanwhile: a full one must never hold up the message waited for. (Only the loop's thread
+        takes queued messages: one seen here is still there for the caller.)"""
+        end = time.monotonic() + timeout
+        while True:
+            self.drain()
+            with self._cond:
+                if self._queues[key]:
+                    return True
+                remaining = end - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(DRAIN_EVERY_S, remaining))
 
     def wait_until(self, ready: Callable[[], bool], timeout: float) -> bool:
         """Drain the channels until ``ready()``, or ``timeout`` seconds have passed."""

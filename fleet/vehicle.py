@@ -216,8 +216,7 @@ class VehicleProcess:
                 if (why := self.supervisor_lost()) is not None:
                     raise _SupervisorLost(why)
                 clock = self._next_clock()
-                if clock is None:
-                    self.inbox.drain()  # keep counting what arrives (and rejecting floods) while idle
+                if clock is None:  # (the wait drained the plan channels: floods are counted while idle too)
                     if time.monotonic() - last_tick > self.options.idle_timeout:
                         log.error("%s: no clock tick for %.0f s; stopping", self.id, self.options.idle_timeout)
                         return 3

@@ -7,6 +7,7 @@ test_security.py)."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -17,6 +18,9 @@ from tests.fleet.runs import ENV, ROOT, same_flight, start_fleet, wait_for
 
 RATE = 10_000  # messages a second
 IDS = ("auv0", "auv1", "auv2")
+# Busy loops beside the flooded fleet (0 in the suite: they would starve the other worker's real-time tests). Two
+# hold both cores of a 2-core machine, where a flood that pushed a plan out of a vehicle's channel once showed.
+BUSY_LOOPS = int(os.environ.get("FLOOD_BUSY_LOOPS", "0"))
 
 
 def _flood(endpoint: str) -> subprocess.Popen:
@@ -32,13 +36,17 @@ def _sent(flooder: subprocess.Popen) -> int:
 
 def _fly(out: Path, flooded: bool, *args: str) -> tuple[subprocess.Popen, int]:
     launcher, endpoint = start_fleet(out, "--insecure", *args)
-    flooder = None
+    flooder, busy = None, []
     try:
         if flooded:
             wait_for(lambda: (out / "run.mcap").exists(), 60, "the fleet")
             flooder = _flood(endpoint)
-        launcher.communicate(timeout=300)
+            busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(BUSY_LOOPS)]
+        launcher.communicate(timeout=300 + 300 * BUSY_LOOPS)
     finally:
+        for loop in busy:
+            loop.kill()
+            loop.wait()
         sent = _sent(flooder) if flooder is not None else 0
     return launcher, sent
 

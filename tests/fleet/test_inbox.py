@@ -38,12 +38,15 @@ def test_queued_keys_keep_every_message_in_order_and_real_time_skips_to_the_newe
     assert inbox.next_queued_of("clock", timeout=0.01) is None
 
 
-def test_plans_wait_in_channels_until_drained_the_formation_survives_a_flood_and_nothing_blocks():
+def test_plans_wait_in_channels_until_drained_and_a_flood_pushes_no_plan_out_and_holds_no_clock_up():
     """Through a real router on loopback: a plan sits in its channel until the main thread drains it; a flood of
-    malformed samples on a plan key blocks nothing (the clock's callback comes through at once) and displaces only
-    older samples; a flood on the formation, a callback key, is refused sample by sample and the good formation
-    stays."""
+    malformed samples on a plan key, three times what its channel holds, is counted as drained and pushes out
+    nothing: the good plan sent before it is still drained, and the clock sent after it comes while the loop waits. A
+    flood on the formation, a callback key, is refused sample by sample and the good formation stays."""
+    import threading
+
     import numpy as np
+    import zenoh
 
     from fleet import keys
     from fleet.messages import encode, encode_formation
@@ -61,21 +64,30 @@ def test_plans_wait_in_channels_until_drained_the_formation_survives_a_flood_and
                          inbox.subscribe(vehicle, clock_key, QUEUE),
                          inbox.subscribe(vehicle, formation_key, LATEST)]
         time.sleep(0.5)  # the subscriptions reach the router
-        plan = encode("plan", id="auv0", k=1, t=1.0, times=[1.0, 2.0], eta=np.zeros((2, 6)), nu=np.zeros((2, 6)))
-        router.put(plan_key, plan)
+
+        def plan(k: int) -> bytes:
+            return encode("plan", id="auv0", k=k, t=float(k), times=[k, k + 1.0], eta=np.zeros((2, 6)),
+                          nu=np.zeros((2, 6)))
+
+        kept = {"congestion_control": zenoh.CongestionControl.BLOCK}  # as the fleet's publishers send
+        router.put(plan_key, plan(1), **kept)
         assert inbox.wait_until(lambda: bool(plans), 2.0) and plans[0]["k"] == 1
         router.put(formation_key, encode_formation(FormationSchedule((Phase(0.0, {"auv1": (0, 5, 0)}),)), 1))
-        for _ in range(3 * CHANNEL_DEPTH):
-            router.put(plan_key, b"\x00garbage")
-            router.put(formation_key, b"\x00garbage")
-        router.put(clock_key, encode("clock", k=2, t=2.0))
-        assert inbox.next_queued_of(clock_key, timeout=2.0)["k"] == 2
-        deadline = time.monotonic() + 5.0
-        while rejects.total < 4 * CHANNEL_DEPTH and time.monotonic() < deadline:
-            inbox.drain()
-            time.sleep(0.01)
-        assert 4 * CHANNEL_DEPTH <= rejects.total <= 6 * CHANNEL_DEPTH  # every formation counted, plans as drained
-        assert [m["k"] for m in plans] == [1]  # the good plan, drained before the flood, and nothing else
+
+        def flood() -> None:  # another sender's: the loop's thread only waits
+            router.put(plan_key, plan(2), **kept)
+            for _ in range(3 * CHANNEL_DEPTH):
+                router.put(plan_key, b"\x00garbage")
+                router.put(formation_key, b"\x00garbage")
+            router.put(clock_key, encode("clock", k=2, t=2.0), **kept)
+
+        sender = threading.Thread(target=flood)
+        sender.start()
+        assert inbox.next_queued_of(clock_key, timeout=10.0)["k"] == 2
+        assert inbox.wait_until(lambda: plans[-1]["k"] == 2, 10.0)
+        sender.join()
+        assert [m["k"] for m in plans] == [1, 2]  # the good plans, and nothing else
+        assert rejects.total >= 3 * CHANNEL_DEPTH + 1  # every formation counted, and the plans drained
         assert inbox.latest(formation_key)["seq"] == 1  # and the good formation, pushed out by nothing
         for subscriber in subscriptions:
             subscriber.undeclare()
