@@ -13,11 +13,16 @@ import psutil
 
 from tests.fleet.runs import CASE1, ENV, fleet_command, run_fleet, same_flight, start_fleet, wait_for
 
-DURATION = "2000"
+DURATION = "3000"  # s of lockstep flight: long enough for the four attempts, made at once, on a loaded machine
 
 
-def _attempt(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(fleet_command(*args), capture_output=True, text=True, env=ENV, timeout=120)
+def _attempt(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(fleet_command(*args), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def _outcome(attempt: subprocess.Popen) -> subprocess.CompletedProcess:
+    stdout, stderr = attempt.communicate(timeout=120)
+    return subprocess.CompletedProcess(attempt.args, attempt.returncode, stdout, stderr)
 
 
 def test_mistakes_at_launch_are_refused_and_the_fleet_flies_on(tmp_path):
@@ -35,6 +40,7 @@ def test_mistakes_at_launch_are_refused_and_the_fleet_flies_on(tmp_path):
         second = _attempt("supervisor", str(CASE1), "--connect", endpoint, "--out", str(tmp_path / "second"),
                           "--credentials", str(creds / "supervisor.json"))
         busy = _attempt("run", str(CASE1), "--listen", endpoint, "--out", str(tmp_path / "busy"), "--no-progress")
+        twin, foreign, second, busy = (_outcome(a) for a in (twin, foreign, second, busy))
         running = launcher.poll() is None
         _, stderr = launcher.communicate(timeout=300)
     finally:

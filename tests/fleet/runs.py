@@ -44,17 +44,12 @@ def logged_states(mcap: Path, fleet: str, vid: str) -> tuple[np.ndarray, np.ndar
     return np.array([m["t"] for m in msgs]), np.array([m["eta"] + m["nu"] + m["act"] for m in msgs])
 
 
-# Two runs of one scenario in separate processes agree to rounding, not always to the bit: measured, one of four
-# pairs of 1200 s case 1 runs ended 1e-10 m apart. Anything that changed what the fleet does (a clock or a plan
-# taken twice, a state lost) moves a vehicle by far more.
-SAME_FLIGHT_M = 1e-9
-
-
 def same_flight(mcap_a: Path, mcap_b: Path, fleet: str, vid: str) -> bool:
-    """Whether one vehicle's logged states in two runs are the same, tick for tick, to rounding (SAME_FLIGHT_M)."""
+    """Whether one vehicle's logged states in two lockstep runs are the same, tick for tick, to the bit. A lockstep
+    fleet is deterministic (each tick uses the plans its clock names, whatever the load); anything that changed what
+    it does (a clock or a plan taken twice, a plan pushed out, a state lost) shows here."""
     (t_a, x_a), (t_b, x_b) = logged_states(mcap_a, fleet, vid), logged_states(mcap_b, fleet, vid)
-    return (np.array_equal(t_a, t_b) and x_a.shape == x_b.shape
-            and bool(np.max(np.abs(x_a - x_b), initial=0.0) <= SAME_FLIGHT_M))
+    return np.array_equal(t_a, t_b) and np.array_equal(x_a, x_b)
 
 
 def wait_for(predicate, timeout: float, what: str) -> None:
