@@ -2,6 +2,7 @@
 (fleet/mcaplog.py, as the supervisor logs a run), read back by the report's reader, fitted and written as the file
 a scenario takes."""
 
+import re
 import tomllib
 
 import numpy as np
@@ -19,10 +20,14 @@ def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
     """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached
     (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log; with
     ``nav_noise`` (m/s), navigation estimates too: the truth with that white noise on the velocities."""
-    text = EXCITATION.read_text().replace('duration = 1310.0', 'duration = 312.0').replace(
-        "levels = [0.05, 0.1, 0.15, 0.2, 0.35, 0.5, 0.7, 1.0]", "levels = [0.3, 1.0]").replace(
-        "step_s = 8.0", "step_s = 6.0").replace("sweep_s = 60.0", "sweep_s = 20.0").replace(
-        'model = "bluerov2"', 'model = "bluerov2"\nplant = { thrust = 1.3 }')
+    text = EXCITATION.read_text()
+    for line, short in ((re.compile(r"^duration = .*$", re.M), "duration = 312.0"),
+                        (re.compile(r"^levels = .*$", re.M), "levels = [0.3, 1.0]"),
+                        (re.compile(r"^step_s = .*$", re.M), "step_s = 6.0"),
+                        (re.compile(r"^sweep_s = .*$", re.M), "sweep_s = 20.0"),
+                        (re.compile(r'^model = "bluerov2"$', re.M), 'model = "bluerov2"\nplant = { thrust = 1.3 }')):
+        text, n = line.subn(short, text)
+        assert n == 1, f"the shipped excitation scenario has no line {line.pattern}"  # else it would fly as shipped
     scenario = load_scenario(tomllib.loads(text), "excitation")
     log = Simulation(scenario).run()
     out.mkdir(parents=True, exist_ok=True)

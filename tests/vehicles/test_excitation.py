@@ -29,8 +29,20 @@ def test_each_axis_in_turn_within_the_stated_force_limits():
     assert program.signal(block, c.rest_s + 2 * c.step_s + 0.5) == pytest.approx(-c.levels[0] * block.amplitude)
 
 
+def test_rounds_fly_the_axes_blocks_over_again():
+    model = get_model("bluerov2")
+    once = build_program(ExcitationConfig(levels=[0.5, 1.0]), model)
+    twice = build_program(ExcitationConfig(levels=[0.5, 1.0], rounds=2), model)
+    assert [b.axis for b in twice.blocks] == [0, 1, 2, 3, 0, 1, 2, 3]
+    assert twice.duration == pytest.approx(2 * once.duration)
+    first, again = twice.blocks[0], twice.blocks[4]
+    assert again.start == pytest.approx(once.duration) and again.amplitude == first.amplitude
+    for s in np.arange(0.0, once.blocks[1].start, 0.5):
+        assert twice.signal(again, again.start + s) == twice.signal(first, first.start + s)
+
+
 def test_the_holds_keep_heading_and_depth_and_the_speeds_stay_within_the_limits():
-    _, t, x, u = excitation_run(levels=[0.5, 1.0], step_s=6.0, sweep_s=20.0)
+    _, t, x, u = excitation_run(levels=[0.5, 1.0], step_s=6.0, sweep_s=20.0, rounds=1)
     assert np.max(np.abs(x[:, 6:9])) <= 0.5 + 1e-6 and np.max(np.abs(x[:, 11])) <= math.radians(30.0) + 1e-6
     sway_and_heave = (t >= 68) & (t < 204)  # the blocks after surge: heading held
     assert np.max(np.abs(x[sway_and_heave, 5] - x[sway_and_heave, 5][0])) < math.radians(1.0)
@@ -44,7 +56,7 @@ def test_a_vehicle_faster_than_its_model_is_cut_at_the_speed_limit():
     the next step is flown whole at the demand quadratic drag says holds the limit, less a margin."""
     data = tomllib.loads(EXCITATION.read_text())
     vehicle = data["vehicles"][0]
-    vehicle["excitation"].update(axes=["surge"], levels=[1.0], sweep_s=0.0, step_s=20.0)
+    vehicle["excitation"].update(axes=["surge"], levels=[1.0], sweep_s=0.0, step_s=20.0, rounds=1)
     vehicle["plant"] = {"thrust": 2.0}
     data["duration"] = 90.0
     log = Simulation(load_scenario(data, "fast")).run()
@@ -61,6 +73,10 @@ def test_bad_tables_are_refused_naming_the_field():
     data = tomllib.loads(EXCITATION.read_text())
     data["vehicles"][0]["excitation"]["levels"] = [0.5, 1.5]
     with pytest.raises(ScenarioError, match=r"vehicles\[0\]\.excitation\.levels\[1\]: expected <= 1"):
+        load_scenario(data, "bad")
+    data = tomllib.loads(EXCITATION.read_text())
+    data["vehicles"][0]["excitation"]["rounds"] = 5
+    with pytest.raises(ScenarioError, match=r"vehicles\[0\]\.excitation\.rounds: expected <= 4"):
         load_scenario(data, "bad")
     data = tomllib.loads(EXCITATION.read_text())
     data["duration"] = 100.0

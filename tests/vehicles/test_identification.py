@@ -54,7 +54,7 @@ def test_a_mismatched_plant_is_found_within_5_percent_from_its_truth():
     """A plant off its model in every factor (less drag, more thrust, lighter, less added mass): the fit on its
     true states finds its own numbers per unit of demand, and R-squared near one on every axis."""
     factors = {"drag": 0.6, "thrust": 1.3, "mass": 0.8, "added_mass": 0.5}
-    scenario, t, x, u = excitation_run(factors, levels=[0.2, 0.5, 1.0], step_s=6.0, sweep_s=20.0)
+    scenario, t, x, u = excitation_run(factors, levels=[0.2, 0.5, 1.0], step_s=6.0, sweep_s=20.0, rounds=1)
     result = fit(Series(t, x[:, 0:6], x[:, 6:12], u), scenario.ts)
     truth = true_axes(BlueROV2Params(), **factors)
     worst = errors(result, truth)

@@ -2,7 +2,8 @@
 (vehicles/identification.py, ``fleet identify``).
 
 One axis at a time (surge, sway, heave, yaw, in the order given): steps of each level of the axis's amplitude,
-forward then back, each followed by as long at rest, then a sine sweep from a slow period to a fast one. The
+forward then back, each followed by as long at rest, then a sine sweep from a slow period to a fast one; the
+axes' blocks flown ``rounds`` times over (more of the same data for the fit). The
 other axes are held: the heading by a PD loop on the yaw moment (a BlueROV2 has no yaw-sway stability of its own:
 an open-loop surge demand spins it), the depth by a PD loop on the heave force; each reference is the state when
 the axis's block starts. The log then holds commands on all four axes, open and closed loop, which the fit reads
@@ -52,6 +53,7 @@ class ExcitationConfig(Config):
         default_factory=lambda: [0.3, 0.6, 1.0])
     step_s: Annotated[float, Meta(gt=0.0, le=120.0)] = 6.0  # s, each step, then as long at rest
     sweep_s: Annotated[float, Meta(ge=0.0, le=600.0)] = 40.0  # s of sine sweep per axis after its steps (0: none)
+    rounds: Annotated[int, Meta(ge=1, le=4)] = 1  # times the axes' blocks are flown, one round after another
     sweep_slow_s: Positive = 20.0  # s, the sweep's first period ...
     sweep_fast_s: Positive = 4.0  # ... and its last
     rest_s: NonNegative = 10.0  # s at rest before each axis's block
@@ -143,7 +145,7 @@ def build_program(config: ExcitationConfig, model: VehicleModel) -> ExcitationPr
                          f"not a {model.name}'s")
     blocks, t = [], 0.0
     per_block = config.rest_s + 4 * len(config.levels) * config.step_s + config.sweep_s
-    for name in config.axes:
+    for name in config.axes * config.rounds:
         axis = AXES.index(name)
         if axis == 3:
             speed, stated = math.radians(config.max_yaw_rate_dps), config.max_moment_nm
