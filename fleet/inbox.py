@@ -119,31 +119,24 @@ class Inbox:
             return msg, skipped
 
     def _wait_queued(self, key: str, timeout: float) -> bool:
-        """Whether ``key`` has a queued message within ``timeout`` s, the channels drained first and at least every
-        DRAIN_EVERY_S meanwhile: a full one must never hold up the message waited for. (Only the loop's thread
-        takes queued messages: one seen here is still there for the caller.)"""
+        """Whether ``key`` has a queued message within ``timeout`` s, draining the channels at least every
+        DRAIN_EVERY_S meanwhile: a full one must never hold up the message waited for (whose callback wakes the
+        wait). Only the loop's thread takes queued messages: one seen here is still there for the caller."""
+        return self.wait_until(lambda: bool(self._queues[key]), timeout, DRAIN_EVERY_S, DRAIN_EVERY_S)
+
+    def wait_until(self, ready: Callable[[], bool], timeout: float, poll: float = POLL_S,
+                   max_poll: float = MAX_POLL_S) -> bool:
+        """Drain the channels until ``ready()``, or ``timeout`` seconds have passed; looking again after ``poll``
+        s, doubling up to ``max_poll``, or when a callback queues a message. ``ready`` is asked under the lock
+        that callbacks queue under, so that none of them is missed between the look and the wait."""
         end = time.monotonic() + timeout
         while True:
             self.drain()
             with self._cond:
-                if self._queues[key]:
+                if ready():
                     return True
                 remaining = end - time.monotonic()
                 if remaining <= 0:
                     return False
-                self._cond.wait(min(DRAIN_EVERY_S, remaining))
-
-    def wait_until(self, ready: Callable[[], bool], timeout: float) -> bool:
-        """Drain the channels until ``ready()``, or ``timeout`` seconds have passed."""
-        end = time.monotonic() + timeout
-        poll = POLL_S
-        while True:
-            self.drain()
-            if ready():
-                return True
-            remaining = end - time.monotonic()
-            if remaining <= 0:
-                return False
-            with self._cond:
                 self._cond.wait(min(poll, remaining))
-            poll = min(2 * poll, MAX_POLL_S)  # a long wait (the slowest vehicle) costs few looks, a short one none
+            poll = min(2 * poll, max_poll)  # a long wait (the slowest vehicle) costs few looks, a short one none

@@ -19,7 +19,7 @@ from tests.fleet.runs import ENV, ROOT, same_flight, start_fleet, wait_for
 RATE = 10_000  # messages a second
 IDS = ("auv0", "auv1", "auv2")
 # Busy loops beside the flooded fleet (0 in the suite: they would starve the other worker's real-time tests). Two
-# hold both cores of a 2-core machine, where a flood that pushed a plan out of a vehicle's channel once showed.
+# hold both cores of a 2-core machine: the load under which a vehicle drains its plan channels least often.
 BUSY_LOOPS = int(os.environ.get("FLOOD_BUSY_LOOPS", "0"))
 
 
