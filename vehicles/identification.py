@@ -35,6 +35,7 @@ relative to a model is the ratio of its inertia to the fitted (:attr:`Fit.inerti
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -52,6 +53,10 @@ N_PARAMS = 17  # inertia 4, linear damping 4, quadratic damping 4, buoyancy 1, d
 STEP_S = 0.1  # s: RK4 step of the prediction over a period
 SEGMENT = 100  # periods: the fit's final stage predicts segments of this many, each from a fitted start
 MIN_INTERVALS = 20
+# The segments' fit ends when an iteration lowers the cost by less than this fraction. A parameter the vehicle does
+# not have (a dead zone, the BlueROV2's linear sway damping) nears its bound of zero geometrically, an iteration
+# at a time, while the others no longer move: on a 2620 s log, 40 evaluations and 300 left them within 0.1 %.
+SEGMENT_FTOL = 1e-7
 
 
 class IdentificationError(ValueError):
@@ -321,10 +326,13 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
         ends = (_predict(data, z[:N_PARAMS], lag, ip_iq, segments, y0) - data.y1) / scale
         return np.concatenate([((start - data.y0[starts]) / scale).ravel(), ends.ravel()])
 
+    z_lower = np.concatenate([lower, np.full(4 * len(starts), -np.inf)])
+    z_upper = np.concatenate([upper, np.full(4 * len(starts), np.inf)])
+    segment_of_row = np.concatenate([np.repeat(np.arange(len(starts)), 4),
+                                     np.repeat(np.cumsum(segments) - 1, 4)])
     result = least_squares(segment_residuals, np.concatenate([theta, data.y0[starts].ravel()]),
-                           bounds=(np.concatenate([lower, np.full(4 * len(starts), -np.inf)]),
-                                   np.concatenate([upper, np.full(4 * len(starts), np.inf)])),
-                           x_scale="jac", method="trf")
+                           jac=lambda z: _segment_jacobian(segment_residuals, z, z_lower, z_upper, segment_of_row),
+                           bounds=(z_lower, z_upper), x_scale="jac", method="trf", ftol=SEGMENT_FTOL)
     theta = result.x[:N_PARAMS]
     one_step = _predict(data, theta, lag, ip_iq, every)
     free = _predict(data, theta, lag, ip_iq, ~data.contiguous)
@@ -341,6 +349,31 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
                             _r2(free[:, j], data.y1[:, j], var), _r2(one_step[:, j], data.y1[:, j], var)))
     return Fit(tuple(axes), float(theta[12]), float(se[12]), len(data.dt), data.t, data.y1, one_step, free,
                tuple(float(x) for x in model_inertia / theta[0:4]))
+
+
+def _segment_jacobian(residuals: Callable[[np.ndarray], np.ndarray], z: np.ndarray, lower: np.ndarray,
+                      upper: np.ndarray, segment_of_row: np.ndarray) -> np.ndarray:
+    """The Jacobian of the segments' residuals by forward differences (scipy's steps: sqrt(eps) max(1, |z|),
+    backward where forward would leave the bounds), in N_PARAMS + 4 evaluations instead of one a column: a
+    segment's start moves only that segment's rows (``segment_of_row``), so one component of every segment's
+    start is stepped at once."""
+    f0 = residuals(z)
+    step = np.sqrt(np.finfo(float).eps) * np.where(z >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(z))
+    step = np.where((z + step > upper) | (z + step < lower), -step, step)
+    step = (z + step) - z  # the step the arithmetic makes
+    jac = np.zeros((f0.size, z.size))
+    for j in range(N_PARAMS):
+        moved = z.copy()
+        moved[j] += step[j]
+        jac[:, j] = (residuals(moved) - f0) / step[j]
+    rows = np.arange(f0.size)
+    for c in range(4):
+        columns = N_PARAMS + 4 * np.arange(len(z[N_PARAMS:]) // 4) + c
+        moved = z.copy()
+        moved[columns] += step[columns]
+        column_of_row = N_PARAMS + 4 * segment_of_row + c
+        jac[rows, column_of_row] = (residuals(moved) - f0) / step[column_of_row]
+    return jac
 
 
 def _r2(predicted: np.ndarray, measured: np.ndarray, variance: float) -> float:
