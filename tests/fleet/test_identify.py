@@ -25,6 +25,7 @@ def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
                         (re.compile(r"^levels = .*$", re.M), "levels = [0.3, 1.0]"),
                         (re.compile(r"^step_s = .*$", re.M), "step_s = 6.0"),
                         (re.compile(r"^sweep_s = .*$", re.M), "sweep_s = 20.0"),
+                        (re.compile(r"^rounds = .*$", re.M), "rounds = 1"),
                         (re.compile(r'^model = "bluerov2"$', re.M), 'model = "bluerov2"\nplant = { thrust = 1.3 }')):
         text, n = line.subn(short, text)
         assert n == 1, f"the shipped excitation scenario has no line {line.pattern}"  # else it would fly as shipped

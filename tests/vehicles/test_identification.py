@@ -67,12 +67,13 @@ def test_a_mismatched_plant_is_found_within_5_percent_from_its_truth():
 
 
 def test_the_shipped_program_gives_every_parameter_within_15_percent_through_navigation_noise():
-    """The shipped program (1304 s) on the nominal plant, fitted on what a real vehicle logs: the estimate of
-    case1-realistic's navigation (DVL 0.02 m/s and a 0.3 % scale error, AHRS rates 0.05 deg/s; no fixes, which
-    change the position only). Seed 2 gives 10.9 %; seeds 1 to 10 give 3.4 to 13.1 % (docs/identification.md)."""
+    """The shipped program (two rounds, 2608 s) on the nominal plant, fitted on what a real vehicle logs: the
+    estimate of case1-realistic's navigation (DVL 0.02 m/s and a 0.3 % scale error, AHRS rates 0.05 deg/s; no
+    fixes, which change the position only). Seed 20 gives 13.5 %, seeds 1 to 20 2.4 to 13.5 %
+    (docs/identification.md)."""
     scenario, t, x, u = excitation_run()
     table = tomllib.loads(REALISTIC.read_text())["vehicles"][1]["navigation"]
-    config = msgspec.structs.replace(decode({**table, "seed": 2}, NavigationConfig), relative_fix=None)
+    config = msgspec.structs.replace(decode({**table, "seed": 20}, NavigationConfig), relative_fix=None)
     nav = Navigator(config, scenario.vehicles[0].model, x[0], 0.0)
     estimate = np.array([nav.estimate.x] + [nav.update(tk, xk).x for tk, xk in zip(t[1:], x[1:])])
     assert np.std(estimate[:, 6] - x[:, 6]) > 0.015  # the noise is there
