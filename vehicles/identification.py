@@ -354,9 +354,10 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
 def _segment_jacobian(residuals: Callable[[np.ndarray], np.ndarray], z: np.ndarray, lower: np.ndarray,
                       upper: np.ndarray, segment_of_row: np.ndarray) -> np.ndarray:
     """The Jacobian of the segments' residuals by forward differences (scipy's steps: sqrt(eps) max(1, |z|),
-    backward where forward would leave the bounds), in N_PARAMS + 4 evaluations instead of one a column: a
-    segment's start moves only that segment's rows (``segment_of_row``), so one component of every segment's
-    start is stepped at once."""
+    backward where forward would leave the bounds), from the residuals at z and N_PARAMS + 4 stepped evaluations
+    instead of one a column: a segment's start moves only that segment's rows (``segment_of_row``), so one
+    component of every segment's start is stepped at once. (scipy's ``jac_sparsity`` groups the columns alike but
+    then solves each step by LSMR instead of exactly, which changes the fit.)"""
     f0 = residuals(z)
     step = np.sqrt(np.finfo(float).eps) * np.where(z >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(z))
     step = np.where((z + step > upper) | (z + step < lower), -step, step)
@@ -367,12 +368,12 @@ def _segment_jacobian(residuals: Callable[[np.ndarray], np.ndarray], z: np.ndarr
         moved[j] += step[j]
         jac[:, j] = (residuals(moved) - f0) / step[j]
     rows = np.arange(f0.size)
+    start_column_of_row = N_PARAMS + 4 * segment_of_row  # the row's segment's first start component
     for c in range(4):
-        columns = N_PARAMS + 4 * np.arange(len(z[N_PARAMS:]) // 4) + c
         moved = z.copy()
-        moved[columns] += step[columns]
-        column_of_row = N_PARAMS + 4 * segment_of_row + c
-        jac[rows, column_of_row] = (residuals(moved) - f0) / step[column_of_row]
+        moved[N_PARAMS + c::4] += step[N_PARAMS + c::4]
+        column = start_column_of_row + c
+        jac[rows, column] = (residuals(moved) - f0) / step[column]
     return jac
 
 
