@@ -50,6 +50,7 @@ SLOW_INPUT_S = 5.0  # s of waiting in lockstep for a tick's plans before the veh
 SUPERVISOR_ID = "supervisor"
 SUPERVISOR_LEASE_S = 2.5  # s without the supervisor's heartbeat (every 0.5 s) before a vehicle stops: gone in 3 s
 SELF_STALL_S = 1.0  # s between two looks of the loop at its supervisor beyond which the vehicle itself was stalled
+IDLE_WAIT_S = 0.5  # s at most of one wait for a clock or a plan before the loop looks at its supervisor again
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,13 @@ class VehicleProcess:
             return f"no heartbeat from the supervisor for {silent:.1f} s"
         return None
 
+    def _idle_wait(self) -> float:
+        """How long the loop may wait for its next message before it must look at its supervisor again: at most
+        IDLE_WAIT_S, and no later than the supervisor's lease runs out, so that a silent supervisor is noticed
+        when its lease ends rather than up to a whole wait after."""
+        left = self._heard_supervisor + SUPERVISOR_LEASE_S - time.monotonic()
+        return min(IDLE_WAIT_S, max(left, 0.0) + 0.001)
+
     def close(self) -> None:
         for sub in self._subscribers:
             sub.undeclare()
@@ -183,7 +191,7 @@ class VehicleProcess:
                 node.inputs_late()
             return
         waited: float | None = time.monotonic()
-        while not self.inbox.wait_until(lambda: not node.missing_plans(needed), 0.5):
+        while not self.inbox.wait_until(lambda: not node.missing_plans(needed), self._idle_wait()):
             if self.stop_requested.is_set():
                 raise _Stop()
             if (why := self.supervisor_lost()) is not None:
@@ -247,13 +255,13 @@ class VehicleProcess:
 
     def _next_clock(self) -> dict[str, Any] | None:
         if self.options.clock == "realtime":
-            newest = self.inbox.newest_queued_of(self.clock_key, 0.5)
+            newest = self.inbox.newest_queued_of(self.clock_key, self._idle_wait())
             if newest is None:
                 return None
             msg, skipped = newest
             self.node.clocks_skipped(skipped)
             return msg
-        return self.inbox.next_queued_of(self.clock_key, 0.5)
+        return self.inbox.next_queued_of(self.clock_key, self._idle_wait())
 
 
 def warm_up_node(scenario: Scenario, vid: str) -> None:
