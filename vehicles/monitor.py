@@ -13,7 +13,11 @@ once a tick, at what the follower itself knows (:class:`Observation`):
   slot, then shrinks, and bulges by two metres at most when the path goes round astern of the leader; a
   planned manoeuvre away from the slot (a drop-back loop, vehicles/control/dropback.py) is not being off it.
   A follower drifting off at 0.25 m/s or faster is off its slot within 10 s of passing ``error_m``; a slower
-  drift shows as not closing, within ``stuck_s``;
+  drift shows as not closing, within ``stuck_s``. A follower that swings about its slot is off it too: the
+  excursion beyond ``error_m`` that is the ``swings``-th to begin within ``swing_window_s`` seconds is
+  ``off_slot`` from its start, however short each one is (an oscillating loop that passes the bound and comes
+  back every few seconds never stands beyond it for ``error_s``). An excursion counts once the follower has come
+  back within half of ``error_m`` since the last (noise about the bound is not a swing); an approach is one;
 * ``leader_silent``: the newest information from the leader is older than ``leader_age_s``.
 
 Any of these puts the follower in mode ``degraded``: it goes on flying its formation, and says so. A follower
@@ -35,7 +39,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Literal, get_args
 
-from vehicles.schema import Config, NonNegative, Positive
+from vehicles.schema import Config, Count, NonNegative, Positive
 
 Mode = Literal["nominal", "degraded", "safe"]
 Cause = Literal["uncertain", "off_slot", "leader_silent"]
@@ -52,6 +56,10 @@ class MonitorConfig(Config):
     grow_m: Positive = 2.5  # ... grown by this from its least since, or ...
     closing_mps: NonNegative = 0.02  # ... shrinking slower than this ...
     stuck_s: Positive = 60.0  # ... over this long: off_slot
+    # the excursions beyond error_m, each after a return within half of it, begun within swing_window_s that make
+    # the last one off_slot (0: no such rule)
+    swings: Count = 3
+    swing_window_s: Positive = 120.0
     leader_age_s: Positive = 10.0  # the leader's newest information older than this: leader_silent
     safe_after_s: NonNegative = 30.0  # uncertain or leader_silent this long: the safe behaviour
     leader_lost_s: Positive | None = None  # the leader's newest information older than this: the safe behaviour
@@ -99,6 +107,8 @@ class Monitor:
         self._far_since: float | None = None  # since when the slot error has been beyond error_m
         self._far: deque[tuple[float, float]] = deque()  # (t, error) beyond error_m, over stuck_s at most
         self._least = math.inf  # the least error since it went beyond error_m
+        self._swings: deque[float] = deque()  # when each excursion beyond error_m began, over swing_window_s
+        self._returned = True  # whether the error has been within half of error_m since the last excursion began
 
     def observe(self, seen: Observation) -> Health:
         """The health at ``seen.t`` (module docstring)."""
@@ -117,17 +127,28 @@ class Monitor:
     def _off_slot(self, seen: Observation) -> bool:
         c, t = self.config, seen.t
         error = seen.slot_error_m if math.isfinite(seen.slot_error_m) else math.inf
+        if error <= 0.5 * c.error_m:
+            self._returned = True
         if error <= c.error_m or seen.manoeuvre:
             self._far_since = None
             self._far.clear()
             return False
+        swings = self._swings
         if self._far_since is None:
             self._far_since = t
+            if self._returned:
+                swings.append(t)
+                self._returned = False
+        while swings and swings[0] < t - c.swing_window_s:
+            swings.popleft()
+        swinging = 0 < c.swings <= len(swings)
         far = self._far
         far.append((t, error))
         while len(far) > 1 and far[1][0] <= t - c.stuck_s:  # keep one sample at or before the window's start
             far.popleft()
         self._least = min(self._least, error) if self._far_since != t else error
+        if swinging:
+            return True
         if t - self._far_since < c.error_s:
             return False
         if error - self._least >= c.grow_m:
@@ -155,6 +176,7 @@ class Monitor:
                 self.mode, self._clear_since = "degraded", t  # clear now: nominal after recover_s more
                 self._far_since = None
                 self._far.clear()
+                self._swings.clear()
             return
         if causes:
             self._clear_since = None

@@ -42,6 +42,28 @@ def test_a_follower_stuck_at_a_distance_is_degraded_and_recovers_once_back():
     assert modes[75] == "degraded" and modes[-1] == "nominal"  # clear for recover_s = 10 s
 
 
+def _swinging(amplitude: float, period: int, seconds: int, centre: float = 0.0) -> list[float]:
+    """A slot error that swings about ``centre`` by ``amplitude`` with ``period`` seconds (one sample a second)."""
+    return [abs(centre + amplitude * math.sin(2.0 * math.pi * t / period)) for t in range(seconds)]
+
+
+def test_a_follower_swinging_about_its_slot_is_degraded_from_its_third_excursion():
+    errors = _swinging(9.0, 12, 200)  # beyond 5 m for 4 s of every 6: never error_s at a time
+    assert {h.mode for h in _fly(Monitor(MonitorConfig(swings=0)), errors)} == {"nominal"}  # the other rules alone
+    health = _fly(Monitor(), errors)
+    beyond = [t for t in range(1, 200) if errors[t] > 5.0 and errors[t - 1] <= 5.0]  # each excursion's start
+    first = next(t for t, h in enumerate(health) if h.mode == "degraded")
+    assert first == beyond[2] and "off_slot" in health[first].causes
+    assert health[-1].mode == "degraded"
+
+
+def test_noise_about_the_bound_and_swings_far_apart_are_not_swinging():
+    noisy = [5.0 + (0.2 if t % 2 else -0.2) for t in range(100)]  # never back within half of 5 m
+    apart = ([0.1] * 66 + [6.0] * 4) * 5  # an excursion every 70 s: two at most within 120 s
+    for errors in (noisy, apart):
+        assert {h.mode for h in _fly(Monitor(MonitorConfig(stuck_s=1000.0)), errors)} == {"nominal"}
+
+
 def test_a_planned_manoeuvre_away_from_the_slot_is_not_being_off_it():
     errors = [4.0 + 0.5 * t for t in range(40)]
     assert {h.mode for h in _fly(Monitor(), errors, manoeuvre=True)} == {"nominal"}
