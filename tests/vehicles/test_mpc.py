@@ -1,18 +1,23 @@
 """The follower MPC: safe on bad input, and every hard constraint holds in closed loop."""
 
 import math
+import tomllib
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fleet.cases import case1, case1_parts
+from fleet.simulation import Simulation
 from vehicles.control.mpc import Limits, MpcConfig, MpcFollower, Weights, safe_command
 from vehicles.control.reference import Plan
 from vehicles.formation import FormationSchedule, Phase
-from vehicles.models import get_model
 from vehicles.metrics import formation_errors, steady_state_error
-from fleet.simulation import Simulation
+from vehicles.models import get_model
+from vehicles.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
 
 @pytest.fixture(scope="module")
@@ -191,6 +196,37 @@ def test_the_cone_mode_decides_when_the_sensor_cone_binds(remus):
     assert always.slack["cone"] > 1e-3  # the cone cannot hold at once: its slack pays for it
     for mode in ("when_consistent", "off"):  # the slot itself does not see the leader in the cone / no cone
         assert _abeam_step(remus, limits=Limits(cone_mode=mode)).slack["cone"] <= 1e-9, mode
+
+
+def test_a_free_response_turned_past_abeam_gives_no_cone_row():
+    """The cone's rows come from the free response: an instant where it has turned the leader beyond abeam (the
+    held inputs' tail) gets none, one inside or just outside the cone gets its bearing (headings unwrapped)."""
+    from vehicles.control.rows import cone_terms
+
+    headings = np.array([0.0, 0.2, -1.3, 2.0, 2.0 * math.pi + 0.1])  # now, then instants 1..4
+    free = np.zeros((len(headings), 12))
+    free[:, 5] = headings
+    sens = np.ones((len(headings), 12, 2))
+    leader = np.zeros((len(headings), 3))
+    leader[:, 0] = 10.0  # 10 m north of the vehicle
+    angles, grads = cone_terms(leader, free, sens, free[:, 0:3], np.zeros(len(headings)), math.radians(60), True)
+    assert angles.shape == (3,) and np.allclose(angles, [-0.2, 1.3, -0.1]) and grads.shape == (3, 2)
+
+
+def test_a_follower_astern_of_a_turning_mission_leader_settles_in_its_slot():
+    """The survey cut to two lanes: the follower 10 m astern of its leader within 0.1 m of its slot on the second
+    lane, at currents a hair apart. The cone rows of the free response's held-input tail, which switch sides from
+    one solve to the next, made it chatter about its slot in some of them (up to 2.5 m)."""
+    data = tomllib.loads((SCENARIOS / "survey-remus.toml").read_text())
+    data["duration"] = 660.0
+    data["vehicles"][0]["mission"]["items"][0]["lanes"] = 2
+    for speed in (0.1998, 0.1999, 0.2, 0.201):
+        data["environment"]["current"]["speed"] = speed
+        sim = Simulation(load_scenario(data))
+        log = sim.run()
+        errors = formation_errors(log.times, log.states("auv0")[:, 0:6], log.states("auv2")[:, 0:6],
+                                  sim.scenario.schedule, "auv2")
+        assert np.all(steady_state_error(log.times, errors, 580.0, 660.0) <= 0.1), speed
 
 
 def test_without_current_estimation_the_controller_assumes_still_water(remus):

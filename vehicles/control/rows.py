@@ -9,8 +9,13 @@ constraint family at every step.
 
 from __future__ import annotations
 
+import math
+
 import numba as nb
 import numpy as np
+
+# rad: an instant whose free response has the leader farther off the bow than this gets no cone row (cone_terms)
+CONE_FREE_RESPONSE_LIMIT = math.pi / 2
 
 
 @nb.njit(cache=True, nogil=True)
@@ -64,7 +69,13 @@ def cone_terms(leader_position: np.ndarray, free: np.ndarray, sens: np.ndarray, 
                slot_course: np.ndarray, cone: float, only_when_consistent: bool):
     """Bearing of the leader relative to own heading at instants 1..Np where the cone applies, its gradient
     d(angle)/dz, as (angles, gradients). With ``only_when_consistent`` an instant counts only when the commanded
-    slot itself sees the leader inside the cone (docs/mpc.md)."""
+    slot itself sees the leader inside the cone (docs/mpc.md).
+
+    An instant where the free response has the leader beyond CONE_FREE_RESPONSE_LIMIT (abeam) is left out: the free
+    response holds the inputs, and where it has turned that far the instant lies in the held inputs' tail, which
+    the next solve replaces. A row there is linearised far from where the vehicle will fly, the increments cannot
+    meet it, and its slack (shared by every cone row) decides the step; which side it lies on changes from one
+    solve to the next, and a follower astern of a turning leader chattered about its slot (docs/mpc.md)."""
     n_p = free.shape[0] - 1
     n_dec = sens.shape[2]
     angles = np.empty(n_p)
@@ -82,6 +93,8 @@ def cone_terms(leader_position: np.ndarray, free: np.ndarray, sens: np.ndarray, 
             if abs(slot_angle) > cone:
                 continue
         angles[m] = _wrap(np.arctan2(rel_e, rel_n) - free[k, 5])
+        if abs(angles[m]) > CONE_FREE_RESPONSE_LIMIT:
+            continue
         d_north = rel_e / dist2
         d_east = -rel_n / dist2
         for j in range(n_dec):
