@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from fleet.backend import SimBackend
+from fleet.simulation import Simulation
 from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.models import get_model
 from vehicles.scenario import load_scenario
-from fleet.simulation import Simulation
 
 MIXED = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "mixed.toml"
 
@@ -45,7 +45,8 @@ def test_bluerov2_followers_hold_their_slots_behind_a_remus_leader(controller):
 
 # a light, low-drag BlueROV2 like ArduSub's simulated one: 10.5 kg, no added mass in surge, sway and heave, 3.1 v^2 N
 # of drag on each and no linear damping there
-LIGHT = dict(mass=10.5, x_udot=0.0, y_vdot=0.0, z_wdot=0.0, x_u=0.0, z_w=0.0, x_uu=3.1, y_vv=3.1, z_ww=3.1)
+LIGHT = {"mass": 10.5, "x_udot": 0.0, "y_vdot": 0.0, "z_wdot": 0.0, "x_u": 0.0, "z_w": 0.0,
+         "x_uu": 3.1, "y_vv": 3.1, "z_ww": 3.1}
 
 
 @pytest.mark.parametrize("error", [{"x_udot": 0.105}, {"x_udot": 1.05, "y_vdot": 1.05, "z_wdot": 1.05, "n_rdot": 0.28}],
