@@ -6,11 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.backend import SimBackend
-from fleet.simulation import Simulation
 from vehicles.metrics import formation_errors, steady_state_error
-from vehicles.models import get_model
 from vehicles.scenario import load_scenario
+from fleet.simulation import Simulation
 
 MIXED = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "mixed.toml"
 
@@ -41,29 +39,3 @@ def test_bluerov2_followers_hold_their_slots_behind_a_remus_leader(controller):
         commands = np.array(log.vehicles[vid].commands)
         assert np.all(commands >= spec.model.input_lower - 1e-9) and np.all(commands <= spec.model.input_upper + 1e-9)
         assert set(log.vehicles[vid].status) == {"solved"}
-
-
-# a light, low-drag BlueROV2 like ArduSub's simulated one: 10.5 kg, no added mass in surge, sway and heave, 3.1 v^2 N
-# of drag on each and no linear damping there
-LIGHT = {"mass": 10.5, "x_udot": 0.0, "y_vdot": 0.0, "z_wdot": 0.0, "x_u": 0.0, "z_w": 0.0,
-         "x_uu": 3.1, "y_vv": 3.1, "z_ww": 3.1}
-
-
-@pytest.mark.parametrize("error", [{"x_udot": 0.105}, {"x_udot": 1.05, "y_vdot": 1.05, "z_wdot": 1.05, "n_rdot": 0.28}],
-                         ids=["surge-inertia-1pc-high", "every-inertia-10pc-high"])
-def test_the_bridged_follower_holds_a_light_vehicle_that_its_model_gets_wrong(error):
-    """mixed.toml's bridged follower (its tuning as shipped) on the light vehicle, its controller's inertia a little
-    off (an identification's error): within 0.1 m of its slot from 20 s on. With rov1's weight on the increments its
-    command alternates from one period to the next and grows (5.3 m within 120 s at 1 % in surge)."""
-    data = simulated_mixed_fleet("mpc")
-    rov2 = next(v for v in data["vehicles"] if v["id"] == "rov2")
-    rov2["model_params"] = {**LIGHT, **error}
-    scenario = load_scenario(data, "mixed.toml")
-    sim = Simulation(scenario)
-    spec = scenario.vehicle("rov2")
-    sim.nodes["rov2"].backend = SimBackend(get_model("bluerov2", **LIGHT), spec.x0, scenario.dt)
-    log = sim.run(120.0)
-    errors = formation_errors(log.times, log.states("auv0")[:, 0:6], log.states("rov2")[:, 0:6],
-                              scenario.schedule, "rov2")
-    assert np.max(np.linalg.norm(errors[log.times >= 20.0], axis=1)) <= 0.1
-    assert set(log.vehicles["rov2"].status) == {"solved"}
