@@ -3,12 +3,12 @@
 import math
 import tomllib
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from fleet.cases import case1, case1_parts
+from fleet.resources import scenarios
 from fleet.simulation import Simulation
 from vehicles.control.mpc import Limits, MpcConfig, MpcFollower, Weights, safe_command
 from vehicles.control.reference import Plan
@@ -16,8 +16,6 @@ from vehicles.formation import FormationSchedule, Phase
 from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.models import get_model
 from vehicles.scenario import load_scenario
-
-SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +215,7 @@ def test_a_follower_astern_of_a_turning_mission_leader_settles_in_its_slot():
     """The survey cut to two lanes: the follower 10 m astern of its leader within 0.1 m of its slot on the second
     lane, at currents a hair apart. The cone rows of the free response's held-input tail, which switch sides from
     one solve to the next, made it chatter about its slot in some of them (up to 2.5 m)."""
-    data = tomllib.loads((SCENARIOS / "survey-remus.toml").read_text())
+    data = tomllib.loads(scenarios()["survey-remus"].read_text())
     data["duration"] = 660.0
     data["vehicles"][0]["mission"]["items"][0]["lanes"] = 2
     for speed in (0.1998, 0.1999, 0.2, 0.201):
