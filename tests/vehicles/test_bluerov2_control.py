@@ -1,16 +1,18 @@
 """The follower controllers fly a thruster vehicle (the BlueROV2) as they fly the REMUS 100."""
 
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vehicles.metrics import formation_errors, steady_state_error
-from vehicles.scenario import load_scenario
+from fleet.backend import SimBackend
+from fleet.resources import scenarios
 from fleet.simulation import Simulation
+from vehicles.metrics import formation_errors, steady_state_error
+from vehicles.models import get_model
+from vehicles.scenario import load_scenario
 
-MIXED = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "mixed.toml"
+MIXED = scenarios()["mixed"]
 
 
 def simulated_mixed_fleet(controller: str) -> dict:
@@ -39,3 +41,41 @@ def test_bluerov2_followers_hold_their_slots_behind_a_remus_leader(controller):
         commands = np.array(log.vehicles[vid].commands)
         assert np.all(commands >= spec.model.input_lower - 1e-9) and np.all(commands <= spec.model.input_upper + 1e-9)
         assert set(log.vehicles[vid].status) == {"solved"}
+
+
+# a light, low-drag BlueROV2 like ArduSub's simulated one: 10.5 kg, no added mass or linear damping in surge, sway
+# and heave, 3.1 v^2 N of drag on each
+LIGHT = {"mass": 10.5, "x_udot": 0.0, "y_vdot": 0.0, "z_wdot": 0.0, "x_u": 0.0, "z_w": 0.0,
+         "x_uu": 3.1, "y_vv": 3.1, "z_ww": 3.1}
+CASES = {
+    # the light vehicle, its controller's model a little off (an identification's error)
+    "light-surge-inertia-1pc-high": ({**LIGHT, "x_udot": 0.105}, LIGHT, None),
+    "light-every-inertia-10pc-high": ({**LIGHT, "x_udot": 1.05, "y_vdot": 1.05, "z_wdot": 1.05, "n_rdot": 0.28},
+                                      LIGHT, None),
+    # a heavier, draggier, stronger vehicle than the nominal model it is flown on
+    "drag-plant-nominal-model": ({}, None, {"drag": 0.6, "thrust": 1.3, "mass": 0.8, "added_mass": 0.5}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_mixed_scenarios_tuning_holds_a_vehicle_that_is_not_its_model(case):
+    """mixed.toml's BlueROV2 tuning as shipped, on a plant that its controller's model gets wrong: within 0.3 m of
+    the slot from 60 s on, every step solved. With two moves and rov1's former weight on the increments (n_c 2,
+    30) the light vehicle's command alternates from one period to the next and grows (13.8 m over 600 s at 1 % in
+    surge), and the drag plant is lost (over 200 m)."""
+    model_params, light_plant, plant_factors = CASES[case]
+    data = simulated_mixed_fleet("mpc")
+    rov2 = next(v for v in data["vehicles"] if v["id"] == "rov2")
+    rov2["model_params"] = model_params
+    if plant_factors is not None:
+        rov2["plant"] = plant_factors
+    scenario = load_scenario(data, "mixed.toml")
+    sim = Simulation(scenario)
+    if light_plant is not None:
+        spec = scenario.vehicle("rov2")
+        sim.nodes["rov2"].backend = SimBackend(get_model("bluerov2", **light_plant), spec.x0, scenario.dt)
+    log = sim.run(300.0)
+    errors = formation_errors(log.times, log.states("auv0")[:, 0:6], log.states("rov2")[:, 0:6],
+                              scenario.schedule, "rov2")
+    assert np.max(np.linalg.norm(errors[log.times >= 60.0], axis=1)) <= 0.3
+    assert set(log.vehicles["rov2"].status) == {"solved"}
