@@ -9,6 +9,14 @@ and the buoyancy a scenario's ``model_params = "PARAMS.toml"`` takes, and the fi
 What is fitted (``--source``): ``state``, the log's states: a bridged vehicle's are its own navigation (what its
 autopilot estimates), a simulated vehicle's the plant's truth; or ``nav``, a simulated follower's logged
 navigation estimate (its sensors' noise).
+
+Against which commands: a simulated vehicle's as the controller sent them. A bridged vehicle is given its command
+as MANUAL_CONTROL sticks, whole numbers that round the force demand (a throttle step is 0.16 to 0.21 N of heave on a
+BlueROV2), and neutral while the bridge holds it; its logged state carries the thrusts those sticks ask for over
+the period that ends there (bridge/mavlink.py), and the fit takes each period's command from them. A light
+vehicle's small heave forces are of the size of that rounding: fitted on the commands as sent, its heave damping
+came out 10 % low with a dead zone of 0.05 N; on the commands as given, within 1.2 % and no dead zone
+(docs/identification.md).
 """
 
 from __future__ import annotations
@@ -21,18 +29,17 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.report.log import ReportError, RunLog, read_run
+from fleet.report.log import ReportError, RunLog, Track, read_run
 from vehicles.identification import AXES, UNITS, Fit, IdentificationError, Series, fit
 from vehicles.models.bluerov2 import BlueROV2Params
 
 
-def series_of(log: RunLog, vehicle: str, source: str = "state") -> Series:
+def series_of(log: RunLog, vehicle: str, source: str = "state", given: BlueROV2Params | None = None) -> Series:
     """The vehicle's states (or navigation estimates) and the command applied from each, NaN where none was
-    logged at that time (the fit leaves such periods out)."""
-    if vehicle not in log.states:
-        raise ReportError(f"{log.path}: no states of vehicle {vehicle!r} (vehicles: {sorted(log.states)})")
-    if vehicle not in log.cmds:
-        raise ReportError(f"{log.path}: no commands of vehicle {vehicle!r}")
+    logged at that time (the fit leaves such periods out). ``given``: a bridged vehicle's parameters, whose
+    thruster geometry turns the thrusts each state carries into the command the vehicle was given
+    (:func:`given_commands`) instead of the one sent."""
+    require_logged(log, vehicle)
     if source == "nav":
         navs = [m for m in log.navs.get(vehicle, []) if isinstance(m, dict)]
         if not navs:
@@ -47,11 +54,35 @@ def series_of(log: RunLog, vehicle: str, source: str = "state") -> Series:
     ct, cu = log.cmds[vehicle]
     if cu.ndim != 2 or cu.shape[1] != 4:
         raise ReportError(f"{log.path}: {vehicle}'s commands have {cu.shape[-1]} inputs; a bluerov2 has 4")
+    if given is not None and source == "state":
+        return Series(t, eta, nu, given_commands(log.states[vehicle], given, _period(t)))
     u = np.full((len(t), 4), np.nan)
     index = np.clip(np.searchsorted(ct, t), 0, max(len(ct) - 1, 0))
     exact = np.abs(ct[index] - t) <= 1e-6 if len(ct) else np.zeros(len(t), dtype=bool)
     u[exact] = cu[index[exact]]
     return Series(t, eta, nu, u)
+
+
+def require_logged(log: RunLog, vehicle: str) -> None:
+    """ReportError unless the log holds the vehicle's states and commands."""
+    if vehicle not in log.states:
+        raise ReportError(f"{log.path}: no states of vehicle {vehicle!r} (vehicles: {sorted(log.states)})")
+    if vehicle not in log.cmds:
+        raise ReportError(f"{log.path}: no commands of vehicle {vehicle!r}")
+
+
+def given_commands(track: Track, params: BlueROV2Params, period: float) -> np.ndarray:
+    """Per state, the force demand [X, Y, Z, N] a bridged vehicle was given over the period from it: that of the
+    thrusts the next state carries (the sticks sent over the period, rounded; neutral while the bridge held it).
+    NaN where the next state is not one period later (a state left out) or the thrusts are not eight."""
+    n = len(track.t)
+    u = np.full((n, 4), np.nan)
+    if track.act.shape != (n, 8):
+        return u
+    demand = (params.thruster_matrix() @ track.act.T).T[:, [0, 1, 2, 5]]
+    follows = np.abs(np.diff(track.t) - period) <= 1e-3 * period
+    u[:-1][follows] = demand[1:][follows]
+    return u
 
 
 def scenario_facts(log: RunLog, vehicle: str) -> tuple[float | None, BlueROV2Params]:
@@ -71,6 +102,16 @@ def scenario_facts(log: RunLog, vehicle: str) -> tuple[float | None, BlueROV2Par
     return (float(ts) if isinstance(ts, (int, float)) else None), nominal
 
 
+def bridged(log: RunLog, vehicle: str) -> bool:
+    """Whether the scenario attachment flies the vehicle through a bridge (a backend other than ``sim``)."""
+    try:
+        raw = tomllib.loads(log.scenario_text) if log.scenario_text else {}
+    except tomllib.TOMLDecodeError:
+        return False
+    spec = next((v for v in raw.get("vehicles", []) if isinstance(v, dict) and v.get("id") == vehicle), {})
+    return spec.get("backend", "sim") != "sim"
+
+
 def _period(t: np.ndarray) -> float:
     steps = np.diff(t)
     if not len(steps):
@@ -82,8 +123,9 @@ def _number(x: float) -> str:
     return repr(float(x)) if math.isfinite(x) else "nan"
 
 
-def identified_toml(result: Fit, run: str, vehicle: str, source: str, ts: float) -> str:
-    """The identified file's text: what a scenario's model_params takes, and the fit's figures under [fit]."""
+def identified_toml(result: Fit, run: str, vehicle: str, source: str, ts: float, commands: str = "sent") -> str:
+    """The identified file's text: what a scenario's model_params takes, and the fit's figures under [fit]
+    (``commands``: ``sent``, as the controller sent them, or ``given``, as a bridge's sticks gave them)."""
     lines = [f"# fleet identify {run} --vehicle {vehicle} --source {source}: the BlueROV2 model's four axes, every",
              "# number per unit of demand (docs/identification.md). A scenario takes it as",
              '#   model_params = "THIS.toml"   (in the vehicle\'s table; the path relative to the scenario)',
@@ -92,7 +134,8 @@ def identified_toml(result: Fit, run: str, vehicle: str, source: str, ts: float)
         lines += [f"[{a.name}]", f"inertia = {_number(a.inertia)}", f"linear_damping = {_number(a.linear_damping)}",
                   f"quadratic_damping = {_number(a.quadratic_damping)}",
                   f"dead_zone = {_number(a.dead_zone)}  # for the record: the model has none", ""]
-    lines += ["[fit]", f'run = "{run}"', f'vehicle = "{vehicle}"', f'source = "{source}"', f"ts = {_number(ts)}",
+    lines += ["[fit]", f'run = "{run}"', f'vehicle = "{vehicle}"', f'source = "{source}"',
+              f'commands = "{commands}"', f"ts = {_number(ts)}",
               f"periods = {result.intervals}", f"buoyancy_n_stderr = {_number(result.buoyancy_stderr)}", ""]
     for a, ratio in zip(result.axes, result.inertia_ratio):
         se = a.stderr
@@ -145,15 +188,17 @@ def draw(result: Fit, out: Path, title: str) -> None:
 def identify(run: str | Path, vehicle: str, out: str | Path, source: str = "state", figure: bool = True) -> Fit:
     """Fit the vehicle's model to the run's log and write the identified file (and its figure beside it)."""
     log = read_run(run)
-    series = series_of(log, vehicle, source)
+    require_logged(log, vehicle)
     ts, nominal = scenario_facts(log, vehicle)
+    given = bridged(log, vehicle) and source == "state"
+    series = series_of(log, vehicle, source, nominal if given else None)
     ts = ts if ts is not None else _period(series.t)
     try:
         result = fit(series, ts, nominal)
     except IdentificationError as exc:
         raise ReportError(f"{log.path}: {vehicle}: {exc}") from None
     out = Path(out)
-    out.write_text(identified_toml(result, str(run), vehicle, source, ts))
+    out.write_text(identified_toml(result, str(run), vehicle, source, ts, "given" if given else "sent"))
     if figure:
         draw(result, out.with_suffix(".png"), f"{vehicle} in {Path(run).name}: measured and predicted velocities")
     return result
@@ -179,4 +224,5 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["AXES", "draw", "identified_toml", "identify", "main", "series_of", "table"]
+__all__ = ["AXES", "bridged", "draw", "given_commands", "identified_toml", "identify", "main", "require_logged",
+           "series_of", "table"]

@@ -37,6 +37,7 @@ class Track:
     t: np.ndarray
     eta: np.ndarray  # (n, 6)
     nu: np.ndarray  # (n, 6)
+    act: np.ndarray  # (n, k): the actuators (a bridged BlueROV2's: the thrusts its sticks ask for, not measured)
 
 
 @dataclass
@@ -286,8 +287,12 @@ def _track(msgs: list[dict[str, Any]]) -> Track:
     t = np.array([float(m["t"]) for m in msgs])
     eta = np.array([m["eta"] for m in msgs], dtype=float).reshape(len(msgs), 6)
     nu = np.array([m["nu"] for m in msgs], dtype=float).reshape(len(msgs), 6)
+    widths = {len(m.get("act", ())) for m in msgs}
+    width = widths.pop() if len(widths) == 1 else 0  # actuators of one width, or none kept
+    act = np.array([m["act"] for m in msgs], dtype=float).reshape(len(msgs), width) if width else \
+        np.zeros((len(msgs), 0))
     index = sorted_unique(t)
-    return Track(t[index], eta[index], nu[index])
+    return Track(t[index], eta[index], nu[index], act[index])
 
 
 def _series(msgs: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:

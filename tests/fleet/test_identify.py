@@ -16,10 +16,11 @@ from tests.vehicles.test_identification import EXCITATION, identified_scenario
 from vehicles.scenario import load_scenario, load_scenario_file
 
 
-def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
+def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None, sent_scale=1.0):
     """A short excitation of a plant with 30 % more thrust, logged to out/run.mcap with its scenario attached
-    (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log; with
-    ``nav_noise`` (m/s), navigation estimates too: the truth with that white noise on the velocities."""
+    (or the text ``attached``); the commands of the ticks in ``drop_commands`` left out of the log, the others
+    logged times ``sent_scale``; with ``nav_noise`` (m/s), navigation estimates too: the truth with that white
+    noise on the velocities."""
     text = EXCITATION.read_text()
     for line, short in ((re.compile(r"^duration = .*$", re.M), "duration = 312.0"),
                         (re.compile(r"^levels = .*$", re.M), "levels = [0.3, 1.0]"),
@@ -46,7 +47,7 @@ def logged_excitation(out, drop_commands=(), attached=None, nav_noise=None):
                           "act": x[12:].tolist()}, t)
             if u is not None and k not in drop_commands:
                 mcap.log(keys.vehicle_key(fleet, "rov", "cmd"),
-                         {"v": 7, "kind": "cmd", "id": "rov", "k": k, "t": t, "u": u.tolist()}, t)
+                         {"v": 7, "kind": "cmd", "id": "rov", "k": k, "t": t, "u": (sent_scale * u).tolist()}, t)
     return out
 
 
@@ -105,3 +106,24 @@ def test_identify_fits_the_navigation_estimates_when_asked(tmp_path, capsys):
     assert identified["fit"]["source"] == "nav"
     assert 0.015 < identified["fit"]["surge"]["rms"] < 0.03  # the noise's, not the truth's 1e-6
     assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3, rel=0.15)
+
+
+def test_a_bridged_vehicle_is_fitted_on_the_commands_its_thrusts_say_it_was_given(tmp_path):
+    """A bridged vehicle's state carries the thrusts of the sticks it was given (rounded, neutral while held), and
+    the fit takes its commands from them, not from those the controller sent: here the logged commands are half
+    of what the plant flew, and the fit still finds its numbers; a simulated vehicle's log is fitted on them."""
+    bridged = EXCITATION.read_text().replace(
+        'model = "bluerov2"', 'model = "bluerov2"\nbackend = "mavlink"\nconnection = "udpin:127.0.0.1:14550"')
+    run = logged_excitation(tmp_path / "bridged", attached=bridged, sent_scale=0.5)
+    out = tmp_path / "bridged.toml"
+    assert fleet_main(["identify", str(run), "--vehicle", "rov", "--out", str(out), "--no-figure"]) == 0
+    identified = tomllib.loads(out.read_text())
+    assert identified["fit"]["commands"] == "given"
+    assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3, rel=0.01)
+    assert identified["heave"]["quadratic_damping"] == pytest.approx(190.0 / 1.3, rel=0.01)
+    simulated = logged_excitation(tmp_path / "simulated", sent_scale=0.5)
+    out = tmp_path / "simulated.toml"
+    assert fleet_main(["identify", str(simulated), "--vehicle", "rov", "--out", str(out), "--no-figure"]) == 0
+    identified = tomllib.loads(out.read_text())
+    assert identified["fit"]["commands"] == "sent"
+    assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3 / 2.0, rel=0.01)  # half the demand
