@@ -53,6 +53,9 @@ N_PARAMS = 17  # inertia 4, linear damping 4, quadratic damping 4, buoyancy 1, d
 STEP_S = 0.1  # s: RK4 step of the prediction over a period
 SEGMENT = 100  # periods: the fit's final stage predicts segments of this many, each from a fitted start
 MIN_INTERVALS = 20
+# m/s (rad/s for yaw): an axis whose measured velocity spreads less than this over the log was not moved by the
+# excitation (a command inside the thrusters' dead band, say) and cannot be fitted
+MIN_EXCITATION = 0.01
 # The segments' fit ends when an iteration lowers the cost by less than this fraction. A parameter the vehicle does
 # not have (a dead zone, the BlueROV2's linear sway damping) nears its bound of zero geometrically, an iteration
 # at a time, while the others no longer move: on a 2620 s log, 40 evaluations and 300 left them within 0.1 %.
@@ -301,8 +304,14 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
     ip_iq = (nominal.ixx + nominal.k_pdot, nominal.iyy + nominal.m_qdot)
     model_inertia = np.array([nominal.mass + nominal.x_udot, nominal.mass + nominal.y_vdot,
                               nominal.mass + nominal.z_wdot, nominal.izz + nominal.n_rdot])
+    spread = np.std(data.y1, axis=0)
+    still = [f"{name} ({spread[j]:.2g} {UNITS[j]})" for j, name in enumerate(AXES) if spread[j] < MIN_EXCITATION]
+    if still:
+        raise IdentificationError(f"the log does not move the vehicle on {', '.join(still)}: its velocity there "
+                                  f"spreads less than {MIN_EXCITATION:g}; excite that axis harder (a larger force "
+                                  f"or moment limit in the excitation program)")
     theta = _linear_start(data, model_inertia, ip_iq)
-    scale = np.std(data.y1, axis=0) + 1e-6
+    scale = spread + 1e-6
     limit = MAX_BUOYANCY_FRACTION * nominal.weight * 4.0
     largest = np.max(np.abs(data.u), axis=0)
     lower = np.concatenate([1e-3 * model_inertia, np.zeros(8), [-limit], np.zeros(4)])
@@ -312,8 +321,12 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
 
     every = np.ones(len(data.dt), dtype=bool)
     # one period each from its measured start (quick, near), then segments (module docstring)
-    theta = least_squares(lambda th: ((_predict(data, th, lag, ip_iq, every) - data.y1) / scale).ravel(),
-                          theta, bounds=(lower, upper), x_scale="jac", method="trf").x
+    try:
+        theta = least_squares(lambda th: ((_predict(data, th, lag, ip_iq, every) - data.y1) / scale).ravel(),
+                              theta, bounds=(lower, upper), x_scale="jac", method="trf").x
+    except ValueError as exc:  # scipy's "residuals are not finite": the model diverges from where the fit starts
+        raise IdentificationError(f"the model's prediction from the fit's linear start is not finite ({exc})") \
+            from None
     segments = ~data.contiguous | (np.arange(len(data.dt)) % SEGMENT == 0)
     starts = np.flatnonzero(segments)
 
@@ -330,9 +343,14 @@ def fit(series: Series, ts: float, nominal: BlueROV2Params | None = None, fit_de
     z_upper = np.concatenate([upper, np.full(4 * len(starts), np.inf)])
     segment_of_row = np.concatenate([np.repeat(np.arange(len(starts)), 4),
                                      np.repeat(np.cumsum(segments) - 1, 4)])
-    result = least_squares(segment_residuals, np.concatenate([theta, data.y0[starts].ravel()]),
-                           jac=lambda z: _segment_jacobian(segment_residuals, z, z_lower, z_upper, segment_of_row),
-                           bounds=(z_lower, z_upper), x_scale="jac", method="trf", ftol=SEGMENT_FTOL)
+    try:
+        result = least_squares(segment_residuals, np.concatenate([theta, data.y0[starts].ravel()]),
+                               jac=lambda z: _segment_jacobian(segment_residuals, z, z_lower, z_upper,
+                                                               segment_of_row),
+                               bounds=(z_lower, z_upper), x_scale="jac", method="trf", ftol=SEGMENT_FTOL)
+    except ValueError as exc:
+        raise IdentificationError(f"the model's prediction over the log's segments is not finite ({exc})") \
+            from None
     theta = result.x[:N_PARAMS]
     one_step = _predict(data, theta, lag, ip_iq, every)
     free = _predict(data, theta, lag, ip_iq, ~data.contiguous)

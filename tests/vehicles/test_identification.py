@@ -97,6 +97,15 @@ def test_a_log_too_short_or_not_finite_is_refused():
         fit(Series(np.arange(40.0), np.zeros((40, 6)), nu, np.zeros((40, 4))), 1.0)
 
 
+def test_an_axis_the_excitation_did_not_move_is_refused_naming_it():
+    """A log that leaves yaw still (a moment inside a real vehicle's thruster dead band looks like this) cannot
+    identify yaw: a clear error naming the axis, not a diverging fit."""
+    scenario, t, x, u = excitation_run(axes=["surge", "sway", "heave"], levels=[0.3, 1.0], step_s=6.0,
+                                       sweep_s=20.0, rounds=1)
+    with pytest.raises(IdentificationError, match=r"does not move the vehicle on yaw \("):
+        fit(Series(t, x[:, 0:6], x[:, 6:12], u), scenario.ts)
+
+
 def test_axes_are_the_models_four_inputs():
     assert AXES == ("surge", "sway", "heave", "yaw")
 
