@@ -85,15 +85,22 @@ def given_commands(track: Track, params: BlueROV2Params, period: float) -> np.nd
     return u
 
 
-def scenario_facts(log: RunLog, vehicle: str) -> tuple[float | None, BlueROV2Params]:
-    """The control period and the vehicle's nominal model parameters, from the scenario attachment (None and the
-    defaults where it says nothing); a vehicle whose model is not a bluerov2 is refused."""
+def _attached(log: RunLog, vehicle: str) -> tuple[dict, dict]:
+    """The scenario attachment as plain TOML and the vehicle's table in it (empty where there is none, or the
+    attachment is not TOML)."""
     try:
         raw = tomllib.loads(log.scenario_text) if log.scenario_text else {}
     except tomllib.TOMLDecodeError:
         raw = {}
-    ts = raw.get("ts", 1.0 if raw else None)
     spec = next((v for v in raw.get("vehicles", []) if isinstance(v, dict) and v.get("id") == vehicle), {})
+    return raw, spec
+
+
+def scenario_facts(log: RunLog, vehicle: str) -> tuple[float | None, BlueROV2Params]:
+    """The control period and the vehicle's nominal model parameters, from the scenario attachment (None and the
+    defaults where it says nothing); a vehicle whose model is not a bluerov2 is refused."""
+    raw, spec = _attached(log, vehicle)
+    ts = raw.get("ts", 1.0 if raw else None)
     model = spec.get("model", "bluerov2" if not raw else "remus100")
     if model != "bluerov2":
         raise ReportError(f"{log.path}: {vehicle} is a {model}; fleet identify fits the bluerov2 model")
@@ -104,12 +111,7 @@ def scenario_facts(log: RunLog, vehicle: str) -> tuple[float | None, BlueROV2Par
 
 def bridged(log: RunLog, vehicle: str) -> bool:
     """Whether the scenario attachment flies the vehicle through a bridge (a backend other than ``sim``)."""
-    try:
-        raw = tomllib.loads(log.scenario_text) if log.scenario_text else {}
-    except tomllib.TOMLDecodeError:
-        return False
-    spec = next((v for v in raw.get("vehicles", []) if isinstance(v, dict) and v.get("id") == vehicle), {})
-    return spec.get("backend", "sim") != "sim"
+    return _attached(log, vehicle)[1].get("backend", "sim") != "sim"
 
 
 def _period(t: np.ndarray) -> float:

@@ -60,8 +60,8 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_mixed_scenarios_tuning_holds_a_vehicle_that_is_not_its_model(case):
     """mixed.toml's BlueROV2 tuning as shipped, on a plant that its controller's model gets wrong: within 0.3 m of
-    the slot from 60 s on, every step solved. With two moves and rov1's former weight on the increments (n_c 2,
-    30) the light vehicle's command alternates from one period to the next and grows (13.8 m over 600 s at 1 % in
+    the slot from 60 s on, every step solved. With two moves and a weight of 30 on the increments (n_c 2, the REMUS
+    100's) the light vehicle's command alternates from one period to the next and grows (13.8 m over 600 s at 1 % in
     surge), and the drag plant is lost (over 200 m)."""
     model_params, light_plant, plant_factors = CASES[case]
     data = simulated_mixed_fleet("mpc")
