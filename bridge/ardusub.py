@@ -11,7 +11,9 @@ parameters (docs/references.md). The chain, in MANUAL mode:
 3. the Vectored_6DOF mix: each motor's command is the sum of the axes times its factors; the horizontal and the
    vertical sums are each divided by max(1, largest |sum|), then clamped to [-1, 1];
 4. motor command c in [-1, 1] -> PWM 1500 + 400 c. Thrust is taken linear in c, with the T200's asymmetric
-   maxima (forward f_max, reverse f_min): the documented approximation of this project (docs/bridge.md).
+   maxima (forward f_max, reverse f_min): the documented approximation of this project (docs/bridge.md);
+5. the ESC's dead band: a PWM within ``ESC_DEAD_BAND_US`` of 1500 gives no thrust at all (Blue Robotics' Basic ESC
+   and ArduSub's own simulator, whose thrusters jump from nothing to the linear thrust at its edge).
 
 The bridge inverts this chain (``bridge.convert``); the test vehicle runs it forward.
 """
@@ -44,6 +46,13 @@ HEAVY_FACTORS = np.array([
 ], dtype=float)
 HORIZONTAL_MOTORS = slice(0, 4)
 VERTICAL_MOTORS = slice(4, 8)
+ESC_DEAD_BAND_US = 25  # microseconds either side of 1500 that a Basic ESC (and ArduSub's simulator) gives no thrust
+PWM_PER_COMMAND = 400.0  # microseconds of PWM per unit of motor command
+
+
+def dead_band_command(dead_band_us: float) -> float:
+    """An ESC dead band in microseconds of PWM as a motor command (the largest |c| that gives no thrust)."""
+    return float(dead_band_us) / PWM_PER_COMMAND
 
 
 class Sticks(NamedTuple):
@@ -92,10 +101,12 @@ def motor_commands(axes: Axes, roll: float = 0.0, pitch: float = 0.0) -> np.ndar
     return np.clip(out, -1.0, 1.0)
 
 
-def thrust_from_commands(commands: np.ndarray, f_max: float, f_min: float) -> np.ndarray:
-    """Step 4: thrust (N, along each thruster's positive-command direction) linear in the command, asymmetric."""
+def thrust_from_commands(commands: np.ndarray, f_max: float, f_min: float, dead_band: float = 0.0) -> np.ndarray:
+    """Steps 4 and 5: thrust (N, along each thruster's positive-command direction) linear in the command,
+    asymmetric, and none from a command within ``dead_band`` (a motor command, ``dead_band_command``)."""
     c = np.asarray(commands, dtype=float)
-    return np.where(c >= 0.0, c * f_max, -c * f_min)
+    thrust = np.where(c >= 0.0, c * f_max, -c * f_min)
+    return np.where(np.abs(c) <= dead_band, 0.0, thrust) if dead_band > 0.0 else thrust
 
 
 def pwm_from_commands(commands: np.ndarray) -> np.ndarray:
@@ -103,13 +114,14 @@ def pwm_from_commands(commands: np.ndarray) -> np.ndarray:
     return np.rint(1500.0 + 400.0 * np.clip(commands, -1.0, 1.0)).astype(int)
 
 
-def force_demand_from_axes(axes: Axes, tcm: np.ndarray, f_max: float, f_min: float) -> np.ndarray:
+def force_demand_from_axes(axes: Axes, tcm: np.ndarray, f_max: float, f_min: float,
+                           dead_band: float = 0.0) -> np.ndarray:
     """The generalised force [X, Y, Z, N] that the axes produce through the mix and the thrusters.
 
     ``tcm`` is the 6 x 8 thrust configuration matrix of the vehicle (T1..T8 as ArduSub numbers its motors).
     The roll and pitch moments of the mix are not returned: the vehicle's levelling takes them (docs/bluerov2.md).
     """
-    w = np.asarray(tcm) @ thrust_from_commands(motor_commands(axes), f_max, f_min)
+    w = np.asarray(tcm) @ thrust_from_commands(motor_commands(axes), f_max, f_min, dead_band)
     return np.array([w[0], w[1], w[2], w[5]])
 
 
@@ -129,6 +141,7 @@ def boot_gain(default: float, minimum: float = GAIN_MIN, maximum: float = GAIN_M
 
 
 def force_demand_from_sticks(sticks: Sticks, gain: float, throttle_gain: float, tcm: np.ndarray,
-                             f_max: float, f_min: float) -> np.ndarray:
-    """The whole MANUAL chain: a MANUAL_CONTROL to the force demand [X, Y, Z, N] it produces."""
-    return force_demand_from_axes(axes_from_sticks(sticks, gain, throttle_gain), tcm, f_max, f_min)
+                             f_max: float, f_min: float, dead_band: float = 0.0) -> np.ndarray:
+    """The whole MANUAL chain: a MANUAL_CONTROL to the force demand [X, Y, Z, N] it produces (``dead_band``: the
+    ESCs', as a motor command; zero for ideal ones)."""
+    return force_demand_from_axes(axes_from_sticks(sticks, gain, throttle_gain), tcm, f_max, f_min, dead_band)

@@ -30,7 +30,8 @@ From step 2 on, MANUAL_CONTROL goes out at ``command_rate`` (neutral until the v
 after FS_PILOT_TIMEOUT (3 s) without pilot input.
 
 ``apply`` clips the demand to the model's bounds, maps it to sticks (``bridge.convert.sticks_from_force``: pilot
-gain accounted for, every stick within MANUAL_CONTROL's range), sends it and, with ``pace``, returns at the end of
+gain accounted for, every stick within MANUAL_CONTROL's range; a demand inside the ESCs' dead band,
+``esc_dead_band_us``, goes out as pulses beyond it: ``bridge/deadband.py``), sends it and, with ``pace``, returns at the end of
 the control period (deadlines advance by ``period``, so the loop does not drift). The background thread repeats the
 last command until the next ``apply``.
 
@@ -68,6 +69,7 @@ import numpy as np
 from bridge import ardusub
 from bridge.ardusub import NEUTRAL, Sticks
 from bridge.convert import StickMap, sticks_from_force
+from bridge.deadband import DeadBandPulser
 from bridge.link import CONNECT_TIMEOUT_S, Address, Link, LinkError, mavlink
 from bridge.options import check_options, check_origin
 from bridge.sources import OWN, VehicleSources
@@ -110,8 +112,9 @@ class MavlinkBackend:
                  arm: bool = True, disarm_on_close: bool = True, require_position: bool = True,
                  connect_timeout: float = 10.0, position_timeout: float = 60.0, telemetry_timeout: float = 1.0,
                  heartbeat_timeout: float = 3.0, command_timeout: float = 3.0, pilot_gain: float | None = None,
-                 throttle_gain: float | None = None, telemetry_rate: float = 10.0, command_rate: float = 10.0,
-                 heartbeat_rate: float = 2.0, pace: bool = True, pace_margin: float = 0.0,
+                 throttle_gain: float | None = None, telemetry_rate: float = 10.0, command_rate: float = 50.0,
+                 heartbeat_rate: float = 2.0, esc_dead_band_us: float = 25.0, pace: bool = True,
+                 pace_margin: float = 0.0,
                  surface_pressure: float = 1013.25, water_density: float = 1000.0,
                  origin: tuple[float, float] | None = None, drive: bool = True) -> None:
         if model.name != "bluerov2" or not isinstance(model.description, BlueROV2Params):
@@ -128,7 +131,7 @@ class MavlinkBackend:
                 telemetry_timeout=telemetry_timeout, heartbeat_timeout=heartbeat_timeout,
                 command_timeout=command_timeout, pilot_gain=pilot_gain, throttle_gain=throttle_gain,
                 telemetry_rate=telemetry_rate, command_rate=command_rate, heartbeat_rate=heartbeat_rate,
-                surface_pressure=surface_pressure, water_density=water_density))
+                esc_dead_band_us=esc_dead_band_us, surface_pressure=surface_pressure, water_density=water_density))
             check_origin(origin)
         except ValueError as exc:
             raise ValueError(f"MAVLink bridge on {connection!r}: {exc}") from None
@@ -156,6 +159,7 @@ class MavlinkBackend:
         self._stick_map = StickMap.for_vehicle(self._tcm, self._f_max, self._f_min,
                                                pilot_gain or DEFAULT_PILOT_GAIN, throttle_gain or 1.0)
         self.telemetry = Telemetry(telemetry_timeout, surface_pressure, water_density, origin)
+        self._pulser = DeadBandPulser(esc_dead_band_us, command_rate)  # what the ESCs' dead band would swallow
 
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -598,7 +602,10 @@ class MavlinkBackend:
                 if now >= next_heartbeat:
                     self._announce()
                     next_heartbeat = now + 1.0 / self.rates["heartbeat_rate"]
-                for msg, address in self.link.receive(0.01):
+                wait = 0.01  # s: at most this long between looks at the watchdog and the sends
+                if self.drive and self._vehicle is not None:
+                    wait = min(wait, max(0.0, next_command - now))
+                for msg, address in self.link.receive(wait):
                     self._handle(msg, address, time.monotonic())
                 now = time.monotonic()
                 self._watchdog(now)
@@ -763,7 +770,12 @@ class MavlinkBackend:
         with self._lock:
             if self._vehicle is None or self._closed or not self.drive:
                 return
-            sticks = self._sticks if self._active and not self._faults else NEUTRAL
+            if self._active and not self._faults and self._sticks != NEUTRAL:
+                sticks = self._pulser.sticks(self._sticks, self._stick_map.gain, self._stick_map.throttle_gain,
+                                             time.monotonic())
+            else:
+                sticks = NEUTRAL
+                self._pulser.reset()
             if not sticks.within_limits():  # sticks_from_force never produces these; a last guard
                 self._counters["out_of_limits"] += 1
                 sticks = NEUTRAL

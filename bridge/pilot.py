@@ -5,7 +5,8 @@ stick to swing onto the heading at a comfortable turn rate and let go, the later
 throttle only to change depth (ALT_HOLD holds the depth it is left at; in the other modes the pilot holds it). This
 module is that pilot as a function of the vehicle's state: the force it means, turned into MANUAL_CONTROL sticks by
 the vehicle's own stick chain (``bridge.convert.sticks_from_force``), so that what it flies is exactly what a ground
-station's joystick would send. Pure: no I/O, no pymavlink.
+station's joystick would send. A force the ESCs' dead band would swallow it gives in nudges beyond the band, as a
+pilot taps a stick (``bridge.deadband``). Pure: no I/O, no pymavlink.
 
 Track file (JSON), a list of segments, each holding from its ``t`` (s from the vehicle's start) to the next one's::
 
@@ -28,6 +29,7 @@ from msgspec import Meta
 
 from bridge.ardusub import Sticks
 from bridge.convert import StickMap, ned_from_body, sticks_from_force
+from bridge.deadband import DeadBandPulser
 from vehicles.frames import wrap_angle
 from vehicles.models.bluerov2 import BlueROV2Params
 from vehicles.schema import Config, Finite, decode
@@ -88,8 +90,10 @@ class Pilot:
     """The sticks a pilot gives for the vehicle's state at time t. ``holds_depth``: the vehicle's mode holds the
     depth while the throttle is neutral (ALT_HOLD), so the pilot leaves it alone within DEPTH_BAND_M."""
 
-    def __init__(self, track: PilotTrack, params: BlueROV2Params, stick_map: StickMap, holds_depth: bool) -> None:
+    def __init__(self, track: PilotTrack, params: BlueROV2Params, stick_map: StickMap, holds_depth: bool,
+                 nudges: DeadBandPulser | None = None) -> None:
         self.track = track
+        self.nudges = nudges  # through the ESCs' dead band, at the rate ``sticks`` is called
         self.params = params
         self.stick_map = stick_map
         self.holds_depth = holds_depth
@@ -120,4 +124,6 @@ class Pilot:
     def sticks(self, t: float, x: np.ndarray) -> Sticks:
         """The MANUAL_CONTROL the pilot's joystick sends for that force (within the pilot gain's reach)."""
         sticks, _ = sticks_from_force(self.force(t, x), self.stick_map)
-        return sticks
+        if self.nudges is None:
+            return sticks
+        return self.nudges.sticks(sticks, self.stick_map.gain, self.stick_map.throttle_gain, t)

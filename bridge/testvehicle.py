@@ -25,8 +25,9 @@ ArduSub's rules it keeps (ArduSub's documentation and Parameters.cpp, docs/refer
   FS_GCS_ENABLE, FS_PILOT_INPUT, FS_PILOT_TIMEOUT answer PARAM_REQUEST_READ; its pilot gain is ArduSub's at boot
   (``ardusub.boot_gain``).
 
-Sticks become a force demand through ArduSub's MANUAL chain (``bridge.ardusub``), which drives the BlueROV2 model
-(``vehicles.models.dynamics.advance``, model id 1) in real time.
+Sticks become a force demand through ArduSub's MANUAL chain (``bridge.ardusub``) and its ESCs, which give no thrust
+within ``--esc-dead-band-us`` (25, a Basic ESC's and ArduSub's simulator's) of 1500; that demand drives the BlueROV2
+model (``vehicles.models.dynamics.advance``, model id 1) in real time.
 
 A pilot (``--pilot TRACK.json``, ``bridge.pilot``): a scripted pilot flies the vehicle by itself, as a pilot with
 a joystick on the vehicle's own ground station would. At the track's first segment it arms the vehicle and selects
@@ -70,6 +71,7 @@ if __name__ == "__main__":  # a process of its own: set up before numpy and numb
 import numpy as np  # noqa: E402
 
 from bridge import ardusub, convert  # noqa: E402
+from bridge.deadband import DeadBandPulser  # noqa: E402
 from bridge.pilot import Pilot, PilotTrack, read_track  # noqa: E402
 from bridge.ardusub import NEUTRAL, Sticks  # noqa: E402
 from bridge.link import Address, Link, mavlink  # noqa: E402
@@ -119,6 +121,7 @@ class VehicleConfig:
     # the plant's own BlueROV2Params before those factors (a vehicle further off the model than factors make it,
     # e.g. ArduSub's simulator: light, no added mass, little drag); empty: the model's
     plant_params: dict[str, float] = field(default_factory=dict)
+    esc_dead_band_us: float = float(ardusub.ESC_DEAD_BAND_US)  # PWM microseconds around 1500 without thrust
 
 
 class TestVehicle:
@@ -129,6 +132,7 @@ class TestVehicle:
         self.model = plant_model(get_model("bluerov2", **config.plant_params), config.plant)  # its physics
         p = self.model.description
         self.tcm, self.f_max, self.f_min = p.thruster_matrix(), p.thrust_forward, -p.thrust_reverse
+        self.dead_band = ardusub.dead_band_command(config.esc_dead_band_us)  # as a motor command
         self.water_density = p.rho
         # its physics run in the flat-earth plane around its boot origin; its EKF origin may move away from it later
         self.plane_e7 = (config.origin[0] * 1e7, config.origin[1] * 1e7)
@@ -170,7 +174,8 @@ class TestVehicle:
                 raise ValueError(f"pilot_mode: expected one of {', '.join(PILOT_MODES)}, got {config.pilot_mode!r}")
             stick_map = convert.StickMap.for_vehicle(self.tcm, self.f_max, self.f_min, self.pilot_gain,
                                                      self.params["JS_THR_GAIN"])
-            self.pilot = Pilot(config.pilot, p, stick_map, holds_depth=config.pilot_mode == "ALT_HOLD")
+            self.pilot = Pilot(config.pilot, p, stick_map, holds_depth=config.pilot_mode == "ALT_HOLD",
+                               nudges=DeadBandPulser(config.esc_dead_band_us, 1.0 / config.step))
         self.piloting = False  # the pilot has taken the vehicle
         self._events: TextIO | None = open(config.events, "a", buffering=1) if config.events else None
         self._next_state_event = 0.0
@@ -246,8 +251,8 @@ class TestVehicle:
     def physics(self, step: float) -> None:
         demand = np.zeros(4)
         if self.armed and self.mode != ardusub.MODES["GUIDED"]:
-            demand = ardusub.force_demand_from_sticks(self.sticks, self.pilot_gain,
-                                                      self.params["JS_THR_GAIN"], self.tcm, self.f_max, self.f_min)
+            demand = ardusub.force_demand_from_sticks(self.sticks, self.pilot_gain, self.params["JS_THR_GAIN"],
+                                                      self.tcm, self.f_max, self.f_min, self.dead_band)
             if self.mode == ardusub.MODES["ALT_HOLD"]:
                 demand[2] = self.depth_hold(demand[2])
         self.x = advance(self.model.model_id, self.x, demand, self.env, self.model.params, step, step)
@@ -540,8 +545,12 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
                     help="the plant's own BlueROV2 parameters (vehicles/models/bluerov2.py, BlueROV2Params) before "
                          "--plant's factors, e.g. a vehicle like ArduSub's simulator: --plant-params mass=10.5 "
                          "x_udot=0 y_vdot=0 z_wdot=0 x_u=0 z_w=0 x_uu=3.1 y_vv=3.1 z_ww=3.1")
+    ap.add_argument("--esc-dead-band-us", type=float, default=float(ardusub.ESC_DEAD_BAND_US),
+                    help="PWM microseconds either side of 1500 in which the ESCs give no thrust (0: ideal ESCs)")
     a = ap.parse_args(argv)
     try:
+        if not 0.0 <= a.esc_dead_band_us <= 100.0:
+            raise ValueError(f"--esc-dead-band-us: expected 0 to 100 microseconds, got {a.esc_dead_band_us:g}")
         track = read_track(a.pilot) if a.pilot else None
         plant = parse_plant(a.plant)
         for name, place in (("--origin", a.origin), ("--home", a.home)):
@@ -556,7 +565,8 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
                          fs_pilot=a.fs_pilot, gain=a.gain, frame=a.frame, start=tuple(a.start),
                          current=tuple(a.current), message_interval=not a.no_message_interval, events=a.events,
                          pilot=track, pilot_mode=a.pilot_mode, plant=plant, plant_params=plant_params,
-                         origin=tuple(a.origin), home=None if a.home is None else tuple(a.home), usr2=a.usr2)
+                         origin=tuple(a.origin), home=None if a.home is None else tuple(a.home), usr2=a.usr2,
+                         esc_dead_band_us=a.esc_dead_band_us)
 
 
 def parse_plant_params(pairs: Sequence[str]) -> dict[str, float]:

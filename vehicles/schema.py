@@ -260,8 +260,12 @@ class BridgeTable(Config):
     # Hz: at least one a second (ArduSub's stream rates are whole Hz; it disarms after 3 s without pilot input),
     # at most what a serial tether carries
     telemetry_rate: Annotated[float, Meta(ge=1.0, le=100.0)] = 10.0
-    command_rate: Annotated[float, Meta(ge=1.0, le=100.0)] = 10.0
+    # MANUAL_CONTROL: 50 Hz makes the pulses through the ESCs' dead band fine (bridge/deadband.py)
+    command_rate: Annotated[float, Meta(ge=1.0, le=100.0)] = 50.0
     heartbeat_rate: Annotated[float, Meta(ge=1.0, le=50.0)] = 2.0
+    # microseconds of PWM either side of 1500 in which the ESCs give no thrust (a Basic ESC's, ArduSub's
+    # simulator's): smaller demands go out as pulses beyond it (bridge/deadband.py); 0 for ESCs without one
+    esc_dead_band_us: Annotated[float, Meta(ge=0.0, le=100.0)] = 25.0
     surface_pressure: Annotated[float, Meta(ge=300.0, le=1100.0)] = 1013.25  # hPa: Everest's summit to a deep low
     water_density: Annotated[float, Meta(ge=950.0, le=1100.0)] = 1000.0  # kg/m3: fresh 997, sea about 1025
 

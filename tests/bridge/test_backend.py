@@ -258,7 +258,7 @@ def test_a_lost_tcp_link_sends_neutral_reconnects_and_closes(vehicles, model):
             v.ended = True
             v.close()  # the vehicle's end of the link is gone
             assert wait_for(lambda: "no vehicle heartbeat" in bridge.status_text, 5.0), bridge.status_text
-            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (10 Hz)
+            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (50 Hz)
             vehicles("--position-delay", "0", tcp=True, port=v.port)  # back, on the same port
             assert wait_for(lambda: bridge.link.reconnects >= 1, 10.0)
             assert wait_for(lambda: not any(f.startswith(("no vehicle heartbeat", "telemetry"))
@@ -288,7 +288,7 @@ def test_a_second_vehicle_with_the_same_ids_is_a_fault_not_a_takeover(vehicles, 
                          ("127.0.0.1", v.port))
                 time.sleep(0.1)
             assert "another system with the vehicle's ids" in bridge.status_text
-            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (10 Hz)
+            assert wait_for(lambda: bridge.last_sent == NEUTRAL, 1.0)  # at the next send (50 Hz)
             assert np.linalg.norm(bridge.state()[0:2] - (50.0, 60.0)) > 10.0  # its position is not taken
             with pytest.raises(BlockingIOError):
                 s.recv(4096)  # and it is sent nothing
@@ -438,3 +438,26 @@ def test_a_vehicle_far_from_the_fleets_origin_is_refused_before_it_is_armed(vehi
         MavlinkBackend(model, v.bridge_link, origin=(57.0, 10.0), **FAST)
     assert v.events("arm") == [] and v.events("set_mode") == []
     assert not {e["name"] for e in v.events("command")} & {"MAV_CMD_COMPONENT_ARM_DISARM", "MAV_CMD_DO_SET_MODE"}
+
+
+LIGHT = ("mass=10.5", "x_udot=0", "y_vdot=0", "z_wdot=0", "x_u=0", "z_w=0", "x_uu=3.1", "y_vv=3.1", "z_ww=3.1")
+
+
+@pytest.mark.parametrize("band_us", [0.0, 25.0])
+def test_a_demand_inside_the_escs_dead_band_moves_the_vehicle_only_pulsed_through_it(vehicles, model, band_us):
+    """A light vehicle like ArduSub's simulator, whose ESCs give nothing within 25 us of 1500, under 1.5 N of surge
+    (a fifth of the band): sent as it is (``esc_dead_band_us = 0``: the bridge assumes ESCs without a band) it does
+    not move; pulsed through the band it cruises at about the speed its drag says, sqrt(1.5 / 3.1) = 0.70 m/s."""
+    v = vehicles("--position-delay", "1", "--plant-params", *LIGHT)
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST, esc_dead_band_us=band_us)
+    try:
+        x = drive(bridge, [1.5, 0, 0, 0], 10.0)
+        _, nu = v.truth()
+    finally:
+        bridge.close()
+    if band_us == 0.0:
+        assert abs(nu[0]) < 0.01 and abs(x[6]) < 0.02
+    else:
+        assert 0.6 < nu[0] < 0.75
+        sent = {sticks_of(e) for e in v.events("manual_control") if e["accepted"]}
+        assert NEUTRAL in sent and any(s.x > 0 for s in sent)  # pulses beyond the band, neutral between
