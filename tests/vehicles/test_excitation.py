@@ -50,6 +50,19 @@ def test_the_holds_keep_heading_and_depth_and_the_speeds_stay_within_the_limits(
     assert np.max(np.abs(u[:, 0:3])) <= 40.0 + 1e-9
 
 
+def test_a_vehicle_that_starts_at_the_surface_goes_down_to_the_stated_depth_and_is_held_there():
+    data = tomllib.loads(EXCITATION.read_text())
+    vehicle = data["vehicles"][0]
+    vehicle["eta"][2] = 0.0
+    vehicle["excitation"].update(axes=["surge", "sway"], levels=[1.0], sweep_s=0.0, rounds=1, depth_m=2.0,
+                                 rest_s=40.0)
+    data["duration"] = 150.0
+    log = Simulation(load_scenario(data, "surface")).run()
+    depth = log.states("rov")[:, 2]
+    assert depth[0] == 0.0 and abs(depth[40] - 2.0) < 0.1  # down in the rest before surge
+    assert np.max(np.abs(depth[40:] - 2.0)) < 0.1
+
+
 def test_a_vehicle_faster_than_its_model_is_cut_at_the_speed_limit():
     """Twice the thrust: the model's amplitude drives it to 0.71 m/s within the first period of the first step
     (its time constant there is 0.1 s); the demand is then zero for the rest of the step, the status says so, and

@@ -6,7 +6,8 @@ forward then back, each followed by as long at rest, then a sine sweep from a sl
 axes' blocks flown ``rounds`` times over (more of the same data for the fit). The
 other axes are held: the heading by a PD loop on the yaw moment (a BlueROV2 has no yaw-sway stability of its own:
 an open-loop surge demand spins it), the depth by a PD loop on the heave force; each reference is the state when
-the axis's block starts. The log then holds commands on all four axes, open and closed loop, which the fit reads
+the axis's block starts (the depth: ``depth_m`` when given, for a vehicle that starts at the surface, where its
+buoyancy is not its submerged one). The log then holds commands on all four axes, open and closed loop, which the fit reads
 alike.
 
 Safe limits, stated and checked:
@@ -67,6 +68,9 @@ class ExcitationConfig(Config):
     heading_kd: NonNegative = 0.4  # N m s/rad
     # the depth hold: at a 1 s period, poles within 0.94 for a heave inertia of 10 to 32 kg without damping (20 and
     # 10 sit on the unit circle for a light vehicle: a limit cycle of 2 m/s at the clip)
+    # m: the depth the holds keep; None: the depth at each block's start. A vehicle that starts at the surface (a
+    # simulator at its home, a vehicle let go from a pier) goes down to it first, in the rest before the first block
+    depth_m: Annotated[float, Meta(ge=0.0, le=300.0)] | None = None
     depth_kp: NonNegative = 4.0  # N/m
     depth_kd: NonNegative = 6.0  # N s/m
 
@@ -194,7 +198,8 @@ class ExcitationLeader:
         c = self.program.config
         block = self.program.block_at(t)
         if block is not self._block or self._block is None:  # a new block: hold where the vehicle is now
-            self._block, self._heading, self._depth = block, float(x[5]), float(x[2])
+            self._block, self._heading = block, float(x[5])
+            self._depth = float(x[2]) if c.depth_m is None else c.depth_m
         u = np.zeros(4)
         axis = None if block is None else block.axis
         if axis != 3:
