@@ -10,8 +10,9 @@ import time
 
 import numpy as np
 
+from fleet import resources
 from fleet.mcaplog import read_topic
-from tests.bridge.conftest import ROOT, wait_for
+from tests.bridge.conftest import wait_for
 from tests.fleet.runs import ENV, fleet_command, logged_states
 
 SCENARIO = """
@@ -64,7 +65,7 @@ def test_fleet_run_flies_a_leader_bridged_to_the_mavlink_test_vehicle(tmp_path, 
     assert status and all(s["status"] in ("solved",) or s["status"].startswith("bridge:") for s in status)
 
 
-MIXED = ROOT / "deploy" / "scenarios" / "mixed.toml"
+MIXED = resources.scenario("mixed")
 
 
 def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_path, vehicles):

@@ -8,11 +8,12 @@ import subprocess
 
 import numpy as np
 
+from fleet import resources
 from fleet.mcaplog import read_topic
-from tests.bridge.conftest import ROOT, free_udp_port
+from tests.bridge.conftest import free_udp_port
 from tests.fleet.runs import ENV, fleet_command, logged_states, wait_for
 
-SCENARIO = ROOT / "deploy" / "scenarios" / "piloted-leader.toml"
+SCENARIO = resources.scenario("piloted-leader")
 # the vehicle's clock: the pilot takes it at 1 s and hovers while the fleet starts, goes straight at 8 s, swings
 # 45 degrees to starboard at 3 deg/s from 32 s, and goes straight again
 TRACK = [{"t": 1.0, "heading_deg": 0.0, "speed": 0.0, "depth": 2.0},

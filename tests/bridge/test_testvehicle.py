@@ -6,8 +6,9 @@ import pytest
 
 from bridge import ardusub, testvehicle
 from bridge.link import mavlink
+from fleet import resources
+from tests.bridge.conftest import free_udp_port
 from vehicles.schema import decode
-from tests.bridge.conftest import ROOT, free_udp_port
 
 
 def test_attitude_reports_yaw_within_a_turn_however_many_turns_the_vehicle_made():
@@ -96,7 +97,7 @@ def test_a_bad_track_is_refused_by_name(tmp_path, text, error):
 def test_the_shipped_track_reads():
     from bridge.pilot import read_track
 
-    track = read_track(ROOT / "deploy" / "scenarios" / "piloted-leader.track.json")  # piloted-leader.toml's
+    track = read_track(resources.deploy_dir() / "scenarios" / "piloted-leader.track.json")  # piloted-leader.toml's
     assert track.start == 5.0 and track.at(100.0).heading_deg == 90.0 and track.at(1e6).speed == 0.3
 
 

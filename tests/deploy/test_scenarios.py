@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from vehicles.scenario import load_scenario_file
+from fleet import resources
 from fleet.simulation import Simulation
+from vehicles.scenario import load_scenario_file
 
-SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "deploy" / "scenarios").glob("*.toml"))
+SCENARIOS = list(resources.scenarios().values())
 SHORT_S = 60.0
 
 

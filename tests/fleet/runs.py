@@ -10,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
+from fleet import resources
 from fleet.mcaplog import read_topic
 from fleet.session import free_loopback_endpoint
 from vehicles.process import THREAD_ENV
 
 ROOT = Path(__file__).resolve().parents[2]
-CASE1 = ROOT / "deploy" / "scenarios" / "case1.toml"
+CASE1 = resources.scenario("case1")
 ENV = {**os.environ, **THREAD_ENV}
 
 

@@ -12,20 +12,19 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet import keys
+from fleet import keys, resources
 from fleet.mcaplog import read_topic
 from fleet.messages import decode, encode, encode_formation, encode_formation_request
 from fleet.session import client_config
 from fleet.simulation import Simulation
-from tests.fleet.runs import ROOT, logged_states, run_fleet, start_fleet
+from tests.fleet.runs import logged_states, run_fleet, start_fleet
 from vehicles.formation import FormationSchedule, Phase
 from vehicles.link import AcousticLink
 from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.scenario import load_scenario, load_scenario_file
 
-SCENARIOS = ROOT / "deploy" / "scenarios"
-CASE1_ACOUSTIC = SCENARIOS / "case1-acoustic.toml"
-SILENT = SCENARIOS / "case2-acoustic-silent.toml"
+CASE1_ACOUSTIC = resources.scenario("case1-acoustic")
+SILENT = resources.scenario("case2-acoustic-silent")
 
 
 def _scenario(path, duration):
@@ -34,7 +33,7 @@ def _scenario(path, duration):
 
 
 def test_an_ideal_link_table_flies_as_a_scenario_without_one():
-    data = tomllib.loads((SCENARIOS / "case1.toml").read_text())
+    data = tomllib.loads(resources.scenario("case1").read_text())
     ideal = load_scenario({**data, "link": {"kind": "ideal", "latency_s": 3.0}})
     plain = load_scenario(data)
     a, b = Simulation(dataclasses.replace(ideal, duration=120)).run(), Simulation(dataclasses.replace(plain,

@@ -5,17 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from fleet import resources
 from fleet.report.cli import build_report
-from tests.fleet.runs import ROOT, logged_states, run_fleet
-
-SCENARIOS = ROOT / "deploy" / "scenarios"
+from tests.fleet.runs import logged_states, run_fleet
 
 
 def test_a_remus_leader_flies_a_survey_its_followers_hold_their_slots_and_the_swath_covers_it(tmp_path):
     """The shipped survey cut to two lanes and a turn: the leader within 0.2 m RMS of its lanes, the followers
     within 0.1 m steady on them, no two vehicles within 3 m in the turn, and a 50 m swath covering the lanes'
     area with no gap, where a 10 m one leaves strips unseen."""
-    text = (SCENARIOS / "survey-remus.toml").read_text()
+    text = resources.scenario("survey-remus").read_text()
     text = text.replace("duration = 3040.0", "duration = 660.0").replace("lanes = 6", "lanes = 2")
     scenario = tmp_path / "survey.toml"
     scenario.write_text(text)
@@ -41,7 +40,7 @@ def test_a_bluerov2_leads_over_waypoints_holding_its_heading_and_its_followers_h
     radius, the leader within 0.2 m RMS of each leg, its heading steady over the first leg's 300 s (no spin, as
     an open-loop BlueROV2's), the followers within 0.3 m steady on every leg."""
     scenario = tmp_path / "waypoints.toml"
-    scenario.write_text((SCENARIOS / "waypoints-bluerov2.toml").read_text().replace("duration = 1100.0",
+    scenario.write_text(resources.scenario("waypoints-bluerov2").read_text().replace("duration = 1100.0",
                                                                                     "duration = 640.0"))
     done = run_fleet(tmp_path / "run", scenario=scenario)
     assert done.returncode == 0, done.stderr

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from fleet import resources
 from fleet.report.cli import build_report
-from vehicles.metrics import pool_metrics
-from tests.fleet.runs import ROOT, run_fleet
-from vehicles.scenario import load_scenario_file
 from fleet.simulation import Simulation
+from tests.fleet.runs import run_fleet
+from vehicles.metrics import pool_metrics
+from vehicles.scenario import load_scenario_file
 
-POOL = ROOT / "deploy" / "scenarios" / "pool.toml"
+POOL = resources.scenario("pool")
 
 
 def test_pool_run_is_measured_from_its_log_and_matches_the_in_process_run(tmp_path):

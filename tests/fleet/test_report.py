@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet import keys
+from fleet import keys, resources
 from fleet import messages as m
 from fleet.mcaplog import McapLogger
 from fleet.report.cli import build_report, main
@@ -544,7 +544,7 @@ TIGHT_MONITOR = "[vehicles.monitor]\nposition_sigma_m = 0.3\nsafe_after_s = 2.0\
 
 def _navigating_case1() -> str:
     """deploy/scenarios/case1.toml with a relative-fix navigation table for each follower (seeds 1 and 2)."""
-    first, second, third = (ROOT / "deploy" / "scenarios" / "case1.toml").read_text().split(LIMITS)
+    first, second, third = resources.scenario("case1").read_text().split(LIMITS)
     return (first + LIMITS + NAV_TABLE.format(seed=1) + second + LIMITS + NAV_TABLE.format(seed=2) + TIGHT_MONITOR
             + third)
 

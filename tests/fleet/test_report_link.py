@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet import keys
+from fleet import keys, resources
 from fleet import messages as m
 from fleet.mcaplog import McapLogger, read_topic
 from fleet.report.analysis import analyse
 from fleet.report.cli import build_report
 from fleet.report.link import leader_info_age
 from fleet.report.log import read_run
-from tests.fleet.runs import CASE1, ROOT, run_fleet
+from tests.fleet.runs import CASE1, run_fleet
 
-SILENT = ROOT / "deploy" / "scenarios" / "case2-acoustic-silent.toml"
+SILENT = resources.scenario("case2-acoustic-silent")
 SILENCE = (300.0, 420.0)  # the leader's modem is quiet from 300 s until 420 s (the scenario's [link] silences)
 LEADER_PERIOD_S = 4.0  # the leader's slot comes every 4 s (order auv0, auv1, auv0, auv2 of 2 s slots)
 PNG = b"\x89PNG\r\n\x1a\n"

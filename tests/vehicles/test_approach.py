@@ -2,19 +2,17 @@
 it makes possible: followers that start 10 m off their slots at 0.25 m/s settle to within 0.1 m."""
 
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fleet import resources
+from fleet.simulation import Simulation
 from vehicles.control.mpc import Approach, MpcConfig
 from vehicles.control.reference import Plan, follower_reference
 from vehicles.formation import FormationSchedule, Phase
 from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.scenario import load_scenario
-from fleet.simulation import Simulation
-
-SCENARIOS = Path(__file__).resolve().parents[2] / "deploy" / "scenarios"
 
 
 def leader_plan(speed=0.25):
@@ -91,7 +89,7 @@ def test_config_rejects_a_negative_approach():
 
 
 def _paper_speed_case2(approach: bool) -> dict:
-    data = tomllib.loads((SCENARIOS / "case2-paper-speed.toml").read_text())
+    data = tomllib.loads(resources.scenario("case2-paper-speed").read_text())
     data["duration"] = 300.0  # the first phase: start 20 m out, hold 10 m abeam; no exchange
     for v in data["vehicles"]:
         if v["role"] == "follower" and not approach:
@@ -116,7 +114,7 @@ def test_paper_speed_first_phase_settles_with_the_approach(approach):
 
 
 def _paper_speed_case1(relinearise_every: int) -> dict:
-    data = tomllib.loads((SCENARIOS / "case1-paper-speed.toml").read_text())
+    data = tomllib.loads(resources.scenario("case1-paper-speed").read_text())
     data["duration"] = 300.0  # the straight part: start 20 m out, hold 10 m astern and abeam
     for v in data["vehicles"]:
         if v["role"] == "follower":

@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fleet import resources
+from fleet.simulation import Simulation
 from vehicles.control.dropback import LoopSettings, plan_loop
 from vehicles.control.mpc import Limits, MpcConfig, MpcFollower
 from vehicles.control.reference import Plan
@@ -12,7 +14,6 @@ from vehicles.formation import FormationSchedule, Phase
 from vehicles.metrics import formation_errors, steady_state_error
 from vehicles.models import get_model
 from vehicles.scenario import load_scenario
-from fleet.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[2]
 SETTINGS = LoopSettings(radius=15.0, trigger=14.0, depth_trigger=4.0, min_speed=0.5, max_speed=1.5,
@@ -97,7 +98,7 @@ def test_bad_loop_settings_are_refused(field):
 def test_case4_at_paper_speed_reaches_every_depth_with_loops():
     """The paper's case 4 at 0.25 m/s: without loops the followers never reached the descent's depth (6.6 m of
     steady-state error); with them every phase holds its slot to 0.1 m."""
-    path = ROOT / "deploy" / "scenarios" / "case4-paper-speed.toml"
+    path = resources.scenario("case4-paper-speed")
     scenario = load_scenario(tomllib.loads(path.read_text()), str(path))
     sim = Simulation(scenario)
     looping = {"auv1": 0, "auv2": 0}

@@ -7,8 +7,8 @@ import msgspec
 import numpy as np
 import pytest
 
+from fleet import resources
 from fleet.simulation import Simulation
-from tests.fleet.runs import ROOT
 from vehicles.identification import AXES, IdentificationError, Series, fit, true_axes
 from vehicles.models.bluerov2 import BlueROV2Params
 from vehicles.navigation import NavigationConfig
@@ -16,8 +16,8 @@ from vehicles.navigation.navigator import Navigator
 from vehicles.scenario import load_scenario
 from vehicles.schema import decode
 
-EXCITATION = ROOT / "deploy" / "scenarios" / "excitation-bluerov2.toml"
-REALISTIC = ROOT / "deploy" / "scenarios" / "case1-realistic.toml"
+EXCITATION = resources.scenario("excitation-bluerov2")
+REALISTIC = resources.scenario("case1-realistic")
 SPEED = 0.5  # m/s (yaw: rad/s): the excitation's limit, where a damping term's share is judged
 
 
@@ -138,7 +138,7 @@ periods = 1000
 def identified_scenario(tmp_path, text=IDENTIFIED):
     """The shipped BlueROV2 waypoints scenario with follower rov1 naming an identified file, its plant off the
     nominal model by drag and thrust factors."""
-    scenario = (ROOT / "deploy" / "scenarios" / "waypoints-bluerov2.toml").read_text()
+    scenario = resources.scenario("waypoints-bluerov2").read_text()
     marker = 'id = "rov1"\nrole = "follower"\n'
     assert marker in scenario
     scenario = scenario.replace(marker, marker + 'model_params = "rov1-identified.toml"\n'

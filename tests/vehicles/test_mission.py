@@ -3,17 +3,17 @@ their radius and join the lanes tangentially."""
 
 import math
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fleet import resources
 from vehicles.mission import Arc, Line, MissionTable, Station, SurveyItem, build_mission
 from vehicles.models import get_model
 from vehicles.scenario import ScenarioError, load_scenario
 from vehicles.schema import decode
 
-SURVEY = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "survey-remus.toml"
+SURVEY = resources.scenario("survey-remus")
 REMUS = get_model("remus100")
 
 

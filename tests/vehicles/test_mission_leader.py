@@ -3,19 +3,19 @@ waypoints passed within their acceptance radius, its plan the motion it then fli
 
 import math
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fleet import resources
 from vehicles.agent import VehicleAgent
 from vehicles.control import mission_leader as mission_leader_module
 from vehicles.control.mission_leader import MissionLeader
 from vehicles.mission import Line, MissionTable, build_mission
 from vehicles.models import get_model, make_env
 from vehicles.plant import PlantTable, SimulatedPlant, plant_model
-from vehicles.schema import decode
 from vehicles.scenario import load_scenario
+from vehicles.schema import decode
 
 REMUS = get_model("remus100")
 START = REMUS.initial_state([0.0, 0.0, 20.0, 0.0, 0.0, 0.0], [1.5, 0.0, 0.0, 0.0, 0.0, 0.0], [896.0, 0.0, 0.0])
@@ -129,7 +129,7 @@ def test_an_invalid_state_gives_the_safe_command(bad):
 
 
 def test_the_agent_flies_a_scenarios_mission_leader():
-    path = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "survey-remus.toml"
+    path = resources.scenario("survey-remus")
     scenario = load_scenario(tomllib.loads(path.read_text()), "survey-remus.toml")
     agent = VehicleAgent(scenario.leader, scenario)
     assert isinstance(agent.controller, MissionLeader)

@@ -2,18 +2,18 @@
 
 import math
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from fleet import resources
 from vehicles.agent import VehicleAgent
 from vehicles.control.piloted import PilotedConfig, PilotedLeader
 from vehicles.models import get_model
 from vehicles.scenario import ScenarioError, load_scenario
 
 MODEL = get_model("bluerov2")
-SCENARIO = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "piloted-leader.toml"
+SCENARIO = resources.scenario("piloted-leader")
 U, R = 0.5, math.radians(3.0)  # m/s, rad/s
 
 

@@ -1,13 +1,13 @@
 """The pool scenario's tables are checked like every other table: errors name the file and the field."""
 
 import tomllib
-from pathlib import Path
 
 import pytest
 
+from fleet import resources
 from vehicles.scenario import ScenarioError, load_scenario
 
-POOL = Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "pool.toml"
+POOL = resources.scenario("pool")
 
 
 def pool() -> dict:

@@ -7,13 +7,13 @@ import copy
 import numpy as np
 import pytest
 
+from fleet import resources
+from fleet.simulation import Simulation
 from vehicles.metrics import pool_metrics
-from tests.fleet.runs import ROOT
 from vehicles.models.bluerov2 import allocate, wrench
 from vehicles.scenario import load_scenario, load_scenario_file
-from fleet.simulation import Simulation
 
-POOL = ROOT / "deploy" / "scenarios" / "pool.toml"
+POOL = resources.scenario("pool")
 
 
 def fly(seed: int) -> tuple[dict, list[float], list[float]]:

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from fleet import resources
 from vehicles.control.pursuit import SEARCH, TRACK, Pursuit, PursuitConfig, governed_gap
 from vehicles.control.reference import Plan
 from vehicles.control.target import EstimatorConfig, TargetEstimator
@@ -126,14 +127,14 @@ def test_search_dives_then_sweeps_then_tracks_then_loses():
 def test_a_camera_follower_uses_only_the_first_sample_of_the_leader_plan():
     """The leader plan feeds only the simulated camera (its sample at t): its future, velocity and heading, which a
     camera cannot see, do not change the command."""
-    from vehicles.agent import VehicleAgent
-    from vehicles.scenario import load_scenario_file
     from dataclasses import replace
-    from pathlib import Path
 
     import msgspec
 
-    scenario, _ = load_scenario_file(Path(__file__).resolve().parents[2] / "deploy" / "scenarios" / "pool.toml")
+    from vehicles.agent import VehicleAgent
+    from vehicles.scenario import load_scenario_file
+
+    scenario, _ = load_scenario_file(resources.scenario("pool"))
     spec = scenario.vehicle("auv1")
     spec = replace(spec, camera=msgspec.structs.replace(spec.camera, dropout=0.0))
     x = spec.x0.copy()
