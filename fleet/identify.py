@@ -135,7 +135,7 @@ def identified_toml(result: Fit, run: str, vehicle: str, source: str, ts: float,
     for a in result.axes:
         lines += [f"[{a.name}]", f"inertia = {_number(a.inertia)}", f"linear_damping = {_number(a.linear_damping)}",
                   f"quadratic_damping = {_number(a.quadratic_damping)}",
-                  f"dead_zone = {_number(a.dead_zone)}  # for the record: the model has none", ""]
+                  f"dead_zone = {_number(a.dead_zone)}  # for the record: the model has none (the bridge pulses through the ESC band)", ""]
     lines += ["[fit]", f'run = "{run}"', f'vehicle = "{vehicle}"', f'source = "{source}"',
               f'commands = "{commands}"', f"ts = {_number(ts)}",
               f"periods = {result.intervals}", f"buoyancy_n_stderr = {_number(result.buoyancy_stderr)}", ""]

@@ -408,7 +408,7 @@ class AxisTable(Config):
     inertia: Finite  # kg or kg m^2, rigid body plus added mass, per unit of demand
     linear_damping: NonNegative
     quadratic_damping: NonNegative
-    dead_zone: NonNegative = 0.0  # for the record: the model has no dead zone, nothing compensates it
+    dead_zone: NonNegative = 0.0  # for the record: what the bridge's pulses through the ESC band left
 
     def check(self) -> None:
         if not self.inertia > 0:
