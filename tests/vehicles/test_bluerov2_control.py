@@ -1,5 +1,6 @@
 """The follower controllers fly a thruster vehicle (the BlueROV2) as they fly the REMUS 100."""
 
+import math
 import tomllib
 
 import numpy as np
@@ -79,3 +80,30 @@ def test_the_mixed_scenarios_tuning_holds_a_vehicle_that_is_not_its_model(case):
                               scenario.schedule, "rov2")
     assert np.max(np.linalg.norm(errors[log.times >= 60.0], axis=1)) <= 0.3
     assert set(log.vehicles["rov2"].status) == {"solved"}
+
+
+@pytest.mark.parametrize("bow_heading", [None, 0.0])
+def test_a_follower_that_moves_sideways_holds_its_bow_on_the_slots_course_only_with_bow_heading(bow_heading):
+    """The light vehicle, its model exact, starts 40 degrees off the leader's heading. Its course is the slot's
+    whatever its bow does (surge and sway alike), so with mixed.toml's bow_heading its bow comes round within 2
+    degrees by 30 s and stays; without the term (0) nothing holds it and it wanders beyond 5 degrees. (A larger
+    weight than mixed.toml's, 1.5, loses the drag plant of the test above on the nominal model.)"""
+    data = simulated_mixed_fleet("mpc")
+    rov2 = next(v for v in data["vehicles"] if v["id"] == "rov2")
+    rov2["model_params"] = dict(LIGHT)
+    rov2["eta"][5] = math.radians(40.0)
+    if bow_heading is not None:
+        rov2["mpc"]["weights"]["bow_heading"] = bow_heading
+    scenario = load_scenario(data, "mixed.toml")
+    sim = Simulation(scenario)
+    sim.nodes["rov2"].backend = SimBackend(get_model("bluerov2", **LIGHT), scenario.vehicle("rov2").x0, scenario.dt)
+    log = sim.run(120.0)
+    later = log.times >= 30.0
+    off = np.degrees(np.abs(log.states("rov2")[later, 5] - log.states("auv0")[later, 5]))
+    errors = formation_errors(log.times, log.states("auv0")[:, 0:6], log.states("rov2")[:, 0:6],
+                              scenario.schedule, "rov2")
+    assert np.max(np.linalg.norm(errors[log.times >= 60.0], axis=1)) <= 0.05
+    if bow_heading is None:
+        assert np.max(off) <= 2.0
+    else:
+        assert np.max(off) > 5.0

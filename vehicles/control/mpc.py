@@ -47,7 +47,8 @@ class Weights(Config):
     increment: NonNegative = 30.0  # on increments normalised by each input's range (see docs/mpc.md)
     increment_factors: Fractions | None = None  # per-input multipliers of ``increment`` (None: all 1)
     position: tuple[NonNegative, NonNegative, NonNegative] = (1.0, 1.0, 1.0)  # per metre, north/east/down
-    heading: NonNegative = 3.0  # per radian
+    heading: NonNegative = 3.0  # per radian, on the course through the water
+    bow_heading: NonNegative = 0.0  # per radian, on where the bow points against the slot's course (0: free)
     pitch: NonNegative = 3.0  # per radian, on the flight-path angle
     surge: NonNegative = 2.0  # per m/s
     horizon_decay: NonNegative = 10.0  # s: tracking weights decay as exp(-t/decay) along the horizon (0: uniform)
@@ -375,7 +376,7 @@ class MpcFollower:
         w = self.config.weights
         return cost_matrices(free, sens, ref.position, ref.heading, ref.heading_valid, ref.pitch, ref.surge,
                              np.asarray(current, dtype=float), self._w_position, w.heading, w.pitch, w.surge,
-                             self._decay, self._increment_diag, w.slack_quadratic, w.slack_linear)
+                             w.bow_heading, self._decay, self._increment_diag, w.slack_quadratic, w.slack_linear)
 
     def _constraints(self, t: float, free: np.ndarray, sens: np.ndarray, ref: Reference,
                      neighbours: Sequence[Plan], n_dec: int, z_reach: np.ndarray, leader_extra: float = 0.0):

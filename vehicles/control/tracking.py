@@ -5,7 +5,10 @@ Outputs tracked at each instant k = 1..Np, each residual r_k(z) ~= e_k + a_k . z
 * position (north, east, down) against the slot;
 * course, speed and flight-path angle through the water against the slot's (see MpcFollower docs): tracking
   these rather than heading, surge and pitch makes the references independent of the vehicle's own sideslip and
-  angle of attack, so no reference depends on the previous commands (which would feed back through it).
+  angle of attack, so no reference depends on the previous commands (which would feed back through it);
+* the bow's heading against the slot's course, for a vehicle that moves sideways as easily as forwards (a
+  BlueROV2): its course says nothing of where its bow points, and with no term on it the heading wanders
+  (weight 0 leaves it out).
 
 Weights decay along the horizon (``decay``), where the linear prediction is least accurate. The cost
 sum of (w r)^2 is returned as H = 2 A'A and g = 2 A'e, accumulated row by row without building A.
@@ -35,7 +38,8 @@ def _accumulate(h: np.ndarray, g: np.ndarray, row: np.ndarray, residual: float, 
 @nb.njit(cache=True, nogil=True)
 def tracking_cost(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, ref_course: np.ndarray,
                   course_valid: np.ndarray, ref_path: np.ndarray, ref_speed: np.ndarray, current: np.ndarray,
-                  w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, decay: np.ndarray):
+                  w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, w_bow: float,
+                  decay: np.ndarray):
     """H (n_dec, n_dec) and g (n_dec,) of the tracking cost; arrays are over instants 0..Np (0 is not costed)."""
     n_p = free.shape[0] - 1
     n_dec = sens.shape[2]
@@ -59,6 +63,8 @@ def tracking_cost(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, 
             for j in range(n_dec):
                 row[j] = sens[k, 5, j] + (u_r * sens[k, 7, j] - v_r * sens[k, 6, j]) / horiz2
             _accumulate(h, g, row, wrap_angle(course - ref_course[k]), w_course * d)
+            if w_bow > 0.0:
+                _accumulate(h, g, sens[k, 5], wrap_angle(psi - ref_course[k]), w_bow * d)
         path = theta - math.atan2(w_r, u_r)
         for j in range(n_dec):
             row[j] = sens[k, 4, j] - (u_r * sens[k, 8, j] - w_r * sens[k, 6, j]) / vert2
@@ -72,12 +78,12 @@ def tracking_cost(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, 
 @nb.njit(cache=True, nogil=True)
 def cost_matrices(free: np.ndarray, sens: np.ndarray, ref_position: np.ndarray, ref_course: np.ndarray,
                   course_valid: np.ndarray, ref_path: np.ndarray, ref_speed: np.ndarray, current: np.ndarray,
-                  w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, decay: np.ndarray,
-                  increment_diag: np.ndarray, slack_quadratic: float, slack_linear: float):
+                  w_position: np.ndarray, w_course: float, w_path: float, w_speed: float, w_bow: float,
+                  decay: np.ndarray, increment_diag: np.ndarray, slack_quadratic: float, slack_linear: float):
     """The follower QP's P (n_z, n_z) and c (n_z,), n_z = n_dec + 3: the tracking cost, plus the increments'
     weights on P's diagonal, and each of the three slacks' quadratic and linear penalties."""
     h, g = tracking_cost(free, sens, ref_position, ref_course, course_valid, ref_path, ref_speed, current,
-                         w_position, w_course, w_path, w_speed, decay)
+                         w_position, w_course, w_path, w_speed, w_bow, decay)
     n_dec = g.shape[0]
     n_z = n_dec + 3
     p_mat = np.zeros((n_z, n_z))
