@@ -113,8 +113,8 @@ class MavlinkBackend:
                  connect_timeout: float = 10.0, position_timeout: float = 60.0, telemetry_timeout: float = 1.0,
                  heartbeat_timeout: float = 3.0, command_timeout: float = 3.0, pilot_gain: float | None = None,
                  throttle_gain: float | None = None, telemetry_rate: float = 10.0, command_rate: float = 50.0,
-                 heartbeat_rate: float = 2.0, esc_dead_band_us: float = 25.0, pace: bool = True,
-                 pace_margin: float = 0.0,
+                 heartbeat_rate: float = 2.0, esc_dead_band_us: float = 25.0,
+                 thrust_reverse_ratio: float | None = None, pace: bool = True, pace_margin: float = 0.0,
                  surface_pressure: float = 1013.25, water_density: float = 1000.0,
                  origin: tuple[float, float] | None = None, drive: bool = True) -> None:
         if model.name != "bluerov2" or not isinstance(model.description, BlueROV2Params):
@@ -131,7 +131,8 @@ class MavlinkBackend:
                 telemetry_timeout=telemetry_timeout, heartbeat_timeout=heartbeat_timeout,
                 command_timeout=command_timeout, pilot_gain=pilot_gain, throttle_gain=throttle_gain,
                 telemetry_rate=telemetry_rate, command_rate=command_rate, heartbeat_rate=heartbeat_rate,
-                esc_dead_band_us=esc_dead_band_us, surface_pressure=surface_pressure, water_density=water_density))
+                esc_dead_band_us=esc_dead_band_us, thrust_reverse_ratio=thrust_reverse_ratio,
+                surface_pressure=surface_pressure, water_density=water_density))
             check_origin(origin)
         except ValueError as exc:
             raise ValueError(f"MAVLink bridge on {connection!r}: {exc}") from None
@@ -154,7 +155,8 @@ class MavlinkBackend:
         self.drive = drive  # False: observe only (the module docstring)
         params = model.description
         self._tcm = params.thruster_matrix()
-        self._f_max, self._f_min = params.thrust_forward, -params.thrust_reverse
+        self._f_max = params.thrust_forward  # the thrusters' as the sticks are solved for (forward, reverse)
+        self._f_min = -params.thrust_reverse if thrust_reverse_ratio is None else -thrust_reverse_ratio * self._f_max
         self._requested_gains = (pilot_gain, throttle_gain)
         self._stick_map = StickMap.for_vehicle(self._tcm, self._f_max, self._f_min,
                                                pilot_gain or DEFAULT_PILOT_GAIN, throttle_gain or 1.0)

@@ -266,6 +266,9 @@ class BridgeTable(Config):
     # microseconds of PWM either side of 1500 in which the ESCs give no thrust (a Basic ESC's, ArduSub's
     # simulator's): smaller demands go out as pulses beyond it (bridge/deadband.py); 0 for ESCs without one
     esc_dead_band_us: Annotated[float, Meta(ge=0.0, le=100.0)] = 25.0
+    # the thrusters' full reverse thrust over their full forward thrust, which the sticks are solved for (a T200's
+    # 0.78 in the model; ArduSub's simulator's thrusters are symmetric, 1). None: the model's
+    thrust_reverse_ratio: Annotated[float, Meta(ge=0.5, le=1.5)] | None = None
     surface_pressure: Annotated[float, Meta(ge=300.0, le=1100.0)] = 1013.25  # hPa: Everest's summit to a deep low
     water_density: Annotated[float, Meta(ge=950.0, le=1100.0)] = 1000.0  # kg/m3: fresh 997, sea about 1025
 

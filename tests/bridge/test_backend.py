@@ -461,3 +461,26 @@ def test_a_demand_inside_the_escs_dead_band_moves_the_vehicle_only_pulsed_throug
         assert 0.6 < nu[0] < 0.75
         sent = {sticks_of(e) for e in v.events("manual_control") if e["accepted"]}
         assert NEUTRAL in sent and any(s.x > 0 for s in sent)  # pulses beyond the band, neutral between
+
+
+@pytest.mark.parametrize("ratio", [None, 1.0])
+def test_sticks_solved_for_the_vehicles_own_thrusters_do_not_turn_a_vehicle_whose_reverse_thrust_is_its_forward(
+        vehicles, model, ratio):
+    """A light vehicle whose thrusters push as hard in reverse as forward (ArduSub's simulator's), under 3 N ahead
+    and 3 N to starboard. Solved for the T200's weaker reverse (the model's, ``thrust_reverse_ratio`` None), the
+    sticks add a yaw that the vehicle does not need, 0.12 N m, and it turns; solved for its own thrusters (1) it
+    keeps its heading."""
+    v = vehicles("--position-delay", "1", "--plant-params", *LIGHT, "thrust_reverse=51.5")
+    bridge = MavlinkBackend(model, v.bridge_link, **FAST, thrust_reverse_ratio=ratio)
+    try:
+        start, _ = v.truth()
+        drive(bridge, [3.0, 3.0, 0, 0], 10.0)
+        eta, nu = v.truth()
+    finally:
+        bridge.close()
+    turned = abs(math.degrees(math.remainder(eta[5] - start[5], math.tau)))
+    assert nu[0] > 0.5 and nu[1] > 0.5  # it moves on both axes either way
+    if ratio is None:
+        assert turned > 20.0
+    else:
+        assert turned < 2.0 and abs(nu[5]) < 0.01
