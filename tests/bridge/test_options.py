@@ -17,6 +17,7 @@ from bridge.options import BRIDGE_OPTIONS, check_options, check_origin
     ("mode", "manual"), ("pilot_gain", 2.0), ("pilot_gain", 0.0), ("throttle_gain", math.nan),
     ("surface_pressure", math.nan), ("water_density", 0.0), ("telemetry_rate", 0.3), ("command_rate", math.inf),
     ("source_system", 0), ("source_system", 256), ("source_system", 1.0), ("target_system", "1"), ("drive", "false"),
+    ("esc_dead_band_us", -1.0), ("thrust_reverse_ratio", 0.0), ("thrust_reverse_ratio", math.nan),
 ])
 def test_a_bad_option_is_refused_by_name(name, value):
     with pytest.raises(ValueError, match=rf"bridge\.{name}: expected"):
