@@ -161,7 +161,7 @@ class MavlinkBackend:
         self._stick_map = StickMap.for_vehicle(self._tcm, self._f_max, self._f_min,
                                                pilot_gain or DEFAULT_PILOT_GAIN, throttle_gain or 1.0)
         self.telemetry = Telemetry(telemetry_timeout, surface_pressure, water_density, origin)
-        self._pulser = DeadBandPulser(esc_dead_band_us, command_rate)  # what the ESCs' dead band would swallow
+        self._pulser = DeadBandPulser(esc_dead_band_us, command_rate, self._tcm, self._f_max, self._f_min)
 
         self._lock = threading.RLock()
         self._stop = threading.Event()

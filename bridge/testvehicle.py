@@ -175,7 +175,8 @@ class TestVehicle:
             stick_map = convert.StickMap.for_vehicle(self.tcm, self.f_max, self.f_min, self.pilot_gain,
                                                      self.params["JS_THR_GAIN"])
             self.pilot = Pilot(config.pilot, p, stick_map, holds_depth=config.pilot_mode == "ALT_HOLD",
-                               nudges=DeadBandPulser(config.esc_dead_band_us, 1.0 / config.step))
+                               nudges=DeadBandPulser(config.esc_dead_band_us, 1.0 / config.step, self.tcm,
+                                                     self.f_max, self.f_min))
         self.piloting = False  # the pilot has taken the vehicle
         self._events: TextIO | None = open(config.events, "a", buffering=1) if config.events else None
         self._next_state_event = 0.0
