@@ -66,6 +66,7 @@ class DeadBandPulser:
         self.hold = 1.0 / command_rate  # s each send is held until the next
         self._axes = {name: _Axis() for name in ("x", "y", "r", "z")}
         self._last: float | None = None
+        self._pulse_forces: dict[tuple[str, int, float, float], float] = {}  # _pulse_force's, as the gains give them
 
     def reset(self) -> None:
         """Forget what is owed (neutral was sent: a fault, a new start)."""
@@ -136,11 +137,16 @@ class DeadBandPulser:
         return tuple(axis.sign * pulse if axis.on else 0 for axis in axes)
 
     def _pulse_force(self, name: str, stick: int, gain: float, throttle_gain: float) -> float:
-        """The force (N, N m) along its own axis of one axis's pulse ``stick`` alone (the others neutral)."""
-        sticks = {"x": 0, "y": 0, "r": 0, "z": ardusub.THROTTLE_NEUTRAL}
-        sticks[name] += stick
-        j = {"x": 0, "y": 1, "z": 2, "r": 3}[name]
-        return abs(float(ardusub.force_demand_from_sticks(Sticks(**sticks), gain, throttle_gain, *self._thrusters)[j]))
+        """The force (N, N m) along its own axis of one axis's pulse ``stick`` alone (the others neutral); the same
+        for every send at the same gains, so it is worked out once for them."""
+        key = (name, stick, gain, throttle_gain)
+        if key not in self._pulse_forces:
+            sticks = {"x": 0, "y": 0, "r": 0, "z": ardusub.THROTTLE_NEUTRAL}
+            sticks[name] += stick
+            j = {"x": 0, "y": 1, "z": 2, "r": 3}[name]
+            force = ardusub.force_demand_from_sticks(Sticks(**sticks), gain, throttle_gain, *self._thrusters)[j]
+            self._pulse_forces[key] = abs(float(force))
+        return self._pulse_forces[key]
 
 
 def _within(value: int, lower: int, upper: int) -> int:
