@@ -111,7 +111,7 @@ def thrust_from_commands(commands: np.ndarray, f_max: float, f_min: float, dead_
 
 def pwm_from_commands(commands: np.ndarray) -> np.ndarray:
     """Motor PWM (microseconds) as ArduSub writes it (MOT_n_DIRECTION = 1)."""
-    return np.rint(1500.0 + 400.0 * np.clip(commands, -1.0, 1.0)).astype(int)
+    return np.rint(1500.0 + PWM_PER_COMMAND * np.clip(commands, -1.0, 1.0)).astype(int)
 
 
 def force_demand_from_axes(axes: Axes, tcm: np.ndarray, f_max: float, f_min: float,
