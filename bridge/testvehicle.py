@@ -79,6 +79,7 @@ from vehicles.frames import wrap_angle  # noqa: E402
 from vehicles.models import get_model, make_env  # noqa: E402
 from vehicles.models.dynamics import advance  # noqa: E402
 from vehicles.plant import PlantTable, named_numbers, plant_from_pairs, plant_model  # noqa: E402
+from vehicles.schema import EscDeadBandUs, decode  # noqa: E402
 
 log = logging.getLogger("bridge.testvehicle")
 
@@ -550,8 +551,7 @@ def parse_args(argv: list[str] | None = None) -> VehicleConfig:
                     help="PWM microseconds either side of 1500 in which the ESCs give no thrust (0: ideal ESCs)")
     a = ap.parse_args(argv)
     try:
-        if not 0.0 <= a.esc_dead_band_us <= 100.0:
-            raise ValueError(f"--esc-dead-band-us: expected 0 to 100 microseconds, got {a.esc_dead_band_us:g}")
+        decode(a.esc_dead_band_us, EscDeadBandUs, "--esc-dead-band-us")  # the bridge option's rule
         track = read_track(a.pilot) if a.pilot else None
         plant = parse_plant(a.plant)
         for name, place in (("--origin", a.origin), ("--home", a.home)):

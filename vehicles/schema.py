@@ -26,6 +26,7 @@ from msgspec import Meta
 BIG = 1e9  # bound of every "finite" number: TOML reads inf and nan, which no field of a scenario means
 Finite = Annotated[float, Meta(ge=-BIG, le=BIG)]
 NonNegative = Annotated[float, Meta(ge=0.0, le=BIG)]
+EscDeadBandUs = Annotated[float, Meta(ge=0.0, le=100.0)]  # PWM microseconds about 1500 without thrust
 Positive = Annotated[float, Meta(gt=0.0, le=BIG)]
 Count = Annotated[int, Meta(ge=0, le=2**31 - 1)]
 
@@ -265,7 +266,7 @@ class BridgeTable(Config):
     heartbeat_rate: Annotated[float, Meta(ge=1.0, le=50.0)] = 2.0
     # microseconds of PWM either side of 1500 in which the ESCs give no thrust (a Basic ESC's, ArduSub's
     # simulator's): smaller demands go out as pulses beyond it (bridge/deadband.py); 0 for ESCs without one
-    esc_dead_band_us: Annotated[float, Meta(ge=0.0, le=100.0)] = 25.0
+    esc_dead_band_us: EscDeadBandUs = 25.0
     # the thrusters' full reverse thrust over their full forward thrust, which the sticks are solved for (a T200's
     # 0.78 in the model; ArduSub's simulator's thrusters are symmetric, 1). None: the model's
     thrust_reverse_ratio: Annotated[float, Meta(ge=0.5, le=1.5)] | None = None
