@@ -1,16 +1,23 @@
 """The estimators: convergence, their preparation between ticks changing no number, the disturbance estimator's
-bounds, and case 1 holding its slots with plants that differ from their model."""
+bounds, case 1 holding its slots with plants that differ from their model, and a navigating follower's current
+keeping pace with a turn."""
+
+import dataclasses
 
 import numpy as np
 import pytest
 
+from fleet import resources
 from fleet.cases import case1, case1_parts
+from fleet.seeds import reseeded
 from fleet.simulation import Simulation
+from vehicles.control import mpc
 from vehicles.control.estimator import CurrentEstimator, DisturbanceEstimator
 from vehicles.metrics import formation_errors, steady_state_error, steady_window
 from vehicles.models import make_env, remus100
 from vehicles.models.dynamics import advance
 from vehicles.plant import PlantTable, plant_model
+from vehicles.scenario import load_scenario_file
 
 
 def test_the_estimate_converges_on_a_constant_current():
@@ -204,3 +211,25 @@ def test_forgetting_the_force_keeps_the_current_and_starts_the_force_afresh():
     estimator.forget_force()
     assert np.array_equal(estimator.current, current) and np.all(estimator.force_coefficients == 0.0)
     assert np.allclose(estimator.cov[3:, 3:], np.diag([1.0, 0.25]) ** 2) and np.all(estimator.cov[0:3, 3:] == 0.0)
+
+
+def _low_drag_turn_sway(monkeypatch: pytest.MonkeyPatch, walk: float) -> float:
+    """case1-realistic-low-drag, run 16 of ``fleet seeds``: auv2's steady sway error (true state) in its first turn,
+    its navigating controller's current walking at ``walk``."""
+    monkeypatch.setattr(mpc, "NAVIGATION_CURRENT_WALK", walk)
+    scenario, _ = load_scenario_file(resources.scenario("case1-realistic-low-drag"))
+    scenario = dataclasses.replace(reseeded(scenario, 16), duration=500.0)
+    log = Simulation(scenario).run()
+    errors = formation_errors(log.times, log.states("auv0")[:, 0:6], log.states("auv2")[:, 0:6], scenario.schedule,
+                              "auv2")
+    return float(steady_state_error(log.times, errors, 300.0, 500.0)[1])
+
+
+def test_a_navigating_followers_current_keeps_pace_with_a_turn(monkeypatch):
+    """On its navigation estimate a follower learns its water from noisy measurements; with the exact state's walk
+    the current it holds for a lighter plant's sway lags the turn (0.33 m here), with NAVIGATION_CURRENT_WALK
+    it keeps pace."""
+    shipped = mpc.NAVIGATION_CURRENT_WALK
+    slow = _low_drag_turn_sway(monkeypatch, 2e-3)
+    paced = _low_drag_turn_sway(monkeypatch, shipped)
+    assert slow > 0.3 and paced < 0.2, (slow, paced)

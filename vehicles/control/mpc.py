@@ -36,6 +36,12 @@ from vehicles.models import VehicleModel, make_env
 from vehicles.schema import Config, Count, Finite, NonNegative, Positive
 
 MAX_SUB_STEPS = 100  # RK4 sub-steps per period of the prediction
+# m/s a period: the current estimate's random walk for a follower on a navigation estimate (on the exact state the
+# estimator's own, 0.002). Its measurement rows are noisier, so its gain is smaller, and in a long turn of a plant
+# that differs the current it holds for the plant's sway (estimator.py) lags as it turns with the hull: at 0.002
+# the 30 %-less-drag turn of case1-realistic-low-drag held 0.33 m of sway in one of 40 seeds, at 0.003 at most
+# 0.27 m over the four realistic scenarios (docs/performance.md, "The realistic scenarios over seeds").
+NAVIGATION_CURRENT_WALK = 3e-3
 # periods: a follower's plan is its prediction, one point a period and its start, and must fit a plan message
 MAX_HORIZON = MAX_PLAN_POINTS - 1
 Fractions = tuple[NonNegative, ...]
@@ -164,7 +170,8 @@ class MpcFollower:
                  config: MpcConfig | None = None, state_noise: StateNoise | None = None) -> None:
         """``state_noise``: how noisy the states it is given are from one period to the next (a navigation
         estimate's, vehicles.navigation); None: the plant's exact state. The disturbance estimator weighs its
-        one-period prediction errors by it, so that it learns the water and the plant, not the noise."""
+        one-period prediction errors by it, so that it learns the water and the plant, not the noise, and lets its
+        current walk faster (NAVIGATION_CURRENT_WALK) to keep pace with a turn all the same."""
         self.model = model
         self.id = follower_id
         self.schedule = schedule
@@ -202,7 +209,8 @@ class MpcFollower:
                                   self.rate_step)
         self.u_prev = model.clip_input(model.neutral_input.copy())
         self.estimator: DisturbanceEstimator | CurrentEstimator = (
-            DisturbanceEstimator(model, cfg.ts, **({} if state_noise is None else {"noise": state_noise.rows()}))
+            DisturbanceEstimator(model, cfg.ts, **({} if state_noise is None else {
+                "noise": state_noise.rows(), "current_walk": NAVIGATION_CURRENT_WALK}))
             if cfg.estimate_force else CurrentEstimator(model, cfg.ts))
         self.qp = DenseQp()
         n_state = model.n_state
