@@ -74,7 +74,7 @@ def test_the_mixed_fleet_scenario_holds_formation_with_a_bridged_follower(tmp_pa
     from vehicles.metrics import formation_errors, steady_state_error
 
     vehicle = vehicles("--position-delay", "2.0", "--start", "-6", "-4", "2", "0")
-    duration = 55.0
+    duration = 70.0  # the steady-state window (its last quarter) starts some 30 s after the telemetry cut
     scenario = tmp_path / "mixed.toml"
     scenario.write_text(MIXED.read_text().replace("udpin:127.0.0.1:14551", vehicle.bridge_link)
                         .replace("duration = 180.0", f"duration = {duration}"))
