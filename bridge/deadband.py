@@ -34,6 +34,7 @@ from bridge.ardusub import Sticks
 SIGNIFICANT = 0.25  # of a group's largest motor command: a motor below it may stay inside the band in a pulse
 MARGIN_US = 2.0  # a pulse's least motor this far beyond the band (PWM is whole microseconds)
 MAX_HOLD_S = 1.0  # a longer gap between sends (a fault, a pause) is not owed
+FORCE_ROW = {"x": 0, "y": 1, "z": 2, "r": 3}  # each stick's row of the force demand [X, Y, Z, N]
 
 
 @dataclass
@@ -87,14 +88,14 @@ class DeadBandPulser:
         x, y, r, z = demand.x, demand.y, demand.r, demand.z
         if horizontal:
             pulse = math.ceil(self.edge * 1000.0 / gain)  # one axis's stick that puts every motor beyond the band
-            x, y, r = self._pulses({name: force[j] for name, j in (("x", 0), ("y", 1), ("r", 3))}, pulse, gain,
+            x, y, r = self._pulses({name: force[FORCE_ROW[name]] for name in ("x", "y", "r")}, pulse, gain,
                                    throttle_gain, held)
         else:
             for name in ("x", "y", "r"):
                 self._axes[name].reset()
         if vertical:
             pulse = math.ceil(self.edge * 1000.0 / (2.0 * gain * throttle_gain))
-            (dz,) = self._pulses({"z": -force[2]}, pulse, gain, throttle_gain, held)  # up, as the throttle
+            (dz,) = self._pulses({"z": -force[FORCE_ROW["z"]]}, pulse, gain, throttle_gain, held)  # up, as the throttle
             z = ardusub.THROTTLE_NEUTRAL + dz
         else:
             self._axes["z"].reset()
@@ -143,8 +144,7 @@ class DeadBandPulser:
         if key not in self._pulse_forces:
             sticks = {"x": 0, "y": 0, "r": 0, "z": ardusub.THROTTLE_NEUTRAL}
             sticks[name] += stick
-            j = {"x": 0, "y": 1, "z": 2, "r": 3}[name]
-            force = ardusub.force_demand_from_sticks(Sticks(**sticks), gain, throttle_gain, *self._thrusters)[j]
+            force = self._force(Sticks(**sticks), gain, throttle_gain)[FORCE_ROW[name]]
             self._pulse_forces[key] = abs(float(force))
         return self._pulse_forces[key]
 
