@@ -52,15 +52,15 @@ def all_finite(a: np.ndarray) -> bool:
 
 
 @nb.njit(cache=True, nogil=True)
-def fill_estimate(xs: np.ndarray, reading: np.ndarray, rates: np.ndarray, out: np.ndarray) -> None:
-    """out[0:12] = the estimated eta and nu: the filter's position; roll and pitch as read, the heading as read less
-    the bias (wrapped); the DVL's velocity less the scale error; the rates as read. ``reading`` = [u, v, w, roll,
-    pitch, heading]."""
+def fill_estimate(xs: np.ndarray, velocity: np.ndarray, attitude: np.ndarray, rates: np.ndarray,
+                  out: np.ndarray) -> None:
+    """out[0:12] = the estimated eta and nu: the filter's position; the (smoothed) roll and pitch, the heading less
+    the bias (wrapped); the DVL's ``velocity`` [u, v, w] less the scale error; the rates as read."""
     out[0], out[1], out[2] = xs[NORTH], xs[EAST], xs[DOWN]
-    out[3], out[4] = reading[3], reading[4]
-    out[5] = (reading[5] - xs[BIAS] + math.pi) % (2.0 * math.pi) - math.pi
+    out[3], out[4] = attitude[0], attitude[1]
+    out[5] = (attitude[2] - xs[BIAS] + math.pi) % (2.0 * math.pi) - math.pi
     k = 1.0 / (1.0 + xs[SCALE])
-    out[6], out[7], out[8] = reading[0] * k, reading[1] * k, reading[2] * k
+    out[6], out[7], out[8] = velocity[0] * k, velocity[1] * k, velocity[2] * k
     out[9], out[10], out[11] = rates[0], rates[1], rates[2]
 
 
@@ -319,3 +319,48 @@ def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.
         implied = rot[i, 0] * measured_body[0] + rot[i, 1] * measured_body[1] + rot[i, 2] * measured_body[2]
         disagreement[i] = leader[i] - implied - xs[i]
     return kalman_update(xs, p, nu, h, r, gate)
+
+
+DVL_REFUSED, AHRS_REFUSED, OVERFLOW, DEPTH_REFUSED = 1, 2, 4, 8  # what ``advance`` refused, as bits
+NOT_TRIED = -1  # ``advance``'s depth status when the depth reading was refused
+
+
+@nb.njit(cache=True, nogil=True)
+def advance(xs: np.ndarray, p: np.ndarray, last: np.ndarray, prev: np.ndarray, rates: np.ndarray,
+            attitude: np.ndarray, attitude_var: np.ndarray, dvl: np.ndarray, ahrs: np.ndarray, depth: float,
+            dt: float, started: bool, var_att: np.ndarray, var_rate: float, noise: np.ndarray,
+            depth_variance: float, depth_gate: float, disagreement: np.ndarray) -> tuple[int, int]:
+    """One tick's own readings, in one compiled call: the DVL's [u, v, w] and the AHRS's [roll, pitch, heading,
+    p, q, r] become the newest reading ``last`` = [u, v, w, roll, pitch, heading] and ``rates`` (each only when
+    finite: a refused one leaves its last good values); the attitude is smoothed (:func:`smooth_attitude`), the
+    position dead-reckoned over dt from ``prev`` to ``last`` (:func:`propagate`, not before the first reading:
+    ``started`` False), ``prev`` becomes ``last``, and the depth is fused (:func:`update_depth`).
+
+    Returns what was refused (the bits DVL_REFUSED, AHRS_REFUSED, OVERFLOW: the covariance overflowed and the
+    estimate stayed, DEPTH_REFUSED: not finite) and the depth update's status (NOT_TRIED when refused)."""
+    flags = 0
+    if all_finite(dvl):
+        last[0], last[1], last[2] = dvl[0], dvl[1], dvl[2]
+    else:
+        flags |= DVL_REFUSED
+    if all_finite(ahrs):
+        last[3], last[4], last[5] = ahrs[0], ahrs[1], ahrs[2]
+        mean_rates = np.empty(3)
+        for i in range(3):
+            mean_rates[i] = 0.5 * (rates[i] + ahrs[3 + i])
+            rates[i] = ahrs[3 + i]
+        if started and dt > 0.0:
+            smooth_attitude(attitude, attitude_var, ahrs[0:3], mean_rates, dt, var_att, var_rate)
+        else:
+            attitude[0], attitude[1], attitude[2] = ahrs[0], ahrs[1], ahrs[2]
+    else:
+        flags |= AHRS_REFUSED
+    if not started:
+        prev[:] = last
+    if dt > 0.0 and not propagate(xs, p, prev, last, dt, noise):
+        flags |= OVERFLOW
+    prev[:] = last
+    if not math.isfinite(depth):
+        return flags | DEPTH_REFUSED, NOT_TRIED
+    status, _ = update_depth(xs, p, depth, depth_variance, depth_gate, disagreement)
+    return flags, status

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -28,8 +28,7 @@ from vehicles.navigation.config import NavigationConfig, bias_walk_rad_per_sqrt_
 from vehicles.navigation.sensors import Readings, SensorSuite
 
 
-@dataclass(frozen=True, slots=True)
-class NavCounts:
+class NavCounts(NamedTuple):
     """What the navigator did since the start. A fix "used" is fused; "rejected", refused by the chi-square gate (an
     outlier); a relative fix "dropped" is one due and lost by the modem, "out of range" one due with the leader outside
     the modem's range band or too near for a bearing (both counted by the simulated sensor, so zero when readings come
@@ -60,7 +59,7 @@ class NavCounts:
         return self.absolute_rejected + self.relative_rejected
 
 
-COUNT_NAMES = tuple(f.name for f in fields(NavCounts))
+COUNT_NAMES = NavCounts._fields
 
 
 def horizontal_sigma(nn: Any, ne: Any, ee: Any) -> Any:
@@ -101,8 +100,9 @@ class NavEstimate:
     @property
     def horizontal_sigma(self) -> float:
         """m: the position's horizontal 1-sigma (:func:`horizontal_sigma`)."""
-        c = self.covariance
-        return float(horizontal_sigma(c[0, 0], c[0, 1], c[1, 1]))
+        (nn, ne), (_, ee) = self.covariance[0:2, 0:2].tolist()
+        largest = 0.5 * (nn + ee) + math.sqrt(0.25 * (nn - ee) ** 2 + ne * ne)  # horizontal_sigma, for one estimate
+        return math.sqrt(max(largest, 0.0))
 
     @property
     def heading_bias(self) -> float:
@@ -128,18 +128,16 @@ class NavEstimate:
         ``position_cov`` (the position covariance's upper triangle: nn, ne, nd, ee, ed, dd; m^2),
         ``heading_bias`` and ``heading_bias_std`` (rad), ``dvl_scale`` and ``dvl_scale_std``, ``attitude_std``
         (rad), ``leader_drift`` (m/s, north and east), and every count of :class:`NavCounts` by its name."""
-        c = self.covariance
+        c, x, xs = self.covariance.tolist(), self.x.tolist(), self.state.tolist()
         out: dict[str, Any] = {
-            "t": float(self.t), "eta": self.x[0:6].tolist(), "nu": self.x[6:12].tolist(), "act": self.x[12:].tolist(),
-            "position_cov": [float(c[0, 0]), float(c[0, 1]), float(c[0, 2]), float(c[1, 1]), float(c[1, 2]),
-                             float(c[2, 2])],
-            "heading_bias": self.heading_bias, "heading_bias_std": math.sqrt(max(c[kf.BIAS, kf.BIAS], 0.0)),
-            "dvl_scale": self.dvl_scale, "dvl_scale_std": math.sqrt(max(c[kf.SCALE, kf.SCALE], 0.0)),
+            "t": float(self.t), "eta": x[0:6], "nu": x[6:12], "act": x[12:],
+            "position_cov": [c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]],
+            "heading_bias": xs[kf.BIAS], "heading_bias_std": math.sqrt(max(c[kf.BIAS][kf.BIAS], 0.0)),
+            "dvl_scale": xs[kf.SCALE], "dvl_scale_std": math.sqrt(max(c[kf.SCALE][kf.SCALE], 0.0)),
             "attitude_std": [float(v) for v in self.attitude_std],
-            "leader_drift": self.leader_drift.tolist(),
+            "leader_drift": xs[kf.DRIFT_N:kf.DRIFT_E + 1],
         }
-        for name in COUNT_NAMES:
-            out[name] = getattr(self.counts, name)
+        out.update(self.counts._asdict())
         return out
 
 
@@ -178,6 +176,8 @@ class Navigator:
         self._rates = x0[9:12].copy()  # ... and [p, q, r]
         self._att, self._att_var = x0[3:6].copy(), self._var_att.copy()  # the smoothed attitude and its variance
         self._var_rate = math.radians(ahrs.rate_sigma_deg_s) ** 2
+        self._depth_variance = config.depth.sigma_m**2
+        self._nan = {size: np.full(size, math.nan) for size in (3, 6)}  # a reading of the wrong shape, refused
         self._prev = self._last.copy()  # the reading dead reckoning starts from
         self._actuators = x0[model.actuator_slice].copy()
         self._t = float(t0)
@@ -219,40 +219,24 @@ class Navigator:
         if not math.isfinite(t) or t < self._t or (self._started and t == self._t):
             n["refused"] += 1
             return self._refresh_counts()
-        now = self._last
-        dvl, ahrs = np.asarray(readings.dvl, dtype=float), np.asarray(readings.ahrs, dtype=float)
-        if dvl.shape == (3,) and _finite(dvl):
-            now[0:3] = dvl
-        else:
-            n["refused"] += 1
-        ahrs_now = ahrs.shape == (6,) and _finite(ahrs)
-        if ahrs_now:
-            now[3:6] = ahrs[0:3]
-            mean_rates = 0.5 * (self._rates + ahrs[3:6])
-            self._rates[:] = ahrs[3:6]
-            if self._started and t > self._t:
-                kf.smooth_attitude(self._att, self._att_var, ahrs[0:3], mean_rates, t - self._t, self._var_att,
-                                   self._var_rate)
-            else:
-                self._att[:] = ahrs[0:3]
-        else:
-            n["refused"] += 1
-        if not self._started:
-            self._prev[:] = now
-        if t > self._t and not kf.propagate(self._xs, self._p, self._prev, now, t - self._t, self._noise):
-            n["refused"] += 1  # a reading so large that the covariance overflowed: the estimate stays
-        self._prev[:] = now
-        self._t, self._started = t, True
-
+        dvl, ahrs = self._reading(readings.dvl, 3), self._reading(readings.ahrs, 6)
         try:
             depth = float(readings.depth)
         except (TypeError, ValueError):
             depth = math.nan
-        if math.isfinite(depth):
-            self._fix("depth", kf.update_depth, self._xs, self._p, depth,
-                      self.config.depth.sigma_m**2, self._gate[1], self._disagreement)
-        else:
-            n["refused"] += 1
+        refused, depth_status = kf.advance(
+            self._xs, self._p, self._last, self._prev, self._rates, self._att, self._att_var, dvl, ahrs, depth,
+            t - self._t, self._started, self._var_att, self._var_rate, self._noise, self._depth_variance,
+            self._gate[1], self._disagreement)
+        n["refused"] += refused.bit_count()
+        ahrs_now = not refused & kf.AHRS_REFUSED
+        self._t, self._started = t, True
+        if depth_status == kf.USED:  # the usual case, without the gate's bookkeeping
+            self._streak["depth"] = 0
+            n["depth_used"] += 1
+        elif depth_status != kf.NOT_TRIED:
+            self._fix("depth", kf.update_depth, self._xs, self._p, depth, self._depth_variance, self._gate[1],
+                      self._disagreement, status=depth_status)
         if readings.absolute is not None and self.config.absolute_fix is not None:
             z = np.asarray(readings.absolute, dtype=float)
             if z.shape == (2,) and _finite(z):
@@ -269,6 +253,17 @@ class Navigator:
                 n["refused"] += 1
         self._estimate = self._make_estimate()
         return self._estimate
+
+    def _reading(self, values: Any, size: int) -> np.ndarray:
+        """``values`` as ``size`` float64 numbers; NaNs (refused by the filter) when they are not."""
+        if type(values) is np.ndarray and values.dtype == np.float64:
+            a = values
+        else:
+            try:
+                a = np.asarray(values, dtype=float)
+            except (TypeError, ValueError):
+                return self._nan[size]
+        return a if a.shape == (size,) else self._nan[size]
 
     def _relative(self, readings: Readings, leader_believed: Any, ahrs_now: bool) -> None:
         sensor = self.sensors.relative
@@ -291,13 +286,14 @@ class Navigator:
         self._fix("relative", kf.update_relative, self._xs, self._p, self._last[3:6], self._leader, self._z3,
                   self._sigma3, self._var_att, self._gate[3], self._min_horizontal, self._disagreement)
 
-    def _fix(self, kind: str, update: Callable[..., tuple[int, float]], *args: Any) -> None:
-        """One fix through the gate. After ``reacquire_after`` gated fixes of this kind in a row, the position
+    def _fix(self, kind: str, update: Callable[..., tuple[int, float]], *args: Any, status: int | None = None) -> None:
+        """One fix through the gate (``status``: what ``update(*args)`` already returned, if it was called). After ``reacquire_after`` gated fixes of this kind in a row, the position
         covariance is widened by the outer product of the disagreement (the position this fix implies less the
         estimate): the fix then passes the gate (its normalised innovation falls below 1) and moves the estimate
         most of the way to it."""
         n = self._n
-        status, _ = update(*args)
+        if status is None:
+            status, _ = update(*args)
         if status == kf.GATED:
             self._streak[kind] += 1
             after = self.config.filter.reacquire_after
@@ -326,11 +322,8 @@ class Navigator:
     def _make_estimate(self) -> NavEstimate:
         xs, p = self._xs, self._p
         x = np.empty(self.model.n_state)
-        reading = self._last.copy()
-        reading[3:6] = self._att  # the smoothed attitude (kf.smooth_attitude), the heading less the bias below
-        kf.fill_estimate(xs, reading, self._rates, x)
+        kf.fill_estimate(xs, self._last, self._att, self._rates, x)  # the smoothed attitude, the heading less the bias
         x[self._act] = self._actuators
-        std = np.sqrt(self._att_var)
-        heading = math.sqrt(std[2] ** 2 + max(p[kf.BIAS, kf.BIAS], 0.0))
-        return NavEstimate(self._t, x, xs.copy(), p.copy(), (float(std[0]), float(std[1]), heading),
-                           NavCounts(*self._n.values()))
+        roll, pitch, heading = self._att_var.tolist()
+        std = (math.sqrt(roll), math.sqrt(pitch), math.sqrt(heading + max(p[kf.BIAS, kf.BIAS], 0.0)))
+        return NavEstimate(self._t, x, xs.copy(), p.copy(), std, NavCounts(*self._n.values()))

@@ -206,6 +206,15 @@ def test_non_finite_readings_given_to_fuse_are_refused():
     assert np.isfinite(e.x).all() and np.isfinite(e.covariance).all()
 
 
+def test_readings_that_are_no_numbers_or_of_the_wrong_shape_are_refused_not_raised():
+    nav = Navigator(TARGET, MODEL, X0)
+    r = nav.sensors.measure(0.0, X0, LEADER)
+    e = nav.fuse(dc_replace(r, dvl="fast", ahrs=np.zeros(5)), LEADER, None)
+    assert e.counts.refused == 2 and np.isfinite(e.x).all()  # the DVL and the AHRS; dead reckoning goes on
+    good = nav.fuse(nav.sensors.measure(1.0, X0, LEADER), LEADER, None)
+    assert good.counts.refused == 2 and good.counts.depth_used == 2
+
+
 def test_outliers_are_gated_and_counted_and_do_not_move_the_estimate():
     cfg = replace(TARGET, relative_fix=RelativeFixConfig(period_s=1.0, dropout=0.0),
                   absolute_fix=AbsoluteFixConfig(period_s=10.0, sigma_m=1.0))
