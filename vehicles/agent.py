@@ -135,8 +135,12 @@ class VehicleAgent:
         """The distance from the slot as this follower knows it (its state estimate, its leader's plan)."""
         if leader_plan is None:
             return math.inf
-        slot = self.schedule.desired_position(self.id, t, leader_plan.sample(np.array([t]))[0])
-        return math.sqrt(float(np.sum((np.asarray(x[0:3], dtype=float) - slot) ** 2)))
+        north, east, down, _, _, psi = leader_plan.at(t).tolist()
+        surge, sway, heave = self.schedule.offset(self.id, t).tolist()
+        c, s = math.cos(psi), math.sin(psi)  # the slot: FormationSchedule.desired_position, for one time
+        x_n, x_e, x_d = float(x[0]), float(x[1]), float(x[2])
+        return math.sqrt((x_n - north - (c * surge - s * sway)) ** 2 + (x_e - east - (s * surge + c * sway)) ** 2
+                         + (x_d - down - heave) ** 2)
 
     def _guided(self, t: float, x: np.ndarray, leader_plan: Plan | None,
                 neighbour_plans: Sequence[Plan]) -> tuple[Plan | None, Sequence[Plan]]:
@@ -148,7 +152,7 @@ class VehicleAgent:
                 self.controller.schedule = self.schedule
             return leader_plan, neighbour_plans
         if not self.hold.active:
-            centre = None if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
+            centre = None if leader_plan is None else leader_plan.at(t)[0:3]
             self.hold.start(t, x, self.schedule, self.monitor.config.safe_speed, centre)
             self.controller.schedule = self.hold.schedule
         others = list(neighbour_plans) if leader_plan is None else [*neighbour_plans, leader_plan]
@@ -157,7 +161,7 @@ class VehicleAgent:
     def _pursued(self, t: float, x: np.ndarray, leader_plan: Plan | None) -> Plan:
         """What a camera-guided follower tracks: its camera looks at the target (the leader plan's sample at t,
         the simulation's truth), and the pursuit turns the detection, if any, into the plan for its MPC."""
-        truth = np.full(3, np.nan) if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
+        truth = np.full(3, np.nan) if leader_plan is None else leader_plan.at(t)[0:3]
         x = np.asarray(x, dtype=float)
         detection = self.camera.observe(t, x[0:6], truth)
         last = self._last_output

@@ -47,7 +47,6 @@ from vehicles.models import make_env
 from vehicles.control.leader import LeaderController, programmed_input
 from vehicles.link import AcousticLink
 from vehicles.navigation import NavEstimate, Navigator
-from vehicles.navigation.navigator import COUNT_NAMES
 from vehicles.packets import LEADER, STATE, PacketError
 from vehicles.peers import LeaderReplica, Peers, leader_layout, start_packet
 from vehicles.scenario import Scenario
@@ -463,7 +462,7 @@ class VehicleNode:
         clock's) and is fused against where the leader's plan puts it."""
         if self.navigator is None:
             return x_true, 0.0
-        believed = None if leader_plan is None else leader_plan.sample(np.array([t]))[0, 0:3]
+        believed = None if leader_plan is None else leader_plan.at(t)[0:3]
         self.last_nav = self.navigator.update(t, x_true, clock.get("leader"), believed)
         return self.last_nav.x.copy(), self.last_nav.horizontal_sigma
 
@@ -659,7 +658,7 @@ class VehicleNode:
         if self.last_nav is not None:
             nav = self.last_nav.plain()
             extra_parts["nav"] = {"k": k, "t": t, **{name: nav[name] for name in NAV_FIELDS},
-                                  "counts": {name: nav[name] for name in COUNT_NAMES}}
+                                  "counts": self.last_nav.counts._asdict()}
         if packet is not None:
             extra_parts["packet"] = packet
         return Outgoing("tick", encode_tick(

@@ -24,6 +24,14 @@ def test_positions_into_writes_the_samples_positions_and_says_whether_they_are_f
     assert not steep.positions_into(np.array([0.5, 5.0]), np.zeros((2, 3)))
 
 
+def test_at_is_the_samples_row_read_only_and_kept_for_the_same_time():
+    plan = _plan(np.arange(0.0, 41.0), np.linspace(0.0, 60.0, 41))
+    row = plan.at(7.25)
+    assert np.array_equal(row, plan.sample(np.array([7.25]))[0]) and not row.flags.writeable
+    assert plan.at(7.25) is row  # the second ask at the tick: no new sample
+    assert np.array_equal(plan.at(45.0), plan.sample(np.array([45.0]))[0])  # another time: sampled afresh
+
+
 def _qp(n, m, seed):
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(n, n))

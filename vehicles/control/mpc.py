@@ -305,7 +305,7 @@ class MpcFollower:
 
         self._update_loop(t, x, leader)
         if self.trim.on and self.loop is None and self.measurement_fresh and cfg.preview:
-            self.trim.update(self.schedule, self.id, t, x[0:3], leader.sample(np.array([t]))[0])
+            self.trim.update(self.schedule, self.id, t, x[0:3], leader.at(t))
         approach = cfg.approach
         ref = follower_reference(self.schedule, self.id, leader, t, cfg.ts, n_p, current, cfg.preview,
                                  cfg.schedule_preview, x[0:3], approach.speed, approach.clearance, approach.taper,

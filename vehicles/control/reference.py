@@ -124,6 +124,17 @@ class Plan:
                           np.ascontiguousarray(self.eta, dtype=np.float64),
                           np.ascontiguousarray(times, dtype=np.float64))
 
+    def at(self, t: float) -> np.ndarray:
+        """Eta at the one time t, read-only: :meth:`sample`'s row, kept for the next call at the same time (a
+        follower's navigation, its monitor and its slot trim each ask for the leader's at the tick)."""
+        kept = self.__dict__.get("_at")  # not a field: no part of the dataclass
+        if kept is not None and kept[0] == t:
+            return kept[1]
+        row = self.sample(np.array([t], dtype=np.float64))[0]
+        row.flags.writeable = False
+        self.__dict__["_at"] = (t, row)
+        return row
+
     def positions_into(self, times: np.ndarray, out: np.ndarray) -> bool:
         """The positions of :meth:`sample` at ``times`` written into ``out`` (len(times), 3); whether they are all
         finite (a follower stacks its neighbours' this way, one compiled call each)."""
