@@ -105,5 +105,17 @@ def moved_on(x: np.ndarray, dt: float) -> np.ndarray:
     """A copy of state x (eta, nu, ...) with its position moved on by its own body velocity over dt seconds: where
     a vehicle will be if it keeps its velocity (a navigating vehicle's plan start, a bridge's state carried on)."""
     ahead = np.array(x, dtype=float)
-    ahead[0:3] += dt * (rzyx(float(x[3]), float(x[4]), float(x[5])) @ ahead[6:9])
+    if ahead.ndim != 1 or ahead.shape[0] < 9:
+        raise ValueError(f"moved_on: a state of at least 9 numbers (eta, u, v, w), got shape {ahead.shape}")
+    _move_position(ahead, float(dt))
     return ahead
+
+
+@nb.njit(cache=True, nogil=True)
+def _move_position(x: np.ndarray, dt: float) -> None:
+    """x[0:3] += dt R(x[3:6]) x[6:9], in place."""
+    r = np.empty((3, 3))
+    rzyx_into(x[3], x[4], x[5], r)
+    u, v, w = x[6], x[7], x[8]
+    for i in range(3):
+        x[i] += dt * (r[i, 0] * u + r[i, 1] * v + r[i, 2] * w)
