@@ -809,11 +809,10 @@ _PACKERS["tick"]["parts"] = _pack_parts
 def _wire(kind: str, fields: Mapping[str, Any]) -> dict[str, Any]:
     """``v``, ``kind`` and the fields, the packed ones packed (numpy arrays and scalars elsewhere left as they
     are, for the encoder's hook)."""
-    packers = _PACKERS.get(kind, {})
-    out = {"v": VERSION, "kind": kind}
-    for name, value in fields.items():
-        pack = packers.get(name)
-        out[name] = pack(value) if pack is not None else value
+    out = {"v": VERSION, "kind": kind, **fields}
+    for name, pack in _PACKERS.get(kind, {}).items():  # the few packed fields, in place: the order stays the fields'
+        if name in fields:
+            out[name] = pack(fields[name])
     return out
 
 
