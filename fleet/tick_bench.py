@@ -1,4 +1,5 @@
-"""What a follower's whole tick costs: ``python -m fleet.tick_bench SCENARIO [--checkout DIR] [--runs 3]``.
+"""What a follower's whole tick costs: ``python -m fleet.tick_bench SCENARIO [--checkout DIR] [--exact-navigation]
+[--runs 3]``.
 
 The MPC step is what ``fleet.step_bench`` times; around it a follower's ``VehicleNode.tick`` also runs its
 navigation filter, its monitor, its plant and the encoding of its messages. This flies the scenario in process and
@@ -6,6 +7,8 @@ sums the thread CPU time of every follower's ``tick`` (ticks 50 to 450, after co
 its MPC step (the controller's own ``cpu_ms``), per follower tick. ``--checkout DIR`` measures another checkout's
 code the same way (its ``fleet`` and ``vehicles`` on the path, this module's measuring), so that old and new code
 can be alternated in one session; the machine speed (fleet.bench) is printed beside every run.
+``--exact-navigation`` flies the scenario without its navigation tables (``fleet.seeds.exact_navigation``): the
+same followers reading their true states, so that what the filter costs is the difference from the run without.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ WARM_TICKS = 50  # ticks flown before the measurement: compilation, the start
 MEASURED_TICKS = 400
 
 
-def measure(scenario_name: str) -> dict[str, float]:
+def measure(scenario_name: str, exact_navigation: bool = False) -> dict[str, float]:
     """One in-process run of the scenario: the mean node tick and MPC step of a follower, in ms of thread CPU."""
     import fleet.nodes.vehicle as node_module
     from fleet.resources import scenario as shipped
@@ -45,6 +48,10 @@ def measure(scenario_name: str) -> dict[str, float]:
     node_module.VehicleNode.tick = timed
     try:
         scenario, _ = load_scenario_file(shipped(scenario_name))
+        if exact_navigation:
+            from fleet.seeds import exact_navigation as without_navigation
+
+            scenario = without_navigation(scenario)
         simulation = Simulation(scenario)
         for _ in range(WARM_TICKS):
             simulation.step()
@@ -57,14 +64,14 @@ def measure(scenario_name: str) -> dict[str, float]:
     return {"node_tick_ms": 1e3 * totals["tick"] / n, "mpc_step_ms": 1e3 * totals["step"] / n}
 
 
-def _in_checkout(checkout: Path, scenario: str) -> dict[str, float]:
+def _in_checkout(checkout: Path, scenario: str, exact_navigation: bool = False) -> dict[str, float]:
     """``measure`` run with another checkout's packages (its working directory first on the path)."""
     here = str(Path(__file__).resolve().parents[1])
     code = (f"import sys; sys.path[:0] = [{str(checkout)!r}]; sys.path.append({here!r}); "
             "from vehicles.process import prepare; prepare(); import json; "
             "from importlib.util import spec_from_file_location, module_from_spec; "
             f"spec = spec_from_file_location('tick_bench', {__file__!r}); m = module_from_spec(spec); "
-            f"spec.loader.exec_module(m); print(json.dumps(m.measure({scenario!r})))")
+            f"spec.loader.exec_module(m); print(json.dumps(m.measure({scenario!r}, {exact_navigation!r})))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=checkout,
                           env={**os.environ, "PYTHONPATH": str(checkout)})
     if done.returncode != 0:
@@ -76,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m fleet.tick_bench", description=__doc__.splitlines()[0])
     parser.add_argument("scenario", help="a shipped scenario's name, or a file")
     parser.add_argument("--checkout", type=Path, help="measure this checkout's code instead")
+    parser.add_argument("--exact-navigation", action="store_true",
+                        help="without the scenario's navigation tables: the followers read their true states")
     parser.add_argument("--runs", type=int, default=1)
     args = parser.parse_args(argv)
     from vehicles.process import prepare
@@ -85,8 +94,10 @@ def main(argv: list[str] | None = None) -> int:
 
     for run in range(args.runs):
         speed = machine_speed()
-        figures = _in_checkout(args.checkout, args.scenario) if args.checkout else measure(args.scenario)
-        print(f"{args.scenario} ({args.checkout or 'this checkout'}), run {run + 1}: node tick "
+        figures = _in_checkout(args.checkout, args.scenario, args.exact_navigation) if args.checkout \
+            else measure(args.scenario, args.exact_navigation)
+        label = f"{args.scenario}{', exact navigation' if args.exact_navigation else ''}"
+        print(f"{label} ({args.checkout or 'this checkout'}), run {run + 1}: node tick "
               f"{figures['node_tick_ms']:.3f} ms, MPC step {figures['mpc_step_ms']:.3f} ms per follower tick; "
               f"machine speed {speed:.3f} ms", flush=True)
     return 0
