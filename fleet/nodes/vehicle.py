@@ -60,7 +60,6 @@ LOGGED_REFUSALS = 3  # clocks refused that are also logged; a flood shows only i
 LEARN_SIGMA_M = 0.5  # m: a navigation estimate less certain than this (horizontal 1-sigma) teaches no disturbance
 LOST_CLEARANCE_MPS = 0.1  # m/s: how fast the clearance kept from a lost neighbour's last plan grows
 MAX_LOST_CLEARANCE_M = 20.0  # m: and at most
-NAV_FIELDS = ("eta", "nu", "position_cov", "heading_bias", "heading_bias_std")  # of a nav estimate, in its message
 
 
 @dataclass(frozen=True)
@@ -656,9 +655,7 @@ class VehicleNode:
         if result.health is not None:
             extra_parts["health"] = {"k": k, "t": t, "mode": result.health.mode, "causes": list(result.health.causes)}
         if self.last_nav is not None:
-            nav = self.last_nav.plain()
-            extra_parts["nav"] = {"k": k, "t": t, **{name: nav[name] for name in NAV_FIELDS},
-                                  "counts": self.last_nav.counts._asdict()}
+            extra_parts["nav"] = {"k": k, "t": t, **self.last_nav.message_fields()}
         if packet is not None:
             extra_parts["packet"] = packet
         return Outgoing("tick", encode_tick(

@@ -321,7 +321,7 @@ def update_relative(xs: np.ndarray, p: np.ndarray, ahrs: np.ndarray, leader: np.
     return kalman_update(xs, p, nu, h, r, gate)
 
 
-DVL_REFUSED, AHRS_REFUSED, OVERFLOW, DEPTH_REFUSED = 1, 2, 4, 8  # what ``advance`` refused, as bits
+DVL_REFUSED, AHRS_REFUSED, OVERFLOW, DEPTH_REFUSED, ACTUATORS_REFUSED = 1, 2, 4, 8, 16  # what ``advance`` refused
 NOT_TRIED = -1  # ``advance``'s depth status when the depth reading was refused
 
 
@@ -329,15 +329,19 @@ NOT_TRIED = -1  # ``advance``'s depth status when the depth reading was refused
 def advance(xs: np.ndarray, p: np.ndarray, last: np.ndarray, prev: np.ndarray, rates: np.ndarray,
             attitude: np.ndarray, attitude_var: np.ndarray, dvl: np.ndarray, ahrs: np.ndarray, depth: float,
             dt: float, started: bool, var_att: np.ndarray, var_rate: float, noise: np.ndarray,
-            depth_variance: float, depth_gate: float, disagreement: np.ndarray) -> tuple[int, int]:
+            depth_variance: float, depth_gate: float, disagreement: np.ndarray, actuators_read: np.ndarray,
+            actuators: np.ndarray, estimate: np.ndarray) -> tuple[int, int]:
     """One tick's own readings, in one compiled call: the DVL's [u, v, w] and the AHRS's [roll, pitch, heading,
     p, q, r] become the newest reading ``last`` = [u, v, w, roll, pitch, heading] and ``rates`` (each only when
     finite: a refused one leaves its last good values); the attitude is smoothed (:func:`smooth_attitude`), the
     position dead-reckoned over dt from ``prev`` to ``last`` (:func:`propagate`, not before the first reading:
-    ``started`` False), ``prev`` becomes ``last``, and the depth is fused (:func:`update_depth`).
+    ``started`` False), ``prev`` becomes ``last``, and the depth is fused (:func:`update_depth`). The vehicle's
+    measured ``actuators_read`` become ``actuators`` (none read: an empty array), and ``estimate`` gets the
+    estimated state in the model's layout (:func:`fill_estimate`, then the actuators).
 
     Returns what was refused (the bits DVL_REFUSED, AHRS_REFUSED, OVERFLOW: the covariance overflowed and the
-    estimate stayed, DEPTH_REFUSED: not finite) and the depth update's status (NOT_TRIED when refused)."""
+    estimate stayed, DEPTH_REFUSED and ACTUATORS_REFUSED: not finite) and the depth update's status (NOT_TRIED
+    when refused)."""
     flags = 0
     if all_finite(dvl):
         last[0], last[1], last[2] = dvl[0], dvl[1], dvl[2]
@@ -360,7 +364,16 @@ def advance(xs: np.ndarray, p: np.ndarray, last: np.ndarray, prev: np.ndarray, r
     if dt > 0.0 and not propagate(xs, p, prev, last, dt, noise):
         flags |= OVERFLOW
     prev[:] = last
-    if not math.isfinite(depth):
-        return flags | DEPTH_REFUSED, NOT_TRIED
-    status, _ = update_depth(xs, p, depth, depth_variance, depth_gate, disagreement)
+    if actuators_read.shape[0] == actuators.shape[0]:
+        if all_finite(actuators_read):
+            actuators[:] = actuators_read
+        else:
+            flags |= ACTUATORS_REFUSED
+    status = NOT_TRIED
+    if math.isfinite(depth):
+        status, _ = update_depth(xs, p, depth, depth_variance, depth_gate, disagreement)
+    else:
+        flags |= DEPTH_REFUSED
+    fill_estimate(xs, last, attitude, rates, estimate)
+    estimate[12:] = actuators
     return flags, status

@@ -123,6 +123,16 @@ class NavEstimate:
         """The DVL reads (1 + this) times the velocity."""
         return float(self.state[kf.SCALE])
 
+    def message_fields(self) -> dict[str, Any]:
+        """What a ``nav`` message carries of the estimate (fleet/messages.py ``Nav``), as plain numbers: ``eta``,
+        ``nu``, ``position_cov``, ``heading_bias``, ``heading_bias_std`` (as in :meth:`plain`) and ``counts``, the
+        counts by name."""
+        x, c = self.x.tolist(), self.covariance[0:kf.BIAS + 1, 0:kf.BIAS + 1].tolist()
+        return {"eta": x[0:6], "nu": x[6:12],
+                "position_cov": [c[0][0], c[0][1], c[0][2], c[1][1], c[1][2], c[2][2]],
+                "heading_bias": float(self.state[kf.BIAS]),
+                "heading_bias_std": math.sqrt(max(c[kf.BIAS][kf.BIAS], 0.0)), "counts": self.counts._asdict()}
+
     def plain(self) -> dict[str, Any]:
         """Python floats, ints and lists of floats, for a log message: ``t``, ``eta``, ``nu``, ``act``,
         ``position_cov`` (the position covariance's upper triangle: nn, ne, nd, ee, ed, dd; m^2),
@@ -153,6 +163,8 @@ class Navigator:
         x0 = np.array(x0, dtype=float)
         if x0.shape != (model.n_state,) or not _finite(x0) or not math.isfinite(t0):
             raise ValueError(f"Navigator: x0 must be {model.n_state} finite numbers ({model.name}) and t0 finite")
+        if model.actuator_slice != slice(12, model.n_state):
+            raise ValueError(f"Navigator: the actuator states must follow eta and nu ({model.name})")
         self.config, self.model = config, model
         self.sensors = SensorSuite(config, t0)
         f, ahrs = config.filter, config.ahrs
@@ -177,7 +189,9 @@ class Navigator:
         self._att, self._att_var = x0[3:6].copy(), self._var_att.copy()  # the smoothed attitude and its variance
         self._var_rate = math.radians(ahrs.rate_sigma_deg_s) ** 2
         self._depth_variance = config.depth.sigma_m**2
-        self._nan = {size: np.full(size, math.nan) for size in (3, 6)}  # a reading of the wrong shape, refused
+        self._nan = {size: np.full(size, math.nan) for size in (3, 6, model.n_state - 12)}  # a reading of the
+        # wrong shape: refused
+        self._no_actuators = np.empty(0)  # none read this tick
         self._prev = self._last.copy()  # the reading dead reckoning starts from
         self._actuators = x0[model.actuator_slice].copy()
         self._t = float(t0)
@@ -224,11 +238,14 @@ class Navigator:
             depth = float(readings.depth)
         except (TypeError, ValueError):
             depth = math.nan
+        read = self._no_actuators if actuators is None else self._reading(actuators, self._actuators.shape[0])
+        x = np.empty(self.model.n_state)
         refused, depth_status = kf.advance(
             self._xs, self._p, self._last, self._prev, self._rates, self._att, self._att_var, dvl, ahrs, depth,
             t - self._t, self._started, self._var_att, self._var_rate, self._noise, self._depth_variance,
-            self._gate[1], self._disagreement)
+            self._gate[1], self._disagreement, read, self._actuators, x)
         n["refused"] += refused.bit_count()
+        fixes = n["absolute_used"] + n["relative_used"] + n["reacquisitions"]
         ahrs_now = not refused & kf.AHRS_REFUSED
         self._t, self._started = t, True
         if depth_status == kf.USED:  # the usual case, without the gate's bookkeeping
@@ -245,13 +262,9 @@ class Navigator:
             else:
                 n["refused"] += 1
         self._relative(readings, leader_believed_position, ahrs_now)
-        if actuators is not None:
-            a = np.asarray(actuators, dtype=float)
-            if a.shape == self._actuators.shape and _finite(a):
-                self._actuators[:] = a
-            else:
-                n["refused"] += 1
-        self._estimate = self._make_estimate()
+        if n["absolute_used"] + n["relative_used"] + n["reacquisitions"] != fixes:  # a fix moved the estimate on
+            kf.fill_estimate(self._xs, self._last, self._att, self._rates, x)
+        self._estimate = self._make_estimate(x)
         return self._estimate
 
     def _reading(self, values: Any, size: int) -> np.ndarray:
@@ -319,11 +332,13 @@ class Navigator:
         self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, NavCounts(*self._n.values()))
         return self._estimate
 
-    def _make_estimate(self) -> NavEstimate:
+    def _make_estimate(self, x: np.ndarray | None = None) -> NavEstimate:
+        """The estimate of now; ``x``: its state, when ``kf.advance`` (and a fix after it) filled it already."""
         xs, p = self._xs, self._p
-        x = np.empty(self.model.n_state)
-        kf.fill_estimate(xs, self._last, self._att, self._rates, x)  # the smoothed attitude, the heading less the bias
-        x[self._act] = self._actuators
+        if x is None:
+            x = np.empty(self.model.n_state)
+            kf.fill_estimate(xs, self._last, self._att, self._rates, x)  # the smoothed attitude, the heading less
+            x[self._act] = self._actuators  # the bias
         roll, pitch, heading = self._att_var.tolist()
         std = (math.sqrt(roll), math.sqrt(pitch), math.sqrt(heading + max(p[kf.BIAS, kf.BIAS], 0.0)))
         return NavEstimate(self._t, x, xs.copy(), p.copy(), std, NavCounts(*self._n.values()))

@@ -49,6 +49,11 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _all_finite(values: Sequence[float]) -> bool:
+    """Every one of a few numbers finite (in about half the time of a generator through ``all``)."""
+    return all(map(math.isfinite, values))
+
+
 def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, float, float]:
     """:func:`vehicles.sensors.body_polar` in scalar arithmetic (a tenth of its time): bearing, elevation (rad)
     and range (m) of the NED point ``target`` in the body frame of pose ``eta``."""
@@ -171,8 +176,8 @@ class RelativeFix:
     elevation_std: float
 
     def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in (self.range, self.bearing, self.elevation, self.range_std,
-                                              self.bearing_std, self.elevation_std)) and self.range > 0.0
+        return _all_finite((self.range, self.bearing, self.elevation, self.range_std, self.bearing_std,
+                            self.elevation_std)) and self.range > 0.0
 
 
 class RelativeFixSensor:
@@ -195,7 +200,7 @@ class RelativeFixSensor:
         if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
         c = self.config
-        if not all(math.isfinite(v) for v in (x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
+        if not _all_finite((x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
             return None
         bearing, elevation, distance = body_polar(x, leader)
         if distance * math.cos(elevation) < c.min_range_m or distance > c.max_range_m:  # horizontal: too near

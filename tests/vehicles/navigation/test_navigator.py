@@ -14,7 +14,7 @@ from msgspec.structs import replace
 from scipy.stats import chi2
 
 from vehicles.models import get_model
-from vehicles.navigation import (AbsoluteFixConfig, FilterConfig, NavigationConfig, Navigator, RelativeFix,
+from vehicles.navigation import (AbsoluteFixConfig, FilterConfig, NavCounts, NavigationConfig, Navigator, RelativeFix,
                                  RelativeFixConfig)
 from vehicles.navigation.track import S_TURNS, fly, formation_truth
 
@@ -326,3 +326,13 @@ def test_the_attitude_the_controller_gets_is_smoother_than_the_ahrs_reads_it(tra
     assert np.all(np.std(error, axis=0) < 0.7 * read)  # the reading alone: 1.0
     claimed = np.array(Navigator(TARGET, MODEL, flight.truth[0]).update(1.0, flight.truth[1]).attitude_std)
     assert np.all(claimed[0:2] <= read[0:2])
+
+
+def test_message_fields_are_the_nav_messages_part_of_the_plain_form():
+    nav = Navigator(TARGET, MODEL, X0)
+    for k in range(5):
+        e = nav.update(float(k), state_at(k), leader_at(k), leader_at(k))
+    plain, fields = e.plain(), e.message_fields()
+    assert set(fields) == {"eta", "nu", "position_cov", "heading_bias", "heading_bias_std", "counts"}
+    assert all(fields[name] == plain[name] for name in fields if name != "counts")
+    assert fields["counts"] == {name: plain[name] for name in NavCounts._fields} == e.counts._asdict()
