@@ -69,7 +69,7 @@ def horizontal_sigma(nn: Any, ne: Any, ee: Any) -> Any:
     return np.sqrt(np.maximum(largest, 0.0))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
 class NavEstimate:
     """The navigation estimate at time ``t``.
 

@@ -21,6 +21,10 @@ each ``measure`` call draws the same count of numbers whatever the outcome (a fi
 or a non-finite input still draws), as :meth:`vehicles.sensors.Camera.observe` does; the numbers are drawn in blocks
 (:class:`Normals`), which gives the very numbers drawing them call by call would. Two runs with the same seed see
 the same readings, and adding or removing an absolute fix leaves the other sensors' noise unchanged.
+
+Speed: the arithmetic is compiled (numba), and :meth:`SensorSuite.measure` reads the DVL, the AHRS and the depth
+sensor in one compiled call: beside a follower's MPC step, each Python call of a tick costs several times what it
+costs alone (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from statistics import NormalDist
 
+import numba as nb
 import numpy as np
 
 from vehicles.navigation.config import (AbsoluteFixConfig, AhrsConfig, DepthConfig, DvlConfig, NavigationConfig,
@@ -45,18 +50,19 @@ def generators(seed: int) -> dict[str, np.random.Generator]:
     return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children)}
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _all_finite(values: Sequence[float]) -> bool:
     """Every one of a few numbers finite (in about half the time of a generator through ``all``)."""
     return all(map(math.isfinite, values))
 
 
 def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, float, float]:
-    """:func:`vehicles.sensors.body_polar` in scalar arithmetic (a tenth of its time): bearing, elevation (rad)
-    and range (m) of the NED point ``target`` in the body frame of pose ``eta``."""
+    """:func:`vehicles.sensors.body_polar` in scalar arithmetic, compiled: bearing, elevation (rad) and range (m) of
+    the NED point ``target`` in the body frame of pose ``eta``."""
+    return _body_polar(_state(eta), _state(target))
+
+
+@nb.njit(cache=True, nogil=True)
+def _body_polar(eta: np.ndarray, target: np.ndarray) -> tuple[float, float, float]:
     dn, de, dd = target[0] - eta[0], target[1] - eta[1], target[2] - eta[2]
     cf, sf = math.cos(eta[3]), math.sin(eta[3])
     ct, st = math.cos(eta[4]), math.sin(eta[4])
@@ -66,6 +72,32 @@ def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, fl
     y = (-sp * cf + cp * st * sf) * dn + (cp * cf + sf * st * sp) * de + ct * sf * dd
     z = (sp * sf + cp * cf * st) * dn + (-cp * sf + st * sp * cf) * de + ct * cf * dd
     return math.atan2(y, x), math.atan2(z, math.hypot(x, y)), math.sqrt(x * x + y * y + z * z)
+
+
+FIX, NOT_FINITE, OUT_OF_RANGE, DROPPED = range(4)  # what a due relative fix came to (_relative_reading)
+
+
+@nb.njit(cache=True, nogil=True)
+def _relative_reading(x: np.ndarray, leader: np.ndarray, noise: np.ndarray,
+                      params: np.ndarray) -> tuple[int, float, float, float, float]:
+    """A due relative fix from the true pose ``x`` and the leader's true position: what it came to (FIX, or why
+    not), and the measured range, bearing, elevation and the range's 1-sigma. ``noise`` = [bearing, elevation,
+    range, dropout] normals; ``params`` = [min range, max range, dropout quantile, bearing sigma, elevation sigma,
+    range sigma (m), range sigma (fraction of range)]."""
+    for i in range(6):
+        if not math.isfinite(x[i]):
+            return NOT_FINITE, 0.0, 0.0, 0.0, 0.0
+    for i in range(3):
+        if not math.isfinite(leader[i]):
+            return NOT_FINITE, 0.0, 0.0, 0.0, 0.0
+    bearing, elevation, distance = _body_polar(x, leader)
+    if distance * math.cos(elevation) < params[0] or distance > params[1]:  # horizontal: too near
+        return OUT_OF_RANGE, 0.0, 0.0, 0.0, 0.0
+    if noise[3] < params[2]:
+        return DROPPED, 0.0, 0.0, 0.0, 0.0
+    measured = max(distance + (params[5] + params[6] * distance) * noise[2], 1e-3)
+    bearing = (bearing + params[3] * noise[0] + math.pi) % (2.0 * math.pi) - math.pi
+    return FIX, measured, bearing, elevation + params[4] * noise[1], params[5] + params[6] * measured
 
 
 class _Periodic:
@@ -82,21 +114,69 @@ class _Periodic:
 
 
 class Normals:
-    """A generator's standard normals, ``width`` a call, as Python floats. Drawn ``block`` calls at a time (one
-    numpy call instead of one a tick); numpy's Generator fills an array element by element from its stream, so the
-    numbers are those that drawing ``width`` at each call would give."""
+    """A generator's standard normals, ``width`` a call. Drawn ``block`` calls at a time (one numpy call instead of
+    one a tick); numpy's Generator fills an array element by element from its stream, so the numbers are those that
+    drawing ``width`` at each call would give. ``next``: as Python floats; ``next_row``: as a float64 array."""
 
     def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
         self.rng, self.width, self.block = rng, width, block
-        self.rows: list[list[float]] = []
+        self.rows = np.empty((0, width))
         self.i = 0
 
-    def next(self) -> list[float]:
-        if self.i == len(self.rows):
-            self.rows = self.rng.standard_normal((self.block, self.width)).tolist()
+    def next_row(self) -> np.ndarray:
+        if self.i == self.rows.shape[0]:
+            self.rows = self.rng.standard_normal((self.block, self.width))
             self.i = 0
         self.i += 1
         return self.rows[self.i - 1]
+
+    def next(self) -> list[float]:
+        return self.next_row().tolist()
+
+
+@nb.njit(cache=True, nogil=True)
+def _dvl_into(x: np.ndarray, noise: np.ndarray, k: float, sigma: float, out: np.ndarray) -> None:
+    """out = k [u, v, w] + sigma noise."""
+    for i in range(3):
+        out[i] = k * x[6 + i] + sigma * noise[i]
+
+
+@nb.njit(cache=True, nogil=True)
+def _ahrs_into(x: np.ndarray, noise: np.ndarray, bias: float, s_rp: float, s_h: float, s_rate: float,
+               out: np.ndarray) -> None:
+    """out = [roll, pitch, heading + bias (wrapped when finite), p, q, r] plus noise."""
+    out[0] = x[3] + s_rp * noise[0]
+    out[1] = x[4] + s_rp * noise[1]
+    heading = x[5] + bias + s_h * noise[2]
+    out[2] = (heading + math.pi) % (2.0 * math.pi) - math.pi if math.isfinite(heading) else heading
+    for i in range(3):
+        out[3 + i] = x[9 + i] + s_rate * noise[3 + i]
+
+
+@nb.njit(cache=True, nogil=True)
+def _walked(bias: float, walk: float, since: float, t: float, noise: float) -> tuple[float, float]:
+    """The heading bias walked from time ``since`` to t, and the time it is of (not backwards, not to a non-finite
+    t: then unchanged)."""
+    if math.isfinite(t) and t > since:
+        return bias + walk * math.sqrt(t - since) * noise, t
+    return bias, since
+
+
+@nb.njit(cache=True, nogil=True)
+def _own_readings(x: np.ndarray, t: float, bias: float, since: float, dvl_noise: np.ndarray,
+                  ahrs_noise: np.ndarray, depth_noise: np.ndarray, params: np.ndarray, dvl: np.ndarray,
+                  ahrs: np.ndarray) -> tuple[float, float, float]:
+    """The DVL, the AHRS and the depth sensor at one tick in one compiled call (what :meth:`Dvl.measure`,
+    :meth:`Ahrs.measure` and :meth:`DepthSensor.measure` give). ``params`` = [DVL 1 + s, DVL sigma, bias walk,
+    roll and pitch sigma, heading sigma, rate sigma, depth sigma]. Returns the depth, the bias and its time."""
+    _dvl_into(x, dvl_noise, params[0], params[1], dvl)
+    bias, since = _walked(bias, params[2], since, t, ahrs_noise[6])
+    _ahrs_into(x, ahrs_noise, bias, params[3], params[4], params[5], ahrs)
+    return x[2] + params[6] * depth_noise[0], bias, since
+
+
+def _state(x: Sequence[float]) -> np.ndarray:
+    return x if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1 else np.asarray(x, dtype=float)
 
 
 class Dvl:
@@ -109,9 +189,9 @@ class Dvl:
 
     def measure(self, x: Sequence[float]) -> np.ndarray:
         """[u, v, w] measured (non-finite where the state is)."""
-        n = self.noise.next()
-        k, sigma = 1.0 + self.scale, self.config.velocity_sigma
-        return np.array((k * x[6] + sigma * n[0], k * x[7] + sigma * n[1], k * x[8] + sigma * n[2]))
+        out = np.empty(3)
+        _dvl_into(_state(x), self.noise.next_row(), 1.0 + self.scale, self.config.velocity_sigma, out)
+        return out
 
 
 class Ahrs:
@@ -129,14 +209,11 @@ class Ahrs:
     def measure(self, t: float, x: Sequence[float]) -> np.ndarray:
         """[roll, pitch, heading, p, q, r] measured at time t (heading in [-pi, pi) when finite); the bias walks from
         the last call's time to t (not backwards, not over a non-finite time)."""
-        n = self.noise.next()
-        if math.isfinite(t) and t > self.t:
-            self.bias += self.walk * math.sqrt(t - self.t) * n[6]
-            self.t = t
-        heading = x[5] + self.bias + self.s_h * n[2]
-        s_rp, s_rate = self.s_rp, self.s_rate
-        return np.array((x[3] + s_rp * n[0], x[4] + s_rp * n[1], _wrap(heading) if math.isfinite(heading) else heading,
-                         x[9] + s_rate * n[3], x[10] + s_rate * n[4], x[11] + s_rate * n[5]))
+        n = self.noise.next_row()
+        self.bias, self.t = _walked(self.bias, self.walk, self.t, float(t), n[6])
+        out = np.empty(6)
+        _ahrs_into(_state(x), n, self.bias, self.s_rp, self.s_h, self.s_rate, out)
+        return out
 
 
 class DepthSensor:
@@ -145,7 +222,7 @@ class DepthSensor:
         self.noise = Normals(rng, 1)
 
     def measure(self, x: Sequence[float]) -> float:
-        return float(x[2]) + self.config.sigma_m * self.noise.next()[0]
+        return float(x[2]) + self.config.sigma_m * float(self.noise.next_row()[0])
 
 
 class AbsoluteFixSensor:
@@ -163,7 +240,7 @@ class AbsoluteFixSensor:
         return np.array((x[0] + sigma * n[0], x[1] + sigma * n[1]))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
 class RelativeFix:
     """One fix of the leader: range (m), bearing and elevation (rad) in the follower's body frame, with the 1-sigma
     the sensor claims for each (the range's from its own measured range)."""
@@ -191,31 +268,27 @@ class RelativeFixSensor:
         # a dropout is a fourth normal draw below this quantile: one draw call per fix
         self.dropout_below = NormalDist().inv_cdf(config.dropout) if config.dropout > 0.0 else -math.inf
         self.sb, self.se = math.radians(config.bearing_sigma_deg), math.radians(config.elevation_sigma_deg)
+        self._params = np.array([config.min_range_m, config.max_range_m, self.dropout_below, self.sb, self.se,
+                                 config.range_sigma_m, config.range_sigma_fraction])  # for _relative_reading
         self.dropouts = 0
         self.out_of_range = 0
 
     def measure(self, t: float, x: Sequence[float], leader: Sequence[float] | None) -> RelativeFix | None:
         """The fix at t, or None: not due, no leader, a non-finite input, out of the range band, or a dropout."""
-        n = self.noise.next()
+        n = self.noise.next_row()
         if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
-        c = self.config
-        if not _all_finite((x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
-            return None
-        bearing, elevation, distance = body_polar(x, leader)
-        if distance * math.cos(elevation) < c.min_range_m or distance > c.max_range_m:  # horizontal: too near
+        came, distance, bearing, elevation, sigma = _relative_reading(_state(x), _state(leader), n, self._params)
+        if came == FIX:
+            return RelativeFix(distance, bearing, elevation, sigma, self.sb, self.se)
+        if came == OUT_OF_RANGE:
             self.out_of_range += 1
-            return None
-        if n[3] < self.dropout_below:
+        elif came == DROPPED:
             self.dropouts += 1
-            return None
-        sr = c.range_sigma_m + c.range_sigma_fraction * distance
-        measured = max(distance + sr * n[2], 1e-3)
-        return RelativeFix(measured, _wrap(bearing + self.sb * n[0]), elevation + self.se * n[1],
-                           c.range_sigma_m + c.range_sigma_fraction * measured, self.sb, self.se)
+        return None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
 class Readings:
     """Everything the instruments give at one tick (any value may be non-finite: the filter refuses those)."""
 
@@ -241,22 +314,23 @@ class SensorSuite:
         self.relative = None if config.relative_fix is None else RelativeFixSensor(config.relative_fix,
                                                                                    rng["relative_fix"], t0)
         self.start_rng = rng["start"]  # the navigator's start error
+        ahrs = self.ahrs
+        self._params = np.array([1.0 + self.dvl.scale, config.dvl.velocity_sigma, ahrs.walk, ahrs.s_rp, ahrs.s_h,
+                                 ahrs.s_rate, config.depth.sigma_m])  # for _own_readings
 
     def measure(self, t: float, x: np.ndarray, leader: np.ndarray | None = None) -> Readings:
         """The readings at time t of the true state x (12 or more numbers: eta, nu, ...) and, for the relative
         fix, the leader's true position (NED, 3 numbers; None: no leader in the water)."""
         if len(x) < 12:
             raise ValueError(f"a state of at least 12 numbers (eta, nu), got {len(x)}")
-        xl = x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
-        t = float(t)
-        absolute = None if self.absolute is None else self.absolute.measure(t, xl)
-        if self.relative is None:
-            relative = None
-        else:
-            lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
-            relative = self.relative.measure(t, xl, lead)
-        return Readings(t, self.dvl.measure(xl), self.ahrs.measure(t, xl), self.depth.measure(xl), absolute,
-                        relative)
+        x, t = _state(x), float(t)
+        absolute = None if self.absolute is None else self.absolute.measure(t, x.tolist())
+        relative = None if self.relative is None else self.relative.measure(t, x, leader)
+        dvl, ahrs = np.empty(3), np.empty(6)
+        a = self.ahrs
+        depth, a.bias, a.t = _own_readings(_state(x), t, a.bias, a.t, self.dvl.noise.next_row(), a.noise.next_row(),
+                                           self.depth.noise.next_row(), self._params, dvl, ahrs)
+        return Readings(t, dvl, ahrs, depth, absolute, relative)
 
 
 __all__ = ["STREAMS", "AbsoluteFixSensor", "Ahrs", "DepthSensor", "Dvl", "Readings", "RelativeFix",
