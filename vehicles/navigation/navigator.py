@@ -201,6 +201,9 @@ class Navigator:
         self._z3, self._sigma3, self._leader = np.zeros(3), np.zeros(3), np.zeros(3)
         rel = config.relative_fix
         self._min_horizontal = 0.5 * rel.min_range_m if rel is not None else 0.0
+        self._filter_state = (self._xs, self._p, self._last, self._prev, self._rates, self._att, self._att_var)
+        self._filter_constants = (self._var_att, self._var_rate, self._noise, self._depth_variance, self._gate[1],
+                                  self._disagreement)  # kf.advance's arguments: arrays changed in place, numbers
         self._estimate = self._make_estimate()
 
     @property
@@ -217,7 +220,7 @@ class Navigator:
         if x_true.shape != (self.model.n_state,):
             raise ValueError(f"Navigator.update: x_true must have shape ({self.model.n_state},), got {x_true.shape}")
         leader = None if leader_true_position is None else np.asarray(leader_true_position, dtype=float)
-        if leader is not None and not (leader.shape == (3,) and _finite(leader)):
+        if leader is not None and not (leader.shape == (3,) and kf.all_finite(leader)):
             self._n["refused"] += 1  # the sensor sees no leader (and still draws its numbers)
             leader = None
         readings = self.sensors.measure(t, x_true, leader)
@@ -240,10 +243,8 @@ class Navigator:
             depth = math.nan
         read = self._no_actuators if actuators is None else self._reading(actuators, self._actuators.shape[0])
         x = np.empty(self.model.n_state)
-        refused, depth_status = kf.advance(
-            self._xs, self._p, self._last, self._prev, self._rates, self._att, self._att_var, dvl, ahrs, depth,
-            t - self._t, self._started, self._var_att, self._var_rate, self._noise, self._depth_variance,
-            self._gate[1], self._disagreement, read, self._actuators, x)
+        refused, depth_status = kf.advance(*self._filter_state, dvl, ahrs, depth, t - self._t, self._started,
+                                           *self._filter_constants, read, self._actuators, x)
         n["refused"] += refused.bit_count()
         fixes = n["absolute_used"] + n["relative_used"] + n["reacquisitions"]
         ahrs_now = not refused & kf.AHRS_REFUSED
@@ -289,8 +290,8 @@ class Navigator:
         if leader_believed is None or not ahrs_now:  # no leader to range to, or no attitude of this tick
             self._n["refused"] += 1
             return
-        leader = np.asarray(leader_believed, dtype=float)
-        if not fix.is_finite() or leader.shape != (3,) or not _finite(leader):
+        leader = self._reading(leader_believed, 3)
+        if not fix.is_finite() or not kf.all_finite(leader):
             self._n["refused"] += 1
             return
         self._leader[:] = leader
@@ -340,5 +341,5 @@ class Navigator:
             kf.fill_estimate(xs, self._last, self._att, self._rates, x)  # the smoothed attitude, the heading less
             x[self._act] = self._actuators  # the bias
         roll, pitch, heading = self._att_var.tolist()
-        std = (math.sqrt(roll), math.sqrt(pitch), math.sqrt(heading + max(p[kf.BIAS, kf.BIAS], 0.0)))
+        std = (math.sqrt(roll), math.sqrt(pitch), math.sqrt(heading + max(float(p[kf.BIAS, kf.BIAS]), 0.0)))
         return NavEstimate(self._t, x, xs.copy(), p.copy(), std, NavCounts(*self._n.values()))
