@@ -22,9 +22,9 @@ or a non-finite input still draws), as :meth:`vehicles.sensors.Camera.observe` d
 (:class:`Normals`), which gives the very numbers drawing them call by call would. Two runs with the same seed see
 the same readings, and adding or removing an absolute fix leaves the other sensors' noise unchanged.
 
-Speed: the arithmetic is compiled (numba), and :meth:`SensorSuite.measure` reads the DVL, the AHRS and the depth
-sensor in one compiled call: beside a follower's MPC step, each Python call of a tick costs several times what it
-costs alone (docs/performance.md).
+Speed: :meth:`SensorSuite.measure` reads the DVL, the AHRS and the depth sensor in one compiled call (numba): beside
+a follower's MPC step, each Python call of a tick costs several times what it costs alone (docs/performance.md).
+The relative fix, due every few ticks, stays in Python arithmetic (``body_polar``).
 """
 
 from __future__ import annotations
@@ -56,13 +56,9 @@ def _all_finite(values: Sequence[float]) -> bool:
 
 
 def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, float, float]:
-    """:func:`vehicles.sensors.body_polar` in scalar arithmetic, compiled: bearing, elevation (rad) and range (m) of
-    the NED point ``target`` in the body frame of pose ``eta``."""
-    return _body_polar(_state(eta), _state(target))
-
-
-@nb.njit(cache=True, nogil=True)
-def _body_polar(eta: np.ndarray, target: np.ndarray) -> tuple[float, float, float]:
+    """:func:`vehicles.sensors.body_polar` in scalar arithmetic (a tenth of its time): bearing, elevation (rad)
+    and range (m) of the NED point ``target`` in the body frame of pose ``eta``. Python's own (math.hypot is
+    Python's, not the C library's that compiled code calls: they differ in the last bit of one in some hundreds)."""
     dn, de, dd = target[0] - eta[0], target[1] - eta[1], target[2] - eta[2]
     cf, sf = math.cos(eta[3]), math.sin(eta[3])
     ct, st = math.cos(eta[4]), math.sin(eta[4])
@@ -74,30 +70,8 @@ def _body_polar(eta: np.ndarray, target: np.ndarray) -> tuple[float, float, floa
     return math.atan2(y, x), math.atan2(z, math.hypot(x, y)), math.sqrt(x * x + y * y + z * z)
 
 
-FIX, NOT_FINITE, OUT_OF_RANGE, DROPPED = range(4)  # what a due relative fix came to (_relative_reading)
-
-
-@nb.njit(cache=True, nogil=True)
-def _relative_reading(x: np.ndarray, leader: np.ndarray, noise: np.ndarray,
-                      params: np.ndarray) -> tuple[int, float, float, float, float]:
-    """A due relative fix from the true pose ``x`` and the leader's true position: what it came to (FIX, or why
-    not), and the measured range, bearing, elevation and the range's 1-sigma. ``noise`` = [bearing, elevation,
-    range, dropout] normals; ``params`` = [min range, max range, dropout quantile, bearing sigma, elevation sigma,
-    range sigma (m), range sigma (fraction of range)]."""
-    for i in range(6):
-        if not math.isfinite(x[i]):
-            return NOT_FINITE, 0.0, 0.0, 0.0, 0.0
-    for i in range(3):
-        if not math.isfinite(leader[i]):
-            return NOT_FINITE, 0.0, 0.0, 0.0, 0.0
-    bearing, elevation, distance = _body_polar(x, leader)
-    if distance * math.cos(elevation) < params[0] or distance > params[1]:  # horizontal: too near
-        return OUT_OF_RANGE, 0.0, 0.0, 0.0, 0.0
-    if noise[3] < params[2]:
-        return DROPPED, 0.0, 0.0, 0.0, 0.0
-    measured = max(distance + (params[5] + params[6] * distance) * noise[2], 1e-3)
-    bearing = (bearing + params[3] * noise[0] + math.pi) % (2.0 * math.pi) - math.pi
-    return FIX, measured, bearing, elevation + params[4] * noise[1], params[5] + params[6] * measured
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class _Periodic:
@@ -268,24 +242,28 @@ class RelativeFixSensor:
         # a dropout is a fourth normal draw below this quantile: one draw call per fix
         self.dropout_below = NormalDist().inv_cdf(config.dropout) if config.dropout > 0.0 else -math.inf
         self.sb, self.se = math.radians(config.bearing_sigma_deg), math.radians(config.elevation_sigma_deg)
-        self._params = np.array([config.min_range_m, config.max_range_m, self.dropout_below, self.sb, self.se,
-                                 config.range_sigma_m, config.range_sigma_fraction])  # for _relative_reading
         self.dropouts = 0
         self.out_of_range = 0
 
     def measure(self, t: float, x: Sequence[float], leader: Sequence[float] | None) -> RelativeFix | None:
         """The fix at t, or None: not due, no leader, a non-finite input, out of the range band, or a dropout."""
-        n = self.noise.next_row()
+        n = self.noise.next()
         if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
-        came, distance, bearing, elevation, sigma = _relative_reading(_state(x), _state(leader), n, self._params)
-        if came == FIX:
-            return RelativeFix(distance, bearing, elevation, sigma, self.sb, self.se)
-        if came == OUT_OF_RANGE:
+        c = self.config
+        if not _all_finite((x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
+            return None
+        bearing, elevation, distance = body_polar(x, leader)
+        if distance * math.cos(elevation) < c.min_range_m or distance > c.max_range_m:  # horizontal: too near
             self.out_of_range += 1
-        elif came == DROPPED:
+            return None
+        if n[3] < self.dropout_below:
             self.dropouts += 1
-        return None
+            return None
+        sr = c.range_sigma_m + c.range_sigma_fraction * distance
+        measured = max(distance + sr * n[2], 1e-3)
+        return RelativeFix(measured, _wrap(bearing + self.sb * n[0]), elevation + self.se * n[1],
+                           c.range_sigma_m + c.range_sigma_fraction * measured, self.sb, self.se)
 
 
 @dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
@@ -324,8 +302,13 @@ class SensorSuite:
         if len(x) < 12:
             raise ValueError(f"a state of at least 12 numbers (eta, nu), got {len(x)}")
         x, t = _state(x), float(t)
-        absolute = None if self.absolute is None else self.absolute.measure(t, x.tolist())
-        relative = None if self.relative is None else self.relative.measure(t, x, leader)
+        xl = x.tolist() if self.absolute is not None or self.relative is not None else None
+        absolute = None if self.absolute is None else self.absolute.measure(t, xl)
+        if self.relative is None:
+            relative = None
+        else:
+            lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
+            relative = self.relative.measure(t, xl, lead)
         dvl, ahrs = np.empty(3), np.empty(6)
         a = self.ahrs
         depth, a.bias, a.t = _own_readings(_state(x), t, a.bias, a.t, self.dvl.noise.next_row(), a.noise.next_row(),
