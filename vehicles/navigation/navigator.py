@@ -189,8 +189,8 @@ class Navigator:
         self._att, self._att_var = x0[3:6].copy(), self._var_att.copy()  # the smoothed attitude and its variance
         self._var_rate = math.radians(ahrs.rate_sigma_deg_s) ** 2
         self._depth_variance = config.depth.sigma_m**2
-        self._nan = {size: np.full(size, math.nan) for size in (3, 6, model.n_state - 12)}  # a reading of the
-        # wrong shape: refused
+        # what a reading of the wrong shape becomes: NaNs, which the filter refuses and counts
+        self._nan = {size: np.full(size, math.nan) for size in (3, 6, model.n_state - 12)}
         self._no_actuators = np.empty(0)  # none read this tick
         self._prev = self._last.copy()  # the reading dead reckoning starts from
         self._actuators = x0[model.actuator_slice].copy()
