@@ -33,6 +33,7 @@ from vehicles.control.reference import Plan, horizon_steps
 from vehicles.control.target import TargetEstimator
 from vehicles.control.yaw_mpc import YawTrackingMpc
 from vehicles.formation import FormationSchedule, neighbours
+from vehicles.frames import level_to_ned
 from vehicles.monitor import Health, Monitor, MonitorConfig, Observation
 from vehicles.navigation.config import state_noise
 from vehicles.plan_policy import PlanPolicy
@@ -135,12 +136,9 @@ class VehicleAgent:
         """The distance from the slot as this follower knows it (its state estimate, its leader's plan)."""
         if leader_plan is None:
             return math.inf
-        north, east, down, _, _, psi = leader_plan.at(t).tolist()
-        surge, sway, heave = self.schedule.offset(self.id, t).tolist()
-        c, s = math.cos(psi), math.sin(psi)  # the slot: FormationSchedule.desired_position, for one time
-        x_n, x_e, x_d = float(x[0]), float(x[1]), float(x[2])
-        return math.sqrt((x_n - north - (c * surge - s * sway)) ** 2 + (x_e - east - (s * surge + c * sway)) ** 2
-                         + (x_d - down - heave) ** 2)
+        leader = leader_plan.at(t)  # the slot as FormationSchedule.desired_position puts it, in scalar arithmetic
+        slot = leader[0:3] + level_to_ned(float(leader[5]), self.schedule.offset(self.id, t))
+        return math.dist((float(x[0]), float(x[1]), float(x[2])), slot.tolist())
 
     def _guided(self, t: float, x: np.ndarray, leader_plan: Plan | None,
                 neighbour_plans: Sequence[Plan]) -> tuple[Plan | None, Sequence[Plan]]:

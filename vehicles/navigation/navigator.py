@@ -64,9 +64,11 @@ COUNT_NAMES = NavCounts._fields
 
 def horizontal_sigma(nn: Any, ne: Any, ee: Any) -> Any:
     """The horizontal 1-sigma a position covariance claims: the square root of the larger eigenvalue of its
-    north-east block (numbers, or arrays of them), the figure a follower's monitor judges."""
-    largest = 0.5 * (nn + ee) + np.sqrt(0.25 * (nn - ee) ** 2 + ne * ne)
-    return np.sqrt(np.maximum(largest, 0.0))
+    north-east block (numbers, or arrays of them), the figure a follower's monitor judges. Python floats stay in
+    Python's arithmetic (a follower asks once a tick), the same numbers as numpy's."""
+    sqrt, at_least = (math.sqrt, max) if type(nn) is float else (np.sqrt, np.maximum)
+    largest = 0.5 * (nn + ee) + sqrt(0.25 * (nn - ee) ** 2 + ne * ne)
+    return sqrt(at_least(largest, 0.0))
 
 
 @dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
@@ -101,8 +103,7 @@ class NavEstimate:
     def horizontal_sigma(self) -> float:
         """m: the position's horizontal 1-sigma (:func:`horizontal_sigma`)."""
         (nn, ne), (_, ee) = self.covariance[0:2, 0:2].tolist()
-        largest = 0.5 * (nn + ee) + math.sqrt(0.25 * (nn - ee) ** 2 + ne * ne)  # horizontal_sigma, for one estimate
-        return math.sqrt(max(largest, 0.0))
+        return horizontal_sigma(nn, ne, ee)
 
     @property
     def heading_bias(self) -> float:

@@ -37,6 +37,7 @@ from statistics import NormalDist
 import numba as nb
 import numpy as np
 
+from vehicles.frames import wrap_angle
 from vehicles.navigation.config import (AbsoluteFixConfig, AhrsConfig, DepthConfig, DvlConfig, NavigationConfig,
                                         RelativeFixConfig, bias_walk_rad_per_sqrt_s)
 
@@ -122,7 +123,7 @@ def _ahrs_into(x: np.ndarray, noise: np.ndarray, bias: float, s_rp: float, s_h: 
     out[0] = x[3] + s_rp * noise[0]
     out[1] = x[4] + s_rp * noise[1]
     heading = x[5] + bias + s_h * noise[2]
-    out[2] = (heading + math.pi) % (2.0 * math.pi) - math.pi if math.isfinite(heading) else heading
+    out[2] = wrap_angle(heading) if math.isfinite(heading) else heading
     for i in range(3):
         out[3 + i] = x[9 + i] + s_rate * noise[3 + i]
 
@@ -311,7 +312,7 @@ class SensorSuite:
             relative = self.relative.measure(t, xl, lead)
         dvl, ahrs = np.empty(3), np.empty(6)
         a = self.ahrs
-        depth, a.bias, a.t = _own_readings(_state(x), t, a.bias, a.t, self.dvl.noise.next_row(), a.noise.next_row(),
+        depth, a.bias, a.t = _own_readings(x, t, a.bias, a.t, self.dvl.noise.next_row(), a.noise.next_row(),
                                            self.depth.noise.next_row(), self._params, dvl, ahrs)
         return Readings(t, dvl, ahrs, depth, absolute, relative)
 
