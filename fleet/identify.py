@@ -33,6 +33,8 @@ from fleet.report.log import ReportError, RunLog, Track, read_run
 from vehicles.identification import AXES, UNITS, Fit, IdentificationError, Series, fit
 from vehicles.models.bluerov2 import BlueROV2Params
 
+WEAK_R2 = 0.5  # an axis whose free-run R-squared is below this gets a warning
+
 
 def series_of(log: RunLog, vehicle: str, source: str = "state", given: BlueROV2Params | None = None) -> Series:
     """The vehicle's states (or navigation estimates) and the command applied from each, NaN where none was
@@ -200,10 +202,31 @@ def identify(run: str | Path, vehicle: str, out: str | Path, source: str = "stat
     except IdentificationError as exc:
         raise ReportError(f"{log.path}: {vehicle}: {exc}") from None
     out = Path(out)
+    title = f"{vehicle} in {Path(run).name}: measured and predicted velocities"
+    problem = result.unpredictable()
+    if problem is not None:  # the figure, to see why; no file a scenario could take
+        if figure:
+            draw(result, out.with_suffix(".png"), title)
+        raise UnpredictableModel(f"{log.path}: {vehicle}: {problem}; {out} not written", result)
     out.write_text(identified_toml(result, str(run), vehicle, source, ts, "given" if given else "sent"))
     if figure:
-        draw(result, out.with_suffix(".png"), f"{vehicle} in {Path(run).name}: measured and predicted velocities")
+        draw(result, out.with_suffix(".png"), title)
     return result
+
+
+class UnpredictableModel(ReportError):
+    """The fit ran, but a controller could not predict with its model (``Fit.unpredictable``): no file."""
+
+    def __init__(self, message: str, fit: Fit) -> None:
+        super().__init__(message)
+        self.fit = fit
+
+
+def weak_axes(result: Fit) -> list[str]:
+    """A warning for each axis whose free-run R-squared is below WEAK_R2: the model describes little of it."""
+    return [f"{a.name}: the model explains {max(a.r2, 0.0):.0%} of its velocity's variance in a free run (R2 free "
+            f"{a.r2:.2f} < {WEAK_R2}); a controller predicting with it will not hold on that axis"
+            for a in result.axes if not a.r2 >= WEAK_R2]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,13 +241,19 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         result = identify(args.run, args.vehicle, args.out, args.source, figure=not args.no_figure)
+    except UnpredictableModel as exc:
+        print(table(exc.fit))
+        print(f"fleet identify: {exc}", file=sys.stderr)
+        return 2
     except (ReportError, OSError) as exc:
         print(f"fleet identify: {exc}", file=sys.stderr)
         return 2
     print(table(result))
+    for warning in weak_axes(result):
+        print(f"fleet identify: warning: {warning}", file=sys.stderr)
     print(f"wrote {args.out}" + ("" if args.no_figure else f" and {Path(args.out).with_suffix('.png')}"))
     return 0
 
 
-__all__ = ["AXES", "bridged", "draw", "given_commands", "identified_toml", "identify", "main", "require_logged",
-           "series_of", "table"]
+__all__ = ["AXES", "UnpredictableModel", "bridged", "draw", "given_commands", "identified_toml", "identify", "main",
+           "require_logged", "series_of", "table", "weak_axes"]

@@ -109,6 +109,27 @@ class Fit:
     def axis(self, name: str) -> AxisFit:
         return self.axes[AXES.index(name)]
 
+    def unpredictable(self) -> str | None:
+        """Why a controller could not predict with this model, or None: its own one-period predictions of the log
+        are not finite somewhere (the fit made an axis stiffer than an integration over a period survives, which
+        a log whose axis the model's equations do not describe can do: a stabilised autopilot mode steering it).
+        Names the stiffest axis: its decay rate (linear damping plus twice the quadratic damping times the log's
+        largest speed, over the inertia) and its free-run R-squared."""
+        bad = int(np.sum(~np.isfinite(self.one_step).all(axis=1)))
+        if bad == 0:
+            return None
+        speed = np.nanmax(np.abs(self.measured), axis=0)
+        rates = [(a.linear_damping + 2.0 * a.quadratic_damping * speed[j]) / a.inertia
+                 for j, a in enumerate(self.axes)]
+        j = int(np.argmax(rates))
+        a = self.axes[j]
+        return (f"the fitted model's own one-period predictions are not finite on {bad} of {len(self.one_step)} "
+                f"periods: a controller predicting with it would blow up. Its stiffest axis is {a.name}: inertia "
+                f"{a.inertia:.3g}, quadratic damping {a.quadratic_damping:.3g} +- {a.stderr[2]:.2g}, a decay rate of "
+                f"{rates[j]:.3g} 1/s at the log's {speed[j]:.2g} {UNITS[j]}, free-run R2 {a.r2:.2f}; the log's "
+                f"{a.name} does not follow the model's equations (is the autopilot steering it, in a stabilised "
+                f"mode?): identify from a run in which the commands alone drive it")
+
 
 # ---------------------------------------------------------------------------------------------------------------
 # The model on the four axes: its equations, and their integration over the periods of a log

@@ -127,3 +127,50 @@ def test_a_bridged_vehicle_is_fitted_on_the_commands_its_thrusts_say_it_was_give
     identified = tomllib.loads(out.read_text())
     assert identified["fit"]["commands"] == "sent"
     assert identified["surge"]["inertia"] == pytest.approx((13.5 + 6.36) / 1.3 / 2.0, rel=0.01)  # half the demand
+
+
+def test_a_fit_whose_own_predictions_blow_up_writes_no_file_and_says_which_axis(tmp_path, capsys, monkeypatch):
+    """A log whose yaw the model's equations do not describe (an autopilot's stabilised mode steering it) can fit a
+    yaw so stiff that the model's one-period predictions are not finite: a controller predicting with it would get
+    no prediction. Identify says so, naming the stiffest axis, prints the table and writes no file."""
+    import dataclasses
+
+    import fleet.identify as identify_module
+    from vehicles.identification import fit as real_fit
+
+    run = logged_excitation(tmp_path / "run")
+    good = {}
+
+    def stiff_yaw_fit(*args, **kwargs):
+        result = real_fit(*args, **kwargs)
+        good["fit"] = result
+        yaw = dataclasses.replace(result.axes[3], quadratic_damping=700.0, r2=0.08)
+        one_step = result.one_step.copy()
+        one_step[10:25] = np.nan
+        return dataclasses.replace(result, axes=result.axes[:3] + (yaw,), one_step=one_step)
+
+    monkeypatch.setattr(identify_module, "fit", stiff_yaw_fit)
+    out = tmp_path / "rov.toml"
+    assert fleet_main(["identify", str(run), "--vehicle", "rov", "--out", str(out), "--no-figure"]) == 2
+    printed = capsys.readouterr()
+    assert "R2 free" in printed.out  # the table, to see why
+    assert re.search(r"not finite on 15 of \d+ periods: a controller predicting with it would blow up\. Its "
+                     r"stiffest axis is yaw: .* free-run R2 0\.08", printed.err)
+    assert not out.exists()
+    assert good["fit"].unpredictable() is None  # the fit as it came is usable
+
+
+def test_an_axis_the_model_explains_little_of_is_warned_of(tmp_path):
+    import dataclasses
+
+    from fleet.identify import scenario_facts, series_of, weak_axes
+    from fleet.report.log import read_run
+    from vehicles.identification import fit
+
+    log = read_run(logged_excitation(tmp_path / "run"))
+    ts, nominal = scenario_facts(log, "rov")
+    result = fit(series_of(log, "rov"), ts, nominal)
+    assert weak_axes(result) == []
+    weak = dataclasses.replace(result, axes=(dataclasses.replace(result.axes[0], r2=0.3),) + result.axes[1:])
+    assert weak_axes(weak) == [("surge: the model explains 30% of its velocity's variance in a free run (R2 free "
+                                "0.30 < 0.5); a controller predicting with it will not hold on that axis")]
