@@ -9,6 +9,8 @@ them by b and s. docs/navigation.md gives the equations in words.
 
 Every function changes ``xs`` and ``P`` in place, and only when the result is finite (otherwise it leaves both
 unchanged and says so). Small matrices in numpy are dominated by call overhead; these loops cost microseconds.
+A navigator's tick is one call, :func:`fuse`, on its memory (one buffer of the state, the covariance and the last
+readings), its constants and its counts.
 """
 
 from __future__ import annotations
@@ -377,3 +379,114 @@ def advance(xs: np.ndarray, p: np.ndarray, last: np.ndarray, prev: np.ndarray, r
     fill_estimate(xs, last, attitude, rates, estimate)
     estimate[12:] = actuators
     return flags, status
+
+
+# --- one tick in one compiled call -------------------------------------------------------------------------------
+# The navigator's memory is one float64 buffer (a tick's data in a few cache lines, not a dozen small arrays), whose
+# parts the navigator keeps as views: the state, its covariance, the newest and the previous reading
+# [u, v, w, roll, pitch, heading], the body rates, the smoothed attitude and its variance, the last fix's
+# disagreement, then the actuator states.
+M_XS, M_P, M_LAST, M_PREV, M_RATES, M_ATT, M_ATT_VAR, M_DISAGREEMENT, M_ACTUATORS = 0, 7, 56, 62, 68, 71, 74, 77, 80
+# its constants: the AHRS variances (roll, pitch, heading), a body rate's variance, propagate's noise (6), the depth
+# sensor's variance, the chi-square gates for 1, 2 and 3 components, an absolute fix's variance, the relative
+# fix's least horizontal distance, and the gated fixes in a row after which the covariance is widened (0: never)
+C_VAR_ATT, C_VAR_RATE, C_NOISE, C_DEPTH_VARIANCE, C_GATE, C_ABSOLUTE_VARIANCE, C_MIN_HORIZONTAL, C_REACQUIRE = (
+    0, 3, 4, 10, 11, 14, 15, 16)
+N_CONSTANTS = 17
+# its tally: the counts in navigator.NavCounts' order, then the gated fixes in a row per kind (depth, absolute,
+# relative) and the relative fixes without a bearing
+(T_TICKS, T_REFUSED, T_DEPTH_USED, T_DEPTH_REJECTED, T_ABSOLUTE_USED, T_ABSOLUTE_REJECTED, T_RELATIVE_USED,
+ T_RELATIVE_REJECTED, T_RELATIVE_DROPPED, T_RELATIVE_OUT_OF_RANGE, T_REACQUISITIONS) = range(11)
+T_STREAK, T_NO_BEARING, N_TALLY = 11, 14, 15
+DEPTH, ABSOLUTE, RELATIVE = 0, 1, 2  # the kinds of fix, in the tally's order
+ABSOLUTE_GIVEN, RELATIVE_GIVEN = 1, 2  # ``fuse``'s fixes: a finite absolute fix, a finite relative fix and leader
+
+
+@nb.njit(cache=True, nogil=True)
+def _counted(tally: np.ndarray, kind: int, status: int) -> None:
+    """A fix's outcome counted: used (its gated streak ends), rejected by the gate, or not computable (for a
+    relative fix, the leader right above or below: no bearing, counted out of range; otherwise refused)."""
+    if status == USED:
+        tally[T_STREAK + kind] = 0
+        tally[T_DEPTH_USED + 2 * kind] += 1
+    elif status == GATED:
+        tally[T_DEPTH_REJECTED + 2 * kind] += 1
+    elif kind == RELATIVE:
+        tally[T_NO_BEARING] += 1
+        tally[T_RELATIVE_OUT_OF_RANGE] += 1
+    else:
+        tally[T_REFUSED] += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _widen_after_streak(p: np.ndarray, tally: np.ndarray, kind: int, after: float, e: np.ndarray) -> bool:
+    """A gated fix of ``kind``: one more in its streak; after ``after`` in a row (0: never) the position covariance
+    is widened by the outer product of the disagreement ``e`` and True returned: fuse the fix again."""
+    tally[T_STREAK + kind] += 1
+    if after > 0.0 and tally[T_STREAK + kind] >= after:
+        for i in range(3):
+            for j in range(3):
+                p[i, j] += e[i] * e[j]
+        return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def fuse(memory: np.ndarray, constants: np.ndarray, tally: np.ndarray, dvl: np.ndarray, ahrs: np.ndarray,
+         depth: float, dt: float, started: bool, actuators_read: np.ndarray, absolute: np.ndarray,
+         relative: np.ndarray, leader: np.ndarray, fixes: int, dropped: int, out_of_range: int,
+         estimate: np.ndarray) -> None:
+    """A whole tick after the readings' checks: :func:`advance` (the own readings and the depth), then the absolute
+    fix ``absolute`` [north, east] when ``fixes`` has ABSOLUTE_GIVEN, the relative fix ``relative`` [range,
+    bearing, elevation and their 1-sigma] to the leader believed at ``leader`` when it has RELATIVE_GIVEN (refused
+    without this tick's attitude), each through the chi-square gate and its streak (:func:`_widen_after_streak`),
+    counted in ``tally``; ``dropped`` and ``out_of_range``: the simulated relative sensor's own counts of lost fixes
+    (negative: none such). ``estimate`` gets the estimated state in the model's layout."""
+    xs, p = memory[M_XS:M_P], memory[M_P:M_LAST].reshape((N_STATE, N_STATE))
+    last, rates = memory[M_LAST:M_PREV], memory[M_RATES:M_ATT]
+    attitude, e = memory[M_ATT:M_ATT_VAR], memory[M_DISAGREEMENT:M_ACTUATORS]
+    var_att, noise = constants[C_VAR_ATT:C_VAR_RATE], constants[C_NOISE:C_DEPTH_VARIANCE]
+    after = constants[C_REACQUIRE]
+    tally[T_TICKS] += 1
+    refused, depth_status = advance(xs, p, last, memory[M_PREV:M_RATES], rates, attitude,
+                                    memory[M_ATT_VAR:M_DISAGREEMENT], dvl, ahrs, depth, dt, started, var_att,
+                                    constants[C_VAR_RATE], noise, constants[C_DEPTH_VARIANCE], constants[C_GATE], e,
+                                    actuators_read, memory[M_ACTUATORS:], estimate)
+    for bit in (DVL_REFUSED, AHRS_REFUSED, OVERFLOW, DEPTH_REFUSED, ACTUATORS_REFUSED):
+        if refused & bit:
+            tally[T_REFUSED] += 1
+    moved = tally[T_ABSOLUTE_USED] + tally[T_RELATIVE_USED] + tally[T_REACQUISITIONS]
+    if depth_status == USED:  # the usual case
+        tally[T_STREAK + DEPTH] = 0
+        tally[T_DEPTH_USED] += 1
+    elif depth_status != NOT_TRIED:
+        if depth_status == GATED and _widen_after_streak(p, tally, DEPTH, after, e):
+            depth_status, _ = update_depth(xs, p, depth, constants[C_DEPTH_VARIANCE], constants[C_GATE], e)
+            if depth_status == USED:
+                tally[T_REACQUISITIONS] += 1
+        _counted(tally, DEPTH, depth_status)
+    if fixes & ABSOLUTE_GIVEN:
+        north, east, variance, gate = absolute[0], absolute[1], constants[C_ABSOLUTE_VARIANCE], constants[C_GATE + 1]
+        status, _ = update_absolute(xs, p, north, east, variance, gate, e)
+        if status == GATED and _widen_after_streak(p, tally, ABSOLUTE, after, e):
+            status, _ = update_absolute(xs, p, north, east, variance, gate, e)
+            if status == USED:
+                tally[T_REACQUISITIONS] += 1
+        _counted(tally, ABSOLUTE, status)
+    if dropped >= 0:
+        tally[T_RELATIVE_DROPPED] = dropped
+        tally[T_RELATIVE_OUT_OF_RANGE] = out_of_range + tally[T_NO_BEARING]
+    if fixes & RELATIVE_GIVEN:
+        if refused & AHRS_REFUSED:  # no attitude of this tick to turn the fix with
+            tally[T_REFUSED] += 1
+        else:
+            z, sigma, ahrs_now = relative[0:3], relative[3:6], last[3:6]
+            gate, nearest = constants[C_GATE + 2], constants[C_MIN_HORIZONTAL]
+            status, _ = update_relative(xs, p, ahrs_now, leader, z, sigma, var_att, gate, nearest, e)
+            if status == GATED and _widen_after_streak(p, tally, RELATIVE, after, e):
+                status, _ = update_relative(xs, p, ahrs_now, leader, z, sigma, var_att, gate, nearest, e)
+                if status == USED:
+                    tally[T_REACQUISITIONS] += 1
+            _counted(tally, RELATIVE, status)
+    if tally[T_ABSOLUTE_USED] + tally[T_RELATIVE_USED] + tally[T_REACQUISITIONS] != moved:  # a fix moved it on
+        fill_estimate(xs, last, attitude, rates, estimate)

@@ -16,7 +16,6 @@ reckoning on the last good readings.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -169,42 +168,44 @@ class Navigator:
         self.config, self.model = config, model
         self.sensors = SensorSuite(config, t0)
         f, ahrs = config.filter, config.ahrs
-        self._n = dict.fromkeys(COUNT_NAMES, 0)
-        self._streak = {"depth": 0, "absolute": 0, "relative": 0}
-        self._gate = {m: chi2_quantile(f.gate_probability, m) for m in (1, 2, 3)}
+        n_act = model.n_state - 12
+        # the filter's memory and constants, each one buffer for kf.fuse; the names below are views into them
+        self._memory, self._constants = np.zeros(kf.M_ACTUATORS + n_act), np.zeros(kf.N_CONSTANTS)
+        self._tally = np.zeros(kf.N_TALLY, dtype=np.int64)  # the counts (NavCounts' order), the gated streaks
+        m, c = self._memory, self._constants
+        self._xs, self._last, self._prev = m[kf.M_XS:kf.M_P], m[kf.M_LAST:kf.M_PREV], m[kf.M_PREV:kf.M_RATES]
+        self._p = m[kf.M_P:kf.M_LAST].reshape(kf.N_STATE, kf.N_STATE)
+        self._rates, self._att, self._att_var = m[kf.M_RATES:kf.M_ATT], m[kf.M_ATT:kf.M_ATT_VAR], \
+            m[kf.M_ATT_VAR:kf.M_DISAGREEMENT]
+        self._disagreement, self._actuators = m[kf.M_DISAGREEMENT:kf.M_ACTUATORS], m[kf.M_ACTUATORS:]
+        self._var_att, self._noise = c[kf.C_VAR_ATT:kf.C_VAR_RATE], c[kf.C_NOISE:kf.C_DEPTH_VARIANCE]
         roll_pitch, heading = math.radians(ahrs.roll_pitch_sigma_deg), math.radians(ahrs.heading_sigma_deg)
-        self._var_att = np.array([roll_pitch**2, roll_pitch**2, heading**2])
-        self._roll_pitch_std = roll_pitch
-        self._act = model.actuator_slice
+        self._var_att[:] = [roll_pitch**2, roll_pitch**2, heading**2]
         relative = config.relative_fix is not None  # the frame drift is a state only with a relative fix
         drift0, drift_walk = (f.leader_drift_sigma_m_s, f.leader_drift_walk_m_s_per_sqrt_s) if relative else (0, 0)
-        self._noise = np.array([config.dvl.velocity_sigma**2, roll_pitch**2, heading**2,
-                                bias_walk_rad_per_sqrt_s(ahrs)**2, f.position_walk_m_per_sqrt_s**2, drift_walk**2])
+        self._noise[:] = [config.dvl.velocity_sigma**2, roll_pitch**2, heading**2, bias_walk_rad_per_sqrt_s(ahrs)**2,
+                          f.position_walk_m_per_sqrt_s**2, drift_walk**2]
+        c[kf.C_VAR_RATE] = math.radians(ahrs.rate_sigma_deg_s) ** 2
+        c[kf.C_DEPTH_VARIANCE] = config.depth.sigma_m**2
+        c[kf.C_GATE:kf.C_GATE + 3] = [chi2_quantile(f.gate_probability, m) for m in (1, 2, 3)]
+        c[kf.C_ABSOLUTE_VARIANCE] = 0.0 if config.absolute_fix is None else config.absolute_fix.sigma_m**2
+        c[kf.C_MIN_HORIZONTAL] = 0.5 * config.relative_fix.min_range_m if relative else 0.0
+        c[kf.C_REACQUIRE] = f.reacquire_after
         sigma0 = f.initial_position_sigma_m
-        self._xs = np.zeros(kf.N_STATE)
         self._xs[0:3] = x0[0:3] + sigma0 * self.sensors.start_rng.standard_normal(3)
-        self._p = np.diag([sigma0**2] * 3 + [math.radians(ahrs.heading_bias_initial_deg)**2,
-                                             config.dvl.scale_error**2] + [drift0**2] * 2)
-        self._last = np.concatenate([x0[6:9], x0[3:6]])  # the last good [u, v, w, roll, pitch, heading] ...
-        self._rates = x0[9:12].copy()  # ... and [p, q, r]
-        self._att, self._att_var = x0[3:6].copy(), self._var_att.copy()  # the smoothed attitude and its variance
-        self._var_rate = math.radians(ahrs.rate_sigma_deg_s) ** 2
-        self._depth_variance = config.depth.sigma_m**2
+        self._p[:, :] = np.diag([sigma0**2] * 3 + [math.radians(ahrs.heading_bias_initial_deg)**2,
+                                                   config.dvl.scale_error**2] + [drift0**2] * 2)
+        self._last[:] = np.concatenate([x0[6:9], x0[3:6]])  # the last good [u, v, w, roll, pitch, heading] ...
+        self._rates[:] = x0[9:12]  # ... and [p, q, r]
+        self._att[:], self._att_var[:] = x0[3:6], self._var_att  # the smoothed attitude and its variance
+        self._prev[:] = self._last  # the reading dead reckoning starts from
+        self._actuators[:] = x0[model.actuator_slice]
         # what a reading of the wrong shape becomes: NaNs, which the filter refuses and counts
-        self._nan = {size: np.full(size, math.nan) for size in (3, 6, model.n_state - 12)}
+        self._nan = {size: np.full(size, math.nan) for size in (3, 6, n_act)}
         self._no_actuators = np.empty(0)  # none read this tick
-        self._prev = self._last.copy()  # the reading dead reckoning starts from
-        self._actuators = x0[model.actuator_slice].copy()
+        self._absolute, self._relative_fix, self._leader = np.zeros(2), np.zeros(6), np.zeros(3)  # a tick's fixes
         self._t = float(t0)
         self._started = False
-        self._disagreement = np.zeros(3)
-        self._no_bearing = 0
-        self._z3, self._sigma3, self._leader = np.zeros(3), np.zeros(3), np.zeros(3)
-        rel = config.relative_fix
-        self._min_horizontal = 0.5 * rel.min_range_m if rel is not None else 0.0
-        self._filter_state = (self._xs, self._p, self._last, self._prev, self._rates, self._att, self._att_var)
-        self._filter_constants = (self._var_att, self._var_rate, self._noise, self._depth_variance, self._gate[1],
-                                  self._disagreement)  # kf.advance's arguments: arrays changed in place, numbers
         self._estimate = self._make_estimate()
 
     @property
@@ -222,20 +223,20 @@ class Navigator:
             raise ValueError(f"Navigator.update: x_true must have shape ({self.model.n_state},), got {x_true.shape}")
         leader = None if leader_true_position is None else np.asarray(leader_true_position, dtype=float)
         if leader is not None and not (leader.shape == (3,) and kf.all_finite(leader)):
-            self._n["refused"] += 1  # the sensor sees no leader (and still draws its numbers)
+            self._tally[kf.T_REFUSED] += 1  # the sensor sees no leader (and still draws its numbers)
             leader = None
         readings = self.sensors.measure(t, x_true, leader)
         return self.fuse(readings, leader_believed_position, x_true[self.model.actuator_slice])
 
     def fuse(self, readings: Readings, leader_believed_position: Any = None, actuators: Any = None) -> NavEstimate:
         """One tick from readings: dead reckoning from the last tick to ``readings.t``, then the depth, the
-        absolute fix and the relative fix. ``actuators``: the vehicle's own measured actuator states (None: the
-        last ones)."""
-        n = self._n
-        n["ticks"] += 1
+        absolute fix and the relative fix (``kf.fuse``, once the readings are checked here). ``actuators``: the
+        vehicle's own measured actuator states (None: the last ones)."""
+        tally = self._tally
         t = readings.t
         if not math.isfinite(t) or t < self._t or (self._started and t == self._t):
-            n["refused"] += 1
+            tally[kf.T_TICKS] += 1
+            tally[kf.T_REFUSED] += 1
             return self._refresh_counts()
         dvl, ahrs = self._reading(readings.dvl, 3), self._reading(readings.ahrs, 6)
         try:
@@ -243,29 +244,31 @@ class Navigator:
         except (TypeError, ValueError):
             depth = math.nan
         read = self._no_actuators if actuators is None else self._reading(actuators, self._actuators.shape[0])
-        x = np.empty(self.model.n_state)
-        refused, depth_status = kf.advance(*self._filter_state, dvl, ahrs, depth, t - self._t, self._started,
-                                           *self._filter_constants, read, self._actuators, x)
-        n["refused"] += refused.bit_count()
-        fixes = n["absolute_used"] + n["relative_used"] + n["reacquisitions"]
-        ahrs_now = not refused & kf.AHRS_REFUSED
-        self._t, self._started = t, True
-        if depth_status == kf.USED:  # the usual case, without the gate's bookkeeping
-            self._streak["depth"] = 0
-            n["depth_used"] += 1
-        elif depth_status != kf.NOT_TRIED:
-            self._fix("depth", kf.update_depth, self._xs, self._p, depth, self._depth_variance, self._gate[1],
-                      self._disagreement, status=depth_status)
+        fixes = 0
         if readings.absolute is not None and self.config.absolute_fix is not None:
             z = np.asarray(readings.absolute, dtype=float)
             if z.shape == (2,) and _finite(z):
-                self._fix("absolute", kf.update_absolute, self._xs, self._p, float(z[0]), float(z[1]),
-                          self.config.absolute_fix.sigma_m**2, self._gate[2], self._disagreement)
+                self._absolute[:] = z
+                fixes |= kf.ABSOLUTE_GIVEN
             else:
-                n["refused"] += 1
-        self._relative(readings, leader_believed_position, ahrs_now)
-        if n["absolute_used"] + n["relative_used"] + n["reacquisitions"] != fixes:  # a fix moved the estimate on
-            kf.fill_estimate(self._xs, self._last, self._att, self._rates, x)
+                tally[kf.T_REFUSED] += 1
+        fix = readings.relative
+        if fix is not None:  # refused without a leader to range to, or not finite
+            leader = None if leader_believed_position is None else self._reading(leader_believed_position, 3)
+            if leader is None or not fix.is_finite() or not kf.all_finite(leader):
+                tally[kf.T_REFUSED] += 1
+            else:
+                self._leader[:] = leader
+                r = self._relative_fix
+                r[0], r[1], r[2], r[3], r[4], r[5] = (fix.range, fix.bearing, fix.elevation, fix.range_std,
+                                                      fix.bearing_std, fix.elevation_std)
+                fixes |= kf.RELATIVE_GIVEN
+        sensor = self.sensors.relative  # the simulated sensor's own counts of lost fixes
+        dropped, out_of_range = (-1, -1) if sensor is None else (sensor.dropouts, sensor.out_of_range)
+        x = np.empty(self.model.n_state)
+        kf.fuse(self._memory, self._constants, tally, dvl, ahrs, depth, t - self._t, self._started, read,
+                self._absolute, self._relative_fix, self._leader, fixes, dropped, out_of_range, x)
+        self._t, self._started = t, True
         self._estimate = self._make_estimate(x)
         return self._estimate
 
@@ -280,67 +283,21 @@ class Navigator:
                 return self._nan[size]
         return a if a.shape == (size,) else self._nan[size]
 
-    def _relative(self, readings: Readings, leader_believed: Any, ahrs_now: bool) -> None:
-        sensor = self.sensors.relative
-        if sensor is not None:  # the (simulated) sensor's own counts of lost fixes, and the filter's
-            self._n["relative_dropped"] = sensor.dropouts
-            self._n["relative_out_of_range"] = sensor.out_of_range + self._no_bearing
-        fix = readings.relative
-        if fix is None:
-            return
-        if leader_believed is None or not ahrs_now:  # no leader to range to, or no attitude of this tick
-            self._n["refused"] += 1
-            return
-        leader = self._reading(leader_believed, 3)
-        if not fix.is_finite() or not kf.all_finite(leader):
-            self._n["refused"] += 1
-            return
-        self._leader[:] = leader
-        self._z3[0], self._z3[1], self._z3[2] = fix.range, fix.bearing, fix.elevation
-        self._sigma3[0], self._sigma3[1], self._sigma3[2] = fix.range_std, fix.bearing_std, fix.elevation_std
-        self._fix("relative", kf.update_relative, self._xs, self._p, self._last[3:6], self._leader, self._z3,
-                  self._sigma3, self._var_att, self._gate[3], self._min_horizontal, self._disagreement)
-
-    def _fix(self, kind: str, update: Callable[..., tuple[int, float]], *args: Any, status: int | None = None) -> None:
-        """One fix through the gate (``status``: what ``update(*args)`` already returned, if it was called). After ``reacquire_after`` gated fixes of this kind in a row, the position
-        covariance is widened by the outer product of the disagreement (the position this fix implies less the
-        estimate): the fix then passes the gate (its normalised innovation falls below 1) and moves the estimate
-        most of the way to it."""
-        n = self._n
-        if status is None:
-            status, _ = update(*args)
-        if status == kf.GATED:
-            self._streak[kind] += 1
-            after = self.config.filter.reacquire_after
-            if after and self._streak[kind] >= after:
-                e = self._disagreement
-                self._p[0:3, 0:3] += np.outer(e, e)
-                status, _ = update(*args)
-                if status == kf.USED:
-                    n["reacquisitions"] += 1
-        if status == kf.USED:
-            self._streak[kind] = 0
-            n[f"{kind}_used"] += 1
-        elif status == kf.GATED:
-            n[f"{kind}_rejected"] += 1
-        elif kind == "relative":  # the leader predicted right above or below: no bearing
-            self._no_bearing += 1
-            n["relative_out_of_range"] += 1
-        else:
-            n["refused"] += 1
+    def _counts(self) -> NavCounts:
+        return NavCounts(*self._tally[0:kf.T_STREAK].tolist())
 
     def _refresh_counts(self) -> NavEstimate:
         e = self._estimate
-        self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, NavCounts(*self._n.values()))
+        self._estimate = NavEstimate(e.t, e.x, e.state, e.covariance, e.attitude_std, self._counts())
         return self._estimate
 
     def _make_estimate(self, x: np.ndarray | None = None) -> NavEstimate:
-        """The estimate of now; ``x``: its state, when ``kf.advance`` (and a fix after it) filled it already."""
+        """The estimate of now; ``x``: its state, when ``kf.fuse`` filled it already."""
         xs, p = self._xs, self._p
         if x is None:
             x = np.empty(self.model.n_state)
             kf.fill_estimate(xs, self._last, self._att, self._rates, x)  # the smoothed attitude, the heading less
-            x[self._act] = self._actuators  # the bias
+            x[12:] = self._actuators  # the bias
         roll, pitch, heading = self._att_var.tolist()
         std = (math.sqrt(roll), math.sqrt(pitch), math.sqrt(heading + max(float(p[kf.BIAS, kf.BIAS]), 0.0)))
-        return NavEstimate(self._t, x, xs.copy(), p.copy(), std, NavCounts(*self._n.values()))
+        return NavEstimate(self._t, x, xs.copy(), p.copy(), std, self._counts())
