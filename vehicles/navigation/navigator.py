@@ -19,12 +19,13 @@ import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numba as nb
 import numpy as np
 
 from vehicles.models.base import VehicleModel
 from vehicles.navigation import filter as kf
 from vehicles.navigation.config import NavigationConfig, bias_walk_rad_per_sqrt_s, chi2_quantile
-from vehicles.navigation.sensors import Readings, SensorSuite
+from vehicles.navigation.sensors import Readings, RelativeFix, SensorSuite, own_readings
 
 
 class NavCounts(NamedTuple):
@@ -155,6 +156,21 @@ def _finite(a: np.ndarray) -> bool:
     return a.dtype == np.float64 and kf.all_finite(a)
 
 
+@nb.njit(cache=True, nogil=True)
+def _sense_and_fuse(x: np.ndarray, t: float, bias: float, since: float, dvl_noise: np.ndarray,
+                    ahrs_noise: np.ndarray, depth_noise: np.ndarray, params: np.ndarray, dvl: np.ndarray,
+                    ahrs: np.ndarray, memory: np.ndarray, constants: np.ndarray, tally: np.ndarray, dt: float,
+                    started: bool, absolute: np.ndarray, relative: np.ndarray, leader: np.ndarray, fixes: int,
+                    dropped: int, out_of_range: int, estimate: np.ndarray) -> tuple[float, float]:
+    """A simulated tick in one compiled call: the DVL, AHRS and depth readings of the true state x
+    (``sensors.own_readings``, into ``dvl`` and ``ahrs``), then the filter's tick on them and the fixes
+    (``filter.fuse``, the vehicle's actuators read from x). Returns the AHRS's walked bias and its time."""
+    depth, bias, since = own_readings(x, t, bias, since, dvl_noise, ahrs_noise, depth_noise, params, dvl, ahrs)
+    kf.fuse(memory, constants, tally, dvl, ahrs, depth, dt, started, x[12:], absolute, relative, leader, fixes,
+            dropped, out_of_range, estimate)
+    return bias, since
+
+
 class Navigator:
     """One vehicle's sensors and navigation filter. ``x0``: the start state in the model's layout (the launch
     position, known to ``filter.initial_position_sigma_m``); ``t0``: its time."""
@@ -204,6 +220,7 @@ class Navigator:
         self._nan = {size: np.full(size, math.nan) for size in (3, 6, n_act)}
         self._no_actuators = np.empty(0)  # none read this tick
         self._absolute, self._relative_fix, self._leader = np.zeros(2), np.zeros(6), np.zeros(3)  # a tick's fixes
+        self._dvl, self._ahrs = np.empty(3), np.empty(6)  # a simulated tick's own readings (update)
         self._t = float(t0)
         self._started = False
         self._estimate = self._make_estimate()
@@ -225,8 +242,19 @@ class Navigator:
         if leader is not None and not (leader.shape == (3,) and kf.all_finite(leader)):
             self._tally[kf.T_REFUSED] += 1  # the sensor sees no leader (and still draws its numbers)
             leader = None
-        readings = self.sensors.measure(t, x_true, leader)
-        return self.fuse(readings, leader_believed_position, x_true[self.model.actuator_slice])
+        t = float(t)
+        if not self._takes(t):  # refused by fuse, after the sensors drew their numbers
+            readings = self.sensors.measure(t, x_true, leader)
+            return self.fuse(readings, leader_believed_position, x_true[self.model.actuator_slice])
+        s, a = self.sensors, self.sensors.ahrs  # what measure and fuse do, the readings straight to the filter
+        fixes = self._fixes(*s.fixes(t, x_true, leader), leader_believed_position)
+        x = np.empty(self.model.n_state)
+        a.bias, a.t = _sense_and_fuse(x_true, t, a.bias, a.t, *s.own_draws(), self._dvl, self._ahrs, self._memory,
+                                      self._constants, self._tally, t - self._t, self._started, self._absolute,
+                                      self._relative_fix, self._leader, fixes, *self._lost_fixes(), x)
+        self._t, self._started = t, True
+        self._estimate = self._make_estimate(x)
+        return self._estimate
 
     def fuse(self, readings: Readings, leader_believed_position: Any = None, actuators: Any = None) -> NavEstimate:
         """One tick from readings: dead reckoning from the last tick to ``readings.t``, then the depth, the
@@ -234,7 +262,7 @@ class Navigator:
         vehicle's own measured actuator states (None: the last ones)."""
         tally = self._tally
         t = readings.t
-        if not math.isfinite(t) or t < self._t or (self._started and t == self._t):
+        if not self._takes(t):
             tally[kf.T_TICKS] += 1
             tally[kf.T_REFUSED] += 1
             return self._refresh_counts()
@@ -244,33 +272,46 @@ class Navigator:
         except (TypeError, ValueError):
             depth = math.nan
         read = self._no_actuators if actuators is None else self._reading(actuators, self._actuators.shape[0])
-        fixes = 0
-        if readings.absolute is not None and self.config.absolute_fix is not None:
-            z = np.asarray(readings.absolute, dtype=float)
+        fixes = self._fixes(readings.absolute, readings.relative, leader_believed_position)
+        x = np.empty(self.model.n_state)
+        kf.fuse(self._memory, self._constants, tally, dvl, ahrs, depth, t - self._t, self._started, read,
+                self._absolute, self._relative_fix, self._leader, fixes, *self._lost_fixes(), x)
+        self._t, self._started = t, True
+        self._estimate = self._make_estimate(x)
+        return self._estimate
+
+    def _takes(self, t: float) -> bool:
+        """A tick at t is fused: finite, not before the last, and after it once started."""
+        return math.isfinite(t) and t >= self._t and not (self._started and t == self._t)
+
+    def _fixes(self, absolute: Any, relative: RelativeFix | None, leader_believed: Any) -> int:
+        """The fixes for ``kf.fuse`` (its ABSOLUTE_GIVEN and RELATIVE_GIVEN, each copied into its buffer), those
+        not finite refused and counted, as a relative fix without a leader to range to."""
+        tally, fixes = self._tally, 0
+        if absolute is not None and self.config.absolute_fix is not None:
+            z = np.asarray(absolute, dtype=float)
             if z.shape == (2,) and _finite(z):
                 self._absolute[:] = z
                 fixes |= kf.ABSOLUTE_GIVEN
             else:
                 tally[kf.T_REFUSED] += 1
-        fix = readings.relative
-        if fix is not None:  # refused without a leader to range to, or not finite
-            leader = None if leader_believed_position is None else self._reading(leader_believed_position, 3)
-            if leader is None or not fix.is_finite() or not kf.all_finite(leader):
+        if relative is not None:
+            leader = None if leader_believed is None else self._reading(leader_believed, 3)
+            if leader is None or not relative.is_finite() or not kf.all_finite(leader):
                 tally[kf.T_REFUSED] += 1
             else:
                 self._leader[:] = leader
                 r = self._relative_fix
-                r[0], r[1], r[2], r[3], r[4], r[5] = (fix.range, fix.bearing, fix.elevation, fix.range_std,
-                                                      fix.bearing_std, fix.elevation_std)
+                r[0], r[1], r[2], r[3], r[4], r[5] = (relative.range, relative.bearing, relative.elevation,
+                                                      relative.range_std, relative.bearing_std,
+                                                      relative.elevation_std)
                 fixes |= kf.RELATIVE_GIVEN
-        sensor = self.sensors.relative  # the simulated sensor's own counts of lost fixes
-        dropped, out_of_range = (-1, -1) if sensor is None else (sensor.dropouts, sensor.out_of_range)
-        x = np.empty(self.model.n_state)
-        kf.fuse(self._memory, self._constants, tally, dvl, ahrs, depth, t - self._t, self._started, read,
-                self._absolute, self._relative_fix, self._leader, fixes, dropped, out_of_range, x)
-        self._t, self._started = t, True
-        self._estimate = self._make_estimate(x)
-        return self._estimate
+        return fixes
+
+    def _lost_fixes(self) -> tuple[int, int]:
+        """The simulated relative sensor's counts of fixes dropped and out of range (-1, -1: no such sensor)."""
+        sensor = self.sensors.relative
+        return (-1, -1) if sensor is None else (sensor.dropouts, sensor.out_of_range)
 
     def _reading(self, values: Any, size: int) -> np.ndarray:
         """``values`` as ``size`` float64 numbers; NaNs (refused by the filter) when they are not."""

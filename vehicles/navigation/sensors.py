@@ -138,7 +138,7 @@ def _walked(bias: float, walk: float, since: float, t: float, noise: float) -> t
 
 
 @nb.njit(cache=True, nogil=True)
-def _own_readings(x: np.ndarray, t: float, bias: float, since: float, dvl_noise: np.ndarray,
+def own_readings(x: np.ndarray, t: float, bias: float, since: float, dvl_noise: np.ndarray,
                   ahrs_noise: np.ndarray, depth_noise: np.ndarray, params: np.ndarray, dvl: np.ndarray,
                   ahrs: np.ndarray) -> tuple[float, float, float]:
     """The DVL, the AHRS and the depth sensor at one tick in one compiled call (what :meth:`Dvl.measure`,
@@ -295,7 +295,7 @@ class SensorSuite:
         self.start_rng = rng["start"]  # the navigator's start error
         ahrs = self.ahrs
         self._params = np.array([1.0 + self.dvl.scale, config.dvl.velocity_sigma, ahrs.walk, ahrs.s_rp, ahrs.s_h,
-                                 ahrs.s_rate, config.depth.sigma_m])  # for _own_readings
+                                 ahrs.s_rate, config.depth.sigma_m])  # for own_readings
 
     def measure(self, t: float, x: np.ndarray, leader: np.ndarray | None = None) -> Readings:
         """The readings at time t of the true state x (12 or more numbers: eta, nu, ...) and, for the relative
@@ -303,19 +303,29 @@ class SensorSuite:
         if len(x) < 12:
             raise ValueError(f"a state of at least 12 numbers (eta, nu), got {len(x)}")
         x, t = _state(x), float(t)
+        absolute, relative = self.fixes(t, x, leader)
+        dvl, ahrs = np.empty(3), np.empty(6)
+        a = self.ahrs
+        depth, a.bias, a.t = own_readings(x, t, a.bias, a.t, *self.own_draws(), dvl, ahrs)
+        return Readings(t, dvl, ahrs, depth, absolute, relative)
+
+    def fixes(self, t: float, x: np.ndarray, leader: np.ndarray | None) -> tuple[np.ndarray | None,
+                                                                                 RelativeFix | None]:
+        """The absolute and the relative fix at time t (a float) of the true state x (a float64 array), each
+        None when none came."""
         xl = x.tolist() if self.absolute is not None or self.relative is not None else None
         absolute = None if self.absolute is None else self.absolute.measure(t, xl)
         if self.relative is None:
-            relative = None
-        else:
-            lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
-            relative = self.relative.measure(t, xl, lead)
-        dvl, ahrs = np.empty(3), np.empty(6)
-        a = self.ahrs
-        depth, a.bias, a.t = _own_readings(x, t, a.bias, a.t, self.dvl.noise.next_row(), a.noise.next_row(),
-                                           self.depth.noise.next_row(), self._params, dvl, ahrs)
-        return Readings(t, dvl, ahrs, depth, absolute, relative)
+            return absolute, None
+        lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
+        return absolute, self.relative.measure(t, xl, lead)
+
+    def own_draws(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """This tick's noise of the DVL, the AHRS and the depth sensor, and their parameters: what
+        :func:`own_readings` takes after the bias and its time (drawn once a tick, by :meth:`measure` or by a caller
+        of :func:`own_readings`)."""
+        return self.dvl.noise.next_row(), self.ahrs.noise.next_row(), self.depth.noise.next_row(), self._params
 
 
 __all__ = ["STREAMS", "AbsoluteFixSensor", "Ahrs", "DepthSensor", "Dvl", "Readings", "RelativeFix",
-           "RelativeFixSensor", "SensorSuite", "body_polar", "generators"]
+           "RelativeFixSensor", "SensorSuite", "body_polar", "generators", "own_readings"]
