@@ -150,6 +150,11 @@ def own_readings(x: np.ndarray, t: float, bias: float, since: float, dvl_noise: 
     return x[2] + params[6] * depth_noise[0], bias, since
 
 
+def _floats(values: Sequence[float]) -> list[float]:
+    """Python floats (an array's by tolist, the scalar arithmetic's inputs)."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
 def _state(x: Sequence[float]) -> np.ndarray:
     return x if type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1 else np.asarray(x, dtype=float)
 
@@ -208,11 +213,11 @@ class AbsoluteFixSensor:
 
     def measure(self, t: float, x: Sequence[float]) -> np.ndarray | None:
         """[north, east] when a fix is due at t, else None."""
-        n = self.noise.next()
+        row = self.noise.next_row()  # drawn at every call, due or not
         if not self.schedule.due(t):
             return None
-        sigma = self.config.sigma_m
-        return np.array((x[0] + sigma * n[0], x[1] + sigma * n[1]))
+        (north, east), sigma, n = _floats(x[0:2]), self.config.sigma_m, row.tolist()
+        return np.array((north + sigma * n[0], east + sigma * n[1]))
 
 
 @dataclass(slots=True)  # a value, never changed once made; not frozen, which costs microseconds a tick
@@ -248,9 +253,10 @@ class RelativeFixSensor:
 
     def measure(self, t: float, x: Sequence[float], leader: Sequence[float] | None) -> RelativeFix | None:
         """The fix at t, or None: not due, no leader, a non-finite input, out of the range band, or a dropout."""
-        n = self.noise.next()
+        row = self.noise.next_row()  # drawn at every call, due or not
         if not self.schedule.due(t) or leader is None or len(leader) < 3:
             return None
+        n, x, leader = row.tolist(), _floats(x), _floats(leader)
         c = self.config
         if not _all_finite((x[0], x[1], x[2], x[3], x[4], x[5], leader[0], leader[1], leader[2])):
             return None
@@ -313,12 +319,8 @@ class SensorSuite:
                                                                                  RelativeFix | None]:
         """The absolute and the relative fix at time t (a float) of the true state x (a float64 array), each
         None when none came."""
-        xl = x.tolist() if self.absolute is not None or self.relative is not None else None
-        absolute = None if self.absolute is None else self.absolute.measure(t, xl)
-        if self.relative is None:
-            return absolute, None
-        lead = None if leader is None else (leader.tolist() if isinstance(leader, np.ndarray) else list(leader))
-        return absolute, self.relative.measure(t, xl, lead)
+        absolute = None if self.absolute is None else self.absolute.measure(t, x)
+        return absolute, None if self.relative is None else self.relative.measure(t, x, leader)
 
     def own_draws(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """This tick's noise of the DVL, the AHRS and the depth sensor, and their parameters: what
