@@ -336,3 +336,23 @@ def test_message_fields_are_the_nav_messages_part_of_the_plain_form():
     assert set(fields) == {"eta", "nu", "position_cov", "heading_bias", "heading_bias_std", "counts"}
     assert all(fields[name] == plain[name] for name in fields if name != "counts")
     assert fields["counts"] == {name: plain[name] for name in NavCounts._fields} == e.counts._asdict()
+
+
+@pytest.mark.parametrize("config", [TARGET, NavigationConfig(absolute_fix=AbsoluteFixConfig(period_s=5.0))],
+                         ids=["relative-fix", "absolute-fix"])
+def test_a_simulated_tick_is_what_its_readings_fused_give(tracks, config):
+    """update's one compiled call (the own readings straight into the filter) gives, to the bit, what the readings
+    of SensorSuite.measure fused by Navigator.fuse give, fixes and counts included; a refused tick time too."""
+    leader, follower = tracks["turning"]
+    pad = np.zeros(MODEL.n_state - 12)
+    x0 = np.concatenate([follower[0], pad])
+    one_call, two_steps = Navigator(config, MODEL, x0), Navigator(config, MODEL, x0)
+    believed = leader[:, 0:3] + [0.3, -0.2, 0.0]  # a plan a little off, so that the fixes pull
+    for k in range(200):
+        t = float(k) if k != 50 else 48.0  # one tick back in time: refused by both
+        x = np.concatenate([follower[k], pad])
+        a = one_call.update(t, x, leader[k, 0:3], believed[k])
+        b = two_steps.fuse(two_steps.sensors.measure(t, x, leader[k, 0:3]), believed[k], x[12:])
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.covariance, b.covariance), k
+        assert a.counts == b.counts and a.attitude_std == b.attitude_std, k
+    assert a.counts.fixes_used > 10 and a.counts.refused == 1
