@@ -36,6 +36,7 @@ from msgspec import Meta
 
 from vehicles.control.mpc import ControlOutput
 from vehicles.control.reference import Plan
+from vehicles.frames import wrap_angle
 from vehicles.models import VehicleModel
 from vehicles.schema import Config, NonNegative, Positive
 
@@ -165,10 +166,6 @@ def build_program(config: ExcitationConfig, model: VehicleModel) -> ExcitationPr
     return ExcitationProgram(config, tuple(blocks), t)
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class ExcitationLeader:
     """Flies an :class:`ExcitationProgram` (module docstring): the controller of a leader with
     ``controller = "excitation"``."""
@@ -203,7 +200,7 @@ class ExcitationLeader:
         u = np.zeros(4)
         axis = None if block is None else block.axis
         if axis != 3:
-            u[3] = c.heading_kp * _wrap(self._heading - x[5]) - c.heading_kd * x[11]
+            u[3] = c.heading_kp * wrap_angle(self._heading - x[5]) - c.heading_kd * x[11]
         if axis != 2:
             u[2] = c.depth_kp * (self._depth - x[2]) - c.depth_kd * x[8]
         u = np.clip(u, -self._hold, self._hold)

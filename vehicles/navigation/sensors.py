@@ -71,10 +71,6 @@ def body_polar(eta: Sequence[float], target: Sequence[float]) -> tuple[float, fl
     return math.atan2(y, x), math.atan2(z, math.hypot(x, y)), math.sqrt(x * x + y * y + z * z)
 
 
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
 class _Periodic:
     """Due at t0 + k * period, k = 1, 2, ...; a tick that passes several due times takes one fix."""
 
@@ -269,7 +265,7 @@ class RelativeFixSensor:
             return None
         sr = c.range_sigma_m + c.range_sigma_fraction * distance
         measured = max(distance + sr * n[2], 1e-3)
-        return RelativeFix(measured, _wrap(bearing + self.sb * n[0]), elevation + self.se * n[1],
+        return RelativeFix(measured, wrap_angle(bearing + self.sb * n[0]), elevation + self.se * n[1],
                            c.range_sigma_m + c.range_sigma_fraction * measured, self.sb, self.se)
 
 
