@@ -87,7 +87,8 @@ class _Periodic:
 class Normals:
     """A generator's standard normals, ``width`` a call. Drawn ``block`` calls at a time (one numpy call instead of
     one a tick); numpy's Generator fills an array element by element from its stream, so the numbers are those that
-    drawing ``width`` at each call would give. ``next``: as Python floats; ``next_row``: as a float64 array."""
+    drawing ``width`` at each call would give. ``next_row``: the next ``width``, a row of the block (a float64
+    view: a new block is a new array, so a row once given never changes)."""
 
     def __init__(self, rng: np.random.Generator, width: int, block: int = 256) -> None:
         self.rng, self.width, self.block = rng, width, block
@@ -101,8 +102,6 @@ class Normals:
         self.i += 1
         return self.rows[self.i - 1]
 
-    def next(self) -> list[float]:
-        return self.next_row().tolist()
 
 
 @nb.njit(cache=True, nogil=True)

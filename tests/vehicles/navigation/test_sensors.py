@@ -26,7 +26,7 @@ def test_normals_buffered_are_the_stream_drawn_call_by_call():
     a = Normals(np.random.default_rng(3), 4, block=7)
     ref = np.random.default_rng(3)
     for _ in range(30):
-        assert a.next() == ref.standard_normal(4).tolist()
+        assert a.next_row().tolist() == ref.standard_normal(4).tolist()
 
 
 def test_dvl_has_its_scale_error_and_noise():
