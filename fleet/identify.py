@@ -202,15 +202,12 @@ def identify(run: str | Path, vehicle: str, out: str | Path, source: str = "stat
     except IdentificationError as exc:
         raise ReportError(f"{log.path}: {vehicle}: {exc}") from None
     out = Path(out)
-    title = f"{vehicle} in {Path(run).name}: measured and predicted velocities"
+    if figure:  # drawn also when the model is refused: it shows why
+        draw(result, out.with_suffix(".png"), f"{vehicle} in {Path(run).name}: measured and predicted velocities")
     problem = result.unpredictable()
-    if problem is not None:  # the figure, to see why; no file a scenario could take
-        if figure:
-            draw(result, out.with_suffix(".png"), title)
+    if problem is not None:  # no file a scenario could take
         raise UnpredictableModel(f"{log.path}: {vehicle}: {problem}; {out} not written", result)
     out.write_text(identified_toml(result, str(run), vehicle, source, ts, "given" if given else "sent"))
-    if figure:
-        draw(result, out.with_suffix(".png"), title)
     return result
 
 
